@@ -1,0 +1,39 @@
+# Two commands on a fresh machine:  `make run` (main job) and `make test` (whole suite).
+# Both create .venv in the repo root and install the project into it first (`make setup`, idempotent).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.silc_ros-installed
+SOURCES := $(shell find silc_ros msg_tools -name '*.py' -o -name '*.xml' 2>/dev/null) setup.py setup.cfg package.xml requirements.txt
+OUT ?= out
+
+.PHONY: setup run sim test bench clean
+
+setup: $(STAMP)
+
+$(VENV)/.deps-installed: requirements.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $@
+
+$(STAMP): $(VENV)/.deps-installed $(SOURCES)
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
+	rm -rf build *.egg-info
+	touch $@
+
+## main job: the 25-layer cell job (SILC-MPC test 4), bag + PNG report in $(OUT)/
+run: setup
+	$(VENV)/bin/silc-cell --test 4 --layers 25 --seed 0 --bag $(OUT)/cell_test4 --force
+
+## headless 25-layer comparison of tests 1-6 (plot + table in $(OUT)/)
+sim: setup
+	$(VENV)/bin/silc-sim --compare 1,2,3,4,5,6 --layers 25 --seed 0 --plot $(OUT)/compare.png --json $(OUT)/compare.json
+
+test: setup
+	$(PY) -m pytest -q -p no:cacheprovider tests
+
+bench: setup
+	$(PY) benchmarks/bench_update_laws.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info $(OUT)
