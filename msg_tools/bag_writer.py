@@ -1,0 +1,225 @@
+"""Write rosbag2-compatible MCAP bag directories with the ``mcap`` library.
+
+A bag is a directory ``DIR`` holding ``DIR/metadata.yaml`` and
+``DIR/<name of DIR>_0.mcap`` (profile ``ros2``, schemas ``ros2msg``, messages
+``cdr``). Chunks are written to disk as soon as they fill up
+(``chunk_size``) and at least every ``flush_interval_s`` seconds, through an
+unbuffered file, so a writer killed with SIGKILL leaves a file that is
+readable up to its last complete chunk (``msg-tools reindex`` completes it).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from .metadata import BagMetadata, TopicInfo, write_metadata
+from .typesupport import full_message_definition, normalize_type_name, type_description_hash
+
+DEFAULT_CHUNK_SIZE = 256 * 1024
+DEFAULT_FLUSH_INTERVAL_S = 1.0
+LIBRARY = "msg_tools"
+
+
+class BagExistsError(FileExistsError):
+    """The output directory exists and is not empty (and ``force`` was not given)."""
+
+
+class _UnbufferedFile:
+    """Minimal write/tell/flush file object; every write goes straight to the OS.
+
+    ``mcap.writer.Writer`` wraps raw files in a ``BufferedWriter``; this class is
+    not a ``RawIOBase``, so completed chunks reach the kernel immediately.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._pos = 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            written = os.write(self._fd, view)
+            view = view[written:]
+        self._pos += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def bag_file_name(bag_dir: str | os.PathLike[str]) -> str:
+    """Name of the single MCAP file of a bag directory (``<dir name>_0.mcap``)."""
+    return f"{Path(bag_dir).resolve().name}_0.mcap"
+
+
+def prepare_bag_dir(bag_dir: str | os.PathLike[str], force: bool = False) -> Path:
+    """Create ``bag_dir``; refuse an existing non-empty one unless ``force`` (then clear it).
+
+    Raises
+    ------
+    BagExistsError
+        If ``bag_dir`` is a non-empty directory (or a file) and ``force`` is false.
+    """
+    path = Path(bag_dir)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        if not force:
+            raise BagExistsError(
+                f"output {path} already exists and is not empty; use --force to overwrite it")
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+@dataclass
+class _Channel:
+    channel_id: int
+    info: TopicInfo
+    sequence: int = 0
+
+
+class BagWriter:
+    """Streaming writer of one rosbag2 MCAP bag.
+
+    Parameters
+    ----------
+    bag_dir
+        Output directory (created; see :func:`prepare_bag_dir`).
+    compression
+        ``"zstd"`` or ``"none"`` (chunk compression).
+    chunk_size
+        Uncompressed bytes after which a chunk is closed and written.
+    force
+        Overwrite an existing non-empty ``bag_dir``.
+    flush_interval_s
+        :meth:`flush_if_due` writes a pending chunk once it is this old.
+    """
+
+    def __init__(self, bag_dir: str | os.PathLike[str], compression: str = "zstd",
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, force: bool = False,
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S) -> None:
+        if compression not in ("zstd", "none"):
+            raise ValueError(f"compression must be 'zstd' or 'none', not {compression!r}")
+        self.bag_dir = prepare_bag_dir(bag_dir, force)
+        self.mcap_path = self.bag_dir / bag_file_name(self.bag_dir)
+        self._file = _UnbufferedFile(self.mcap_path)
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size,
+            compression=CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE)
+        self._writer.start(profile="ros2", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, _Channel] = {}
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self._count = 0
+        self._pending = False
+        self._last_flush = time.monotonic()
+        self._flush_interval_s = flush_interval_s
+        self._closed = False
+        write_metadata(self.bag_dir, self._metadata())
+
+    @property
+    def message_count(self) -> int:
+        """Messages written so far."""
+        return self._count
+
+    @property
+    def topics(self) -> list[str]:
+        """Topics added so far."""
+        return list(self._channels)
+
+    def add_topic(self, topic: str, type_name: str,
+                  offered_qos_profiles: list[dict[str, Any]] | None = None) -> None:
+        """Register ``topic`` (schema + channel); a second call for the same topic is ignored."""
+        if topic in self._channels:
+            return
+        type_name = normalize_type_name(type_name)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(
+                name=type_name, encoding="ros2msg",
+                data=full_message_definition(type_name).encode("utf-8"))
+        info = TopicInfo(name=topic, type=type_name,
+                         offered_qos_profiles=list(offered_qos_profiles or []),
+                         type_description_hash=type_description_hash(type_name))
+        channel_id = self._writer.register_channel(
+            topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name],
+            metadata={
+                "offered_qos_profiles": yaml.safe_dump(info.offered_qos_profiles, sort_keys=False),
+                "topic_type_hash": info.type_description_hash,
+            })
+        self._channels[topic] = _Channel(channel_id, info)
+        write_metadata(self.bag_dir, self._metadata())
+
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
+        """Append one serialized (CDR) message of a registered ``topic``."""
+        channel = self._channels[topic]
+        self._writer.add_message(
+            channel_id=channel.channel_id, log_time=log_time_ns, data=data,
+            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+            sequence=channel.sequence)
+        channel.sequence += 1
+        channel.info.message_count += 1
+        self._count += 1
+        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+        self._end_ns = max(self._end_ns, log_time_ns)
+        self._pending = True
+
+    def flush(self) -> None:
+        """Write the chunk in progress (if any) to disk now."""
+        self._writer.flush()
+        self._pending = False
+        self._last_flush = time.monotonic()
+
+    def flush_if_due(self) -> bool:
+        """Flush when messages are pending and the last flush is ``flush_interval_s`` old."""
+        if self._pending and time.monotonic() - self._last_flush >= self._flush_interval_s:
+            self.flush()
+            return True
+        return False
+
+    def _metadata(self) -> BagMetadata:
+        start = self._start_ns or 0
+        return BagMetadata(
+            relative_file_paths=[self.mcap_path.name], starting_time_ns=start,
+            duration_ns=max(0, self._end_ns - start) if self._count else 0,
+            message_count=self._count, topics=[c.info for c in self._channels.values()])
+
+    def close(self) -> BagMetadata:
+        """Finish the MCAP (summary, indexes, footer) and write ``metadata.yaml``."""
+        metadata = self._metadata()
+        if self._closed:
+            return metadata
+        self._closed = True
+        self._writer.flush()
+        self._writer.add_metadata("rosbag2", {
+            "serialized_metadata": yaml.safe_dump(metadata.to_dict(), sort_keys=False),
+            "ros_distro": metadata.ros_distro,
+        })
+        self._writer.finish()
+        self._file.close()
+        write_metadata(self.bag_dir, metadata)
+        return metadata
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,130 @@
+"""``msg-tools record``: subscribe raw (serialized) to topics and write a rosbag2 MCAP bag."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from .bag_writer import DEFAULT_CHUNK_SIZE, BagExistsError, BagWriter
+from .graph import HIDDEN_TOPICS, offered_qos_profiles, topic_types
+from .qos import recording_qos
+from .runtime import ros_node, spin_until
+from .typesupport import get_message_class
+
+RESCAN_PERIOD_S = 0.5
+
+
+@dataclass
+class RecordOptions:
+    """Parsed ``record`` arguments."""
+
+    output: str
+    topics: list[str] = field(default_factory=list)
+    all_topics: bool = False
+    compression: str = "zstd"
+    force: bool = False
+    chunk_size: int = DEFAULT_CHUNK_SIZE
+    include_hidden: bool = False
+
+
+class Recorder:
+    """Owns the raw subscriptions of one node and feeds a :class:`BagWriter`."""
+
+    def __init__(self, node: Any, writer: BagWriter, options: RecordOptions) -> None:
+        self.node = node
+        self.writer = writer
+        self.options = options
+        self._subscriptions: dict[str, Any] = {}
+        self._wanted = set(options.topics)
+
+    def scan(self) -> None:
+        """Subscribe to every wanted topic that is now visible in the graph."""
+        for topic, types in topic_types(self.node).items():
+            if topic in self._subscriptions or not types:
+                continue
+            if self.options.all_topics:
+                if topic in HIDDEN_TOPICS and not self.options.include_hidden:
+                    continue
+            elif topic not in self._wanted:
+                continue
+            self.subscribe(topic, types[0])
+
+    def subscribe(self, topic: str, type_name: str) -> None:
+        """Register ``topic`` in the bag and create its raw subscription."""
+        try:
+            msg_class = get_message_class(type_name)
+        except ValueError as exc:
+            print(f"record: skipping {topic}: {exc}", file=sys.stderr)
+            self._subscriptions[topic] = None
+            return
+        self.writer.add_topic(topic, type_name, offered_qos_profiles(self.node, topic))
+
+        def on_message(data: bytes, info: Any) -> None:
+            now = time.time_ns()
+            source = info.get("source_timestamp") if isinstance(info, dict) else None
+            self.writer.write(topic, data, now, int(source) if source else now)
+
+        self._subscriptions[topic] = self.node.create_subscription(
+            msg_class, topic, on_message, recording_qos(), raw=True)
+        print(f"record: subscribed to {topic} [{type_name}]", flush=True)
+
+
+def run_record(options: RecordOptions) -> int:
+    """Record until SIGINT/SIGTERM; returns the process exit code."""
+    if not options.topics and not options.all_topics:
+        print("record: give topics or --all", file=sys.stderr)
+        return 2
+    try:
+        writer = BagWriter(options.output, compression=options.compression,
+                           chunk_size=options.chunk_size, force=options.force)
+    except BagExistsError as exc:
+        print(f"record: {exc}", file=sys.stderr)
+        return 2
+    try:
+        with ros_node("msg_tools_recorder") as (node, flag):
+            recorder = Recorder(node, writer, options)
+            what = "all topics" if options.all_topics else " ".join(options.topics)
+            print(f"record: recording {what} to {writer.mcap_path} "
+                  f"(compression {options.compression})", flush=True)
+            recorder.scan()
+            node.create_timer(RESCAN_PERIOD_S, recorder.scan)
+            node.create_timer(0.1, writer.flush_if_due)
+            spin_until(node, flag)
+    finally:
+        writer.close()
+    print(f"record: wrote {writer.message_count} messages on {len(writer.topics)} topics "
+          f"to {writer.bag_dir}", flush=True)
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register the ``record`` sub-command."""
+    p = subparsers.add_parser(
+        "record", help="record topics into a rosbag2 MCAP bag directory",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Subscribe to topics (raw, reliable, volatile, keep-last 100) and write every\n"
+            "serialized message into DIR/metadata.yaml + DIR/<DIR>_0.mcap, readable by\n"
+            "rosbag2, rosbags and the mcap tools. Stop with Ctrl-C or SIGTERM (the bag is\n"
+            "finalised, exit code 0). After SIGKILL the file is readable up to its last\n"
+            "complete chunk; run `msg-tools reindex DIR` to complete it."),
+        epilog="examples:\n  msg-tools record -o bags/run1 /chatter /cell/height_map\n"
+               "  msg-tools record -o bags/all --all --compression none --force")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="bag directory to create")
+    p.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
+    p.add_argument("-a", "--all", dest="all_topics", action="store_true",
+                   help="record every topic (graph rescanned every 0.5 s; "
+                        "/rosout and /parameter_events skipped unless --include-hidden)")
+    p.add_argument("--include-hidden", action="store_true",
+                   help="with --all, also record /rosout and /parameter_events")
+    p.add_argument("--compression", choices=("zstd", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing non-empty DIR")
+    p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, metavar="BYTES",
+                   help="close and write a chunk after this many bytes (default 256 KiB); "
+                        "a pending chunk is also written at least every second")
+    p.set_defaults(func=lambda a: run_record(RecordOptions(
+        output=a.output, topics=a.topics, all_topics=a.all_topics, compression=a.compression,
+        force=a.force, chunk_size=a.chunk_size, include_hidden=a.include_hidden)))
