@@ -1,0 +1,63 @@
+"""Per-layer quality metrics (seed A Fig. 4), computed from the AFM scans.
+
+With ``s_l`` the scan after layer ``l`` (``s_0`` the substrate) and the
+reference ``Δg_d``, ``g_d(l) = l Δg_d``:
+
+- ``layer_error``  = ‖Δe_l‖₂ / ‖Δg_d‖₂,  ``Δe_l = Δg_d - (s_l - s_{l-1})``  (Fig. 4a)
+- ``total_error``  = ‖e_l‖₂ / ‖g_d(l)‖₂, ``e_l = g_d(l) - s_l``           (Fig. 4b)
+- ``roughness_nm`` = standard deviation of ``s_l`` over the film          (Fig. 4c)
+- ``model_uncertainty`` = mean over droplets of ‖h(g_{l-1}) - h0‖_F/‖h0‖_F,
+  reported by the printer                                                (Fig. 4d)
+- ``update_ms``    = wall time of the controller update after layer ``l``.
+
+Metrics use the scan, not the hidden true topography: it is what a real cell
+measures, and it makes metrics recomputable from a recorded bag.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .references import Reference
+
+
+@dataclass(frozen=True)
+class LayerMetrics:
+    """Metrics of one printed layer."""
+
+    layer: int
+    layer_error: float
+    total_error: float
+    roughness_nm: float
+    model_uncertainty: float
+    update_ms: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def layer_errors(reference: Reference, layer: int, previous_scan_nm: np.ndarray, scan_nm: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``(Δe_l, e_l)`` in nm from two consecutive scans (seed A eq. 3)."""
+    scan = np.asarray(scan_nm, dtype=float)
+    layer_error = reference.increment_nm - (scan - np.asarray(previous_scan_nm, dtype=float))
+    total_error = reference.total_nm(layer) - scan
+    return layer_error, total_error
+
+
+def compute_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np.ndarray, scan_nm: np.ndarray,
+                          model_uncertainty: float = float("nan"), update_ms: float = float("nan")) -> LayerMetrics:
+    """All metrics of layer ``layer`` (≥ 1)."""
+    if layer < 1:
+        raise ValueError("metrics are defined for printed layers (layer >= 1)")
+    layer_error, total_error = layer_errors(reference, layer, previous_scan_nm, scan_nm)
+    film = reference.film_mask
+    return LayerMetrics(
+        layer=int(layer),
+        layer_error=float(np.linalg.norm(layer_error) / np.linalg.norm(reference.increment_nm)),
+        total_error=float(np.linalg.norm(total_error) / np.linalg.norm(reference.total_nm(layer))),
+        roughness_nm=float(np.std(np.asarray(scan_nm, dtype=float)[film])),
+        model_uncertainty=float(model_uncertainty),
+        update_ms=float(update_ms),
+    )

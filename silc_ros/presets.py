@@ -1,0 +1,106 @@
+"""Controller designs: the three update laws and the presets of seed A Table 1.
+
+Every design is stored as SILC-MPC weights (seed A Sec. 4 vectors
+``q = [q_Δe, q_1, ..., q_N]``, ``s = [s_1..s_N]``, ``r = [r_1..r_N]`` and ``P_N``):
+
+- ``no_silc``: first-order NO-SILC on the layer error (seed B Sec. VII-B),
+  ``q = [q, 0]``, ``s = [s]``, ``r = [r]``;
+- ``ho_silc``: HO-SILC (seed A eq. 4-7), ``q = [q_Δe, q_1]``;
+- ``silc_mpc``: SILC-MPC (seed A eq. 8-13), horizon ``N_mpc = len(s)``.
+
+Units of the weights. The weights of Table 1 are dimensionless, so the costs
+are posed on the plant normalised to unit DC gain: errors count in units of
+``γ = H0(0, 0) · 1 µm`` (the height a flat film of ``f = 1 µm`` gets, 150 nm
+with the default kernel) and inputs in µm. :meth:`ControllerDesign.build_law`
+designs on ``H0 / γ`` and converts the filters back to nm errors. Without
+this, ``q |H0|²`` would be ~2·10⁴ against ``s = 0.03`` and every law would be
+an unregularised plant inverse that amplifies scan noise at high spatial
+frequencies.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ho_silc import ho_silc_law
+from .no_silc import no_silc_law
+from .silc_mpc import MpcWeights, silc_mpc_law
+from .spectral_law import SpectralLaw
+
+ALGORITHMS = ("no_silc", "ho_silc", "silc_mpc")
+
+
+def error_unit_nm(transfer: np.ndarray) -> float:
+    """``γ = |H0(0, 0)|`` · 1 µm: the error unit (nm) in which design weights are posed."""
+    unit = float(np.abs(np.ravel(transfer)[0]))
+    if not np.isfinite(unit) or unit <= 0:
+        raise ValueError("the nominal kernel must have a positive DC gain")
+    return unit
+
+
+@dataclass(frozen=True)
+class ControllerDesign:
+    """An update law and its weights."""
+
+    algorithm: str
+    weights: MpcWeights
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {self.algorithm!r}; choose one of {ALGORITHMS}")
+        w = self.weights
+        if self.algorithm in ("no_silc", "ho_silc") and (w.horizon != 1 or w.terminal != 0):
+            raise ValueError(f"{self.algorithm} has one layer and no terminal cost (got N_mpc={w.horizon}, "
+                             f"P_N={w.terminal}); use silc_mpc")
+        if self.algorithm == "no_silc" and w.q[1] != 0:
+            raise ValueError("no_silc weights only the layer error: q = [q, 0]")
+
+    def build_law(self, transfer: np.ndarray) -> SpectralLaw:
+        """Learning filters for nm errors, designed on the normalised nominal plant ``H0 / γ``."""
+        unit = error_unit_nm(transfer)
+        return self.build_normalised_law(transfer / unit).with_error_units(unit)
+
+    def build_normalised_law(self, transfer: np.ndarray) -> SpectralLaw:
+        """Learning filters of this design on ``transfer`` as given (no unit conversion)."""
+        w = self.weights
+        if self.algorithm == "no_silc":
+            return no_silc_law(transfer, w.q[0], w.s[0], w.r[0])
+        if self.algorithm == "ho_silc":
+            return ho_silc_law(transfer, w.q[0], w.q[1], w.s[0], w.r[0])
+        return silc_mpc_law(transfer, w)
+
+    def as_dict(self) -> dict:
+        return {"algorithm": self.algorithm, "label": self.label, **self.weights.as_dict()}
+
+
+def no_silc_design(q: float, s: float, r: float) -> ControllerDesign:
+    return ControllerDesign("no_silc", MpcWeights(q=(q, 0.0), s=(s,), r=(r,)), f"NO-SILC q={q:g} s={s:g} r={r:g}")
+
+
+def _table1(horizon: int, terminal: float) -> MpcWeights:
+    return MpcWeights(q=np.ones(horizon + 1) / np.sqrt(horizon + 1), s=0.03 * np.ones(horizon) / np.sqrt(horizon),
+                      r=0.01 * np.ones(horizon) / np.sqrt(horizon), terminal=terminal)
+
+
+#: Seed A Table 1: ‖q‖ = 1, ‖s‖ = 0.03, ‖r‖ = 0.01.
+PRESETS: dict[str, ControllerDesign] = {
+    "test1": ControllerDesign("ho_silc", MpcWeights(q=np.array([1, 5]) / np.sqrt(26), s=(0.03,), r=(0.01,)),
+                              "test 1: SILC q=[1,5]/sqrt(26)"),
+    "test2": ControllerDesign("ho_silc", MpcWeights(q=np.array([1, 1]) / np.sqrt(2), s=(0.03,), r=(0.01,)),
+                              "test 2: SILC q=[1,1]/sqrt(2)"),
+    "test3": ControllerDesign("ho_silc", MpcWeights(q=np.array([5, 1]) / np.sqrt(26), s=(0.03,), r=(0.01,)),
+                              "test 3: SILC q=[5,1]/sqrt(26)"),
+    "test4": ControllerDesign("silc_mpc", _table1(2, 1.0), "test 4: SILC-MPC N=2 P_N=1"),
+    "test5": ControllerDesign("silc_mpc", _table1(2, 0.0), "test 5: SILC-MPC N=2 P_N=0"),
+    "test6": ControllerDesign("silc_mpc", _table1(5, 0.0), "test 6: SILC-MPC N=5 P_N=0"),
+}
+
+
+def preset(name: str | int) -> ControllerDesign:
+    """Design of ``test1`` … ``test6`` (also accepts 1 … 6)."""
+    key = f"test{name}" if isinstance(name, int) or str(name).isdigit() else str(name)
+    if key not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[key]

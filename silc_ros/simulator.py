@@ -1,0 +1,90 @@
+"""Headless layer-by-layer simulation: the cell's loop without ROS.
+
+The loop mirrors the ROS cell message for message: the printer scans the
+substrate (layer 0), the controller answers with the layer-1 map; then for
+each layer the printer prints the float32 pulse-width map, scans (float32),
+and the controller learns from the scan. Because the same float32 arrays
+cross the same functions, a cell bag and ``silc-sim`` agree to float32
+rounding for the same test and seed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .controller import LayerController
+from .kernels import kernel_transfer
+from .metrics import LayerMetrics, compute_layer_metrics
+from .plant import EjetPrinter, PrinterConfig
+from .presets import ControllerDesign
+from .references import Reference, flat_film
+
+#: Mean thickness of the first layer from "conventional pre-prints" (seed A Sec. 4), nm.
+FIRST_LAYER_TARGET_NM = 130.0
+
+
+def preprint_pulse_width_us(config: PrinterConfig, target_nm: float = FIRST_LAYER_TARGET_NM) -> float:
+    """Uniform pulse width whose first layer is ``target_nm`` thick on average.
+
+    Pre-prints measure the true mean gain, repetitive model error included:
+    ``f = target / (Σ h0 · (1 + repetitive_error))``.
+    """
+    gain = float(np.sum(config.kernel)) * (1.0 + config.repetitive_error)
+    return float(config.calibration.pulse_width_us(target_nm / gain))
+
+
+def build_controller(design: ControllerDesign, config: PrinterConfig, reference: Reference,
+                     first_pulse_width_us: float | None = None) -> LayerController:
+    """Controller for ``design`` on the printer's nominal kernel ``h0``."""
+    law = design.build_law(kernel_transfer(config.kernel, config.shape))
+    first = preprint_pulse_width_us(config) if first_pulse_width_us is None else first_pulse_width_us
+    return LayerController(law, reference, config.calibration, first)
+
+
+@dataclass
+class SimulationResult:
+    """Per-layer metrics and the final state of one simulated job."""
+
+    config: dict
+    metrics: list[LayerMetrics] = field(default_factory=list)
+    scans_nm: list[np.ndarray] = field(default_factory=list)
+    pulse_widths_us: list[np.ndarray] = field(default_factory=list)
+
+    def series(self, name: str) -> np.ndarray:
+        return np.array([getattr(m, name) for m in self.metrics])
+
+    def as_dict(self) -> dict:
+        return {"config": self.config, "layers": [m.as_dict() for m in self.metrics]}
+
+
+def simulate(design: ControllerDesign, config: PrinterConfig | None = None, layers: int = 25,
+             reference: Reference | None = None, first_pulse_width_us: float | None = None,
+             keep_maps: bool = False, progress: Callable[[LayerMetrics], None] | None = None) -> SimulationResult:
+    """Print ``layers`` layers under ``design`` and return the per-layer metrics."""
+    if layers < 1:
+        raise ValueError("layers must be at least 1")
+    config = config or PrinterConfig()
+    reference = reference or flat_film(config.shape)
+    printer = EjetPrinter(config)
+    controller = build_controller(design, config, reference, first_pulse_width_us)
+    result = SimulationResult({"design": design.as_dict(), "printer": config.as_dict(), "layers": layers,
+                               "seed": config.seed,
+                               "first_pulse_width_us": float(np.mean(controller.start(printer.scan())))})
+    previous_scan = printer.scan()
+    pulse = controller.start(previous_scan)
+    for _ in range(layers):
+        printed = printer.print_layer(pulse)
+        scan = printer.scan()
+        if keep_maps:
+            result.pulse_widths_us.append(pulse)
+            result.scans_nm.append(scan)
+        pulse, info = controller.update(scan)
+        metrics = compute_layer_metrics(reference, printed.layer, previous_scan, scan,
+                                        printed.model_uncertainty, info.update_ms)
+        result.metrics.append(metrics)
+        if progress:
+            progress(metrics)
+        previous_scan = scan
+    return result
