@@ -48,11 +48,16 @@ class LayerController:
         Pulse width ↔ input map and printer limits.
     first_pulse_width_us : float or ndarray
         Pulse widths of layer 1 (before anything was learned).
+    run_to_run : bool
+        Seed B's run-to-run mode: every iteration is printed on the same fresh
+        substrate, so the "previous scan" stays the substrate scan and the layer
+        error is the whole error of the iteration.
     """
 
     def __init__(self, law: SpectralLaw, reference: Reference, calibration: PulseCalibration,
-                 first_pulse_width_us: float | np.ndarray) -> None:
+                 first_pulse_width_us: float | np.ndarray, run_to_run: bool = False) -> None:
         self.law = law
+        self.run_to_run = bool(run_to_run)
         self.reference = reference
         self.calibration = calibration
         self.grid = SpectralGrid(reference.shape)
@@ -66,6 +71,11 @@ class LayerController:
         self.input_um: np.ndarray | None = None
         self.previous_scan_nm: np.ndarray | None = None
         self._previous_scan_spectrum: np.ndarray | None = None
+
+    @property
+    def first_pulse_width_us(self) -> np.ndarray:
+        """The layer-1 pulse-width map (float32, µs)."""
+        return self._first_pulse.copy()
 
     def _to_wire(self, pulse_width_us: np.ndarray) -> np.ndarray:
         return self.calibration.saturate_us(pulse_width_us).astype(np.float32)
@@ -97,7 +107,7 @@ class LayerController:
         spectra = self.grid.forward(np.stack([scan.astype(float), self.input_um]))
         scan_spectrum, input_spectrum = spectra[0], spectra[1]
         reference = self._reference_spectrum
-        total_error = layer * reference - scan_spectrum
+        total_error = (1 if self.run_to_run else layer) * reference - scan_spectrum
         layer_error = reference - (scan_spectrum - self._previous_scan_spectrum)
         next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
         wanted = self.calibration.pulse_width_us(next_input)
@@ -105,8 +115,9 @@ class LayerController:
         saturated = float(np.mean((wanted < self.calibration.min_pulse_us) | (wanted > self.calibration.max_pulse_us)
                                   | (next_input < 0)))
         self.input_um = self.calibration.input_um(pulse)
-        self.previous_scan_nm = scan.copy()
-        self._previous_scan_spectrum = scan_spectrum
+        if not self.run_to_run:
+            self.previous_scan_nm = scan.copy()
+            self._previous_scan_spectrum = scan_spectrum
         self.layer = layer
         return pulse, UpdateInfo(layer, 1e3 * (time.perf_counter() - begin), saturated)
 

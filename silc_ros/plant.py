@@ -20,10 +20,16 @@ on the periodic ``M x N`` grid (BCCB assumption, seed B Sec. II-C).
   ``ε ~ N(0, 0.2)`` drawn afresh each layer. With ``noise_mode="layer"`` (the
   default, seed A's one ``h_l`` per layer) one draw serves every droplet of the
   layer; with ``"droplet"`` every droplet gets its own draw (spatially varying
-  kernel, as in seed B's interval model).
+  kernel). With ``"interval"`` every droplet's kernel is drawn uniformly
+  within the interval bounds ``h0 ± interval_halfwidth`` (nm/µm per tap,
+  seed B Sec. III-A: ``h̲ = h0 - aσ``, ``h̄ = h0 + aσ``), varying over space
+  and iteration; ``noise_variance`` is then unused.
 - ``Δh_rep = repetitive_error · h0`` (0.1, seed A Sec. 2) is the same every layer.
 - The AFM scan is the topography plus white measurement noise of
   ``scan_noise_nm`` standard deviation, returned as float32 nm.
+- ``run_to_run=True`` is seed B's experiment (Sec. VII): every iteration
+  prints one layer on a fresh substrate (the topography is reset to ``g_0``
+  before each print), so ``layer`` counts iterations.
 - The substrate ``g_0`` is a smooth pre-layer of cured ink with small,
   spatially correlated roughness (``substrate_roughness_nm``).
 
@@ -44,7 +50,7 @@ from .kernels import gaussian_kernel, kernel_offsets, validate_kernel
 #: Largest grid the printer accepts (pixels); its per-tap state is ~K² grids of float64.
 MAX_GRID_PIXELS = 4096 * 4096
 
-NOISE_MODES = ("layer", "droplet")
+NOISE_MODES = ("layer", "droplet", "interval")
 _STREAM_SUBSTRATE, _STREAM_KERNEL, _STREAM_SCAN = 0, 1, 2
 
 
@@ -63,6 +69,8 @@ class PrinterConfig:
     substrate_roughness_nm: float = 15.0
     substrate_correlation_px: float = 3.0
     scan_noise_nm: float = 0.5
+    interval_halfwidth: float = 0.0
+    run_to_run: bool = False
     calibration: PulseCalibration = field(default_factory=PulseCalibration)
     seed: int = 0
 
@@ -77,7 +85,8 @@ class PrinterConfig:
         if self.noise_mode not in NOISE_MODES:
             raise ValueError(f"noise_mode must be one of {NOISE_MODES}, got {self.noise_mode!r}")
         for name in ("pitch_um", "noise_variance", "repetitive_error", "spreading_per_nm",
-                     "substrate_roughness_nm", "substrate_correlation_px", "scan_noise_nm"):
+                     "substrate_roughness_nm", "substrate_correlation_px", "scan_noise_nm",
+                     "interval_halfwidth"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0 or (name == "pitch_um" and value == 0):
                 raise ValueError(f"{name} must be finite and nonnegative (pitch positive), got {value!r}")
@@ -97,7 +106,8 @@ class PrinterConfig:
                 "repetitive_error": self.repetitive_error, "spreading_per_nm": self.spreading_per_nm,
                 "substrate_roughness_nm": self.substrate_roughness_nm,
                 "substrate_correlation_px": self.substrate_correlation_px,
-                "scan_noise_nm": self.scan_noise_nm,
+                "scan_noise_nm": self.scan_noise_nm, "interval_halfwidth": self.interval_halfwidth,
+                "run_to_run": self.run_to_run,
                 "calibration": vars(self.calibration).copy(), "seed": self.seed}
 
 
@@ -147,7 +157,8 @@ class EjetPrinter:
         self._taps = self.kernel.ravel()
         self._kernel_norm = float(np.linalg.norm(self._taps))
         self.layer = 0
-        self.topography_nm = self._substrate()
+        self.substrate_nm = self._substrate()
+        self.topography_nm = self.substrate_nm.copy()
 
     # -- randomness ---------------------------------------------------------------------------
     def _rng(self, layer: int, stream: int) -> np.random.Generator:
@@ -186,6 +197,9 @@ class EjetPrinter:
     def _kernel_noise(self, layer: int) -> np.ndarray:
         cfg = self.config
         rng = self._rng(layer, _STREAM_KERNEL)
+        if cfg.noise_mode == "interval":
+            shape = (len(self._taps),) + cfg.shape
+            return cfg.interval_halfwidth * rng.uniform(-1.0, 1.0, shape)
         shape = (len(self._taps), 1, 1) if cfg.noise_mode == "layer" else (len(self._taps),) + cfg.shape
         return np.sqrt(cfg.noise_variance) * rng.standard_normal(shape) * self._taps.reshape(-1, 1, 1)
 
@@ -208,6 +222,8 @@ class EjetPrinter:
         cfg = self.config
         pulse = check_pulse_width_map(pulse_width_us, cfg.shape, cfg.calibration)
         layer = self.layer + 1
+        if cfg.run_to_run:
+            self.topography_nm = self.substrate_nm.copy()
         increment, uncertainty = self.deposit(cfg.calibration.input_um(pulse), layer)
         self.topography_nm = self.topography_nm + increment
         self.layer = layer

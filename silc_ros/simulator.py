@@ -9,7 +9,7 @@ rounding for the same test and seed.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -40,7 +40,7 @@ def build_controller(design: ControllerDesign, config: PrinterConfig, reference:
     """Controller for ``design`` on the printer's nominal kernel ``h0``."""
     law = design.build_law(kernel_transfer(config.kernel, config.shape))
     first = preprint_pulse_width_us(config) if first_pulse_width_us is None else first_pulse_width_us
-    return LayerController(law, reference, config.calibration, first)
+    return LayerController(law, reference, config.calibration, first, run_to_run=config.run_to_run)
 
 
 @dataclass
@@ -71,7 +71,7 @@ def simulate(design: ControllerDesign, config: PrinterConfig | None = None, laye
     controller = build_controller(design, config, reference, first_pulse_width_us)
     result = SimulationResult({"design": design.as_dict(), "printer": config.as_dict(), "layers": layers,
                                "seed": config.seed,
-                               "first_pulse_width_us": float(np.mean(controller.start(printer.scan())))})
+                               "first_pulse_width_us": float(np.mean(controller.first_pulse_width_us))})
     previous_scan = printer.scan()
     pulse = controller.start(previous_scan)
     for _ in range(layers):
@@ -81,10 +81,13 @@ def simulate(design: ControllerDesign, config: PrinterConfig | None = None, laye
             result.pulse_widths_us.append(pulse)
             result.scans_nm.append(scan)
         pulse, info = controller.update(scan)
-        metrics = compute_layer_metrics(reference, printed.layer, previous_scan, scan,
+        metrics = compute_layer_metrics(reference, 1 if config.run_to_run else printed.layer, previous_scan, scan,
                                         printed.model_uncertainty, info.update_ms)
+        if config.run_to_run:
+            metrics = replace(metrics, layer=printed.layer)
         result.metrics.append(metrics)
         if progress:
             progress(metrics)
-        previous_scan = scan
+        if not config.run_to_run:
+            previous_scan = scan
     return result
