@@ -25,6 +25,6 @@ def add_parser(subparsers: Any) -> None:
         "list", help="list topics in the graph (like `ros2 topic list`)",
         description="Wait briefly for DDS discovery, then print every topic of the domain.")
     p.add_argument("-t", "--show-types", action="store_true", help="also print each topic's type")
-    p.add_argument("--wait", type=float, default=1.5, metavar="S",
-                   help="discovery time before listing (default 1.5 s)")
+    p.add_argument("--wait", type=float, default=2.0, metavar="S",
+                   help="DDS discovery time before listing (default 2 s; raise it on a loaded machine)")
     p.set_defaults(func=lambda a: run_list(a.show_types, a.wait))
