@@ -6,6 +6,7 @@ Layouts are row-major as the MultiArray documentation prescribes:
 """
 from __future__ import annotations
 
+import array as pyarray
 from typing import Any, Sequence
 
 import numpy as np
@@ -85,7 +86,11 @@ def numpy_to_float32_multiarray(array: Any, labels: Sequence[str] | None = None)
     arr = np.ascontiguousarray(array, dtype=np.float32)
     msg = Float32MultiArray()
     _fill_layout(msg, arr.shape, labels)
-    msg.data = arr.ravel()
+    # array.array is taken by rclpy's setter without a per-element check (about 20x
+    # faster than assigning the ndarray itself).
+    data = pyarray.array("f")
+    data.frombytes(arr.tobytes())
+    msg.data = data
     return msg
 
 

@@ -21,7 +21,8 @@ COUNT = 15
 
 def _record(procs, ros_env, bag: Path, *extra: str) -> str:
     """Record the four test topics while the helper publishes COUNT messages each; SIGINT."""
-    rec = procs.start(cli_cmd("record", "-o", str(bag), *TOPICS, *extra), ros_env)
+    topics = [] if "--all" in extra else list(TOPICS)
+    rec = procs.start(cli_cmd("record", "-o", str(bag), *topics, *extra), ros_env)
     procs.wait_for_line(rec, "record: recording", timeout=20)
     pub = procs.start(helper_cmd("publish", "--count", str(COUNT), "--rate", "50"), ros_env)
     pub.wait(timeout=40)
@@ -125,7 +126,8 @@ def test_record_zstd_read_back_info_and_export(procs, ros_env, tmp_path):
 
 def test_record_uncompressed_and_refuse_overwrite(procs, ros_env, tmp_path):
     bag = tmp_path / "plain"
-    _record(procs, ros_env, bag, "--compression", "none")
+    # --all: topics found by rescanning the graph; /rosout and /parameter_events skipped
+    _record(procs, ros_env, bag, "--all", "--compression", "none")
     assert open_bag_summary(bag).compression == ""
     _check_with_independent_readers(bag)
     before = (bag / "plain_0.mcap").read_bytes()
