@@ -17,6 +17,8 @@ def resolve_topic_type(node: Any, topic: str, type_name: str | None, timeout_s: 
     """Message class for ``topic``: from ``type_name`` or from the graph (waiting ``timeout_s``)."""
     if type_name is None:
         type_name = wait_for_topic_type(node, topic, timeout_s, flag)
+        if type_name is None and flag.stopped:
+            return None
         if type_name is None:
             print(f"{verb}: topic {topic} did not appear within {timeout_s:g} s "
                   f"(give --type to subscribe anyway)", file=sys.stderr)
@@ -34,7 +36,7 @@ def run_echo(topic: str, type_name: str | None, count: int | None, full: bool,
     with ros_node("msg_tools_echo") as (node, flag):
         msg_class = resolve_topic_type(node, topic, type_name, timeout_s, flag, "echo")
         if msg_class is None:
-            return 1
+            return 0 if flag.stopped else 1
         received = [0]
 
         def on_message(msg: Any) -> None:

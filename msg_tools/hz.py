@@ -50,7 +50,7 @@ def run_hz(topic: str, type_name: str | None, window: int, count: int | None,
     with ros_node("msg_tools_hz") as (node, flag):
         msg_class = resolve_topic_type(node, topic, type_name, timeout_s, flag, "hz")
         if msg_class is None:
-            return 1
+            return 0 if flag.stopped else 1
         times: collections.deque[int] = collections.deque(maxlen=window)
         total = [0]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import re
 import signal
 
-from msg_tools_helpers import cli_cmd, helper_cmd, procs  # noqa: F401
+from msg_tools_helpers import cli_cmd, helper_cmd, procs, run_cli  # noqa: F401
 
 
 def test_echo_list_hz(procs, ros_env):
@@ -42,11 +42,5 @@ def test_echo_list_hz(procs, ros_env):
 
 
 def test_echo_times_out_without_topic(ros_env):
-    import subprocess
-    import sys
-
-    from msg_tools_helpers import REPO
-    res = subprocess.run(cli_cmd("echo", "/nobody", "--once", "--timeout", "1"), cwd=REPO,
-                         env=ros_env, capture_output=True, text=True, timeout=30)
+    res = run_cli(ros_env, "echo", "/nobody", "--once", "--timeout", "1", timeout=30)
     assert res.returncode == 1 and "did not appear" in res.stderr
-    assert sys.executable

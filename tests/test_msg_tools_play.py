@@ -34,11 +34,12 @@ def _subscribers(topic_types: dict[str, str]):
     """In-process raw subscribers; yields {topic: [(receive_time_s, bytes), ...]}."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from msg_tools.dds import apply_loopback_profile
     apply_loopback_profile()
     context = rclpy.context.Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("play_test_sink", context=context)
     received: dict[str, list] = {t: [] for t in topic_types}
     for topic, type_name in topic_types.items():
