@@ -8,14 +8,15 @@ Every design is stored as SILC-MPC weights (seed A Sec. 4 vectors
 - ``ho_silc``: HO-SILC (seed A eq. 4-7), ``q = [q_Δe, q_1]``;
 - ``silc_mpc``: SILC-MPC (seed A eq. 8-13), horizon ``N_mpc = len(s)``.
 
-Units of the weights. The weights of Table 1 are dimensionless, so the costs
-are posed on the plant normalised to unit DC gain: errors count in units of
-``γ = H0(0, 0) · 1 µm`` (the height a flat film of ``f = 1 µm`` gets, 150 nm
-with the default kernel) and inputs in µm. :meth:`ControllerDesign.build_law`
-designs on ``H0 / γ`` and converts the filters back to nm errors. Without
-this, ``q |H0|²`` would be ~2·10⁴ against ``s = 0.03`` and every law would be
-an unregularised plant inverse that amplifies scan noise at high spatial
-frequencies.
+Units of the weights. The costs are posed in micrometres: errors ``e``,
+``Δe`` in µm of height (as an AFM heightmap reports them) and inputs ``f`` in
+µm (cube root of the droplet volume in fL), so the nominal plant enters as
+``H0 / 1000`` (µm per µm; 0.15 at DC with the default kernel). With these
+units the weights of Table 1 (‖q‖ = 1, ‖s‖ = 0.03, ‖r‖ = 0.01) balance
+tracking against input effort the way seed A describes; in nm the error
+weights would be 10⁶ times larger and every law would be an unregularised
+plant inverse. :meth:`ControllerDesign.build_law` designs on ``H0`` in µm/µm
+and converts the filters back to nm errors.
 """
 from __future__ import annotations
 
@@ -31,12 +32,8 @@ from .spectral_law import SpectralLaw
 ALGORITHMS = ("no_silc", "ho_silc", "silc_mpc")
 
 
-def error_unit_nm(transfer: np.ndarray) -> float:
-    """``γ = |H0(0, 0)|`` · 1 µm: the error unit (nm) in which design weights are posed."""
-    unit = float(np.abs(np.ravel(transfer)[0]))
-    if not np.isfinite(unit) or unit <= 0:
-        raise ValueError("the nominal kernel must have a positive DC gain")
-    return unit
+#: Length unit of the design costs: errors are weighted in µm (1000 nm), see the module docstring.
+COST_UNIT_NM = 1000.0
 
 
 @dataclass(frozen=True)
@@ -58,9 +55,8 @@ class ControllerDesign:
             raise ValueError("no_silc weights only the layer error: q = [q, 0]")
 
     def build_law(self, transfer: np.ndarray) -> SpectralLaw:
-        """Learning filters for nm errors, designed on the normalised nominal plant ``H0 / γ``."""
-        unit = error_unit_nm(transfer)
-        return self.build_normalised_law(transfer / unit).with_error_units(unit)
+        """Learning filters for nm errors, designed with errors in µm (``H0 / 1000``)."""
+        return self.build_normalised_law(transfer / COST_UNIT_NM).with_error_units(COST_UNIT_NM)
 
     def build_normalised_law(self, transfer: np.ndarray) -> SpectralLaw:
         """Learning filters of this design on ``transfer`` as given (no unit conversion)."""

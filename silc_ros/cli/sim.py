@@ -1,0 +1,179 @@
+"""``silc-sim``: headless layer-by-layer simulation of the e-jet cell (no ROS).
+
+Examples
+--------
+    silc-sim --test 4                          # SILC-MPC, seed A Table 1 test 4, 25 layers
+    silc-sim --controller ho_silc --q 0.2 0.98 --s 0.03 --r 0.01 --layers 40
+    silc-sim --compare 1,2,3,4,5,6 --seeds 0-9 --plot out/compare.png --json out/compare.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import LayerMetrics
+from ..plant import NOISE_MODES, PrinterConfig
+from ..plots import plot_fig4
+from ..presets import ALGORITHMS, ControllerDesign, preset
+from ..silc_mpc import MpcWeights
+from ..simulator import SimulationResult, simulate
+
+
+def parse_grid(text: str) -> tuple[int, int]:
+    """``"100x100"`` → ``(100, 100)`` (rows x cols)."""
+    try:
+        rows, cols = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"grid must look like 100x100, got {text!r}") from None
+    if rows < 1 or cols < 1:
+        raise argparse.ArgumentTypeError("grid sides must be positive")
+    return rows, cols
+
+
+def parse_int_list(text: str) -> list[int]:
+    """``"1,2,5-7"`` → ``[1, 2, 5, 6, 7]``."""
+    values: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            lo, hi = part.split("-")
+            values.extend(range(int(lo), int(hi) + 1))
+        elif part:
+            values.append(int(part))
+    if not values:
+        raise argparse.ArgumentTypeError(f"empty list {text!r}")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="silc-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    law = parser.add_argument_group("update law (choose a preset or give weights)")
+    law.add_argument("--test", type=int, choices=range(1, 7), metavar="N",
+                     help="seed A Table 1 preset: 1-3 HO-SILC, 4-6 SILC-MPC (default 4)")
+    law.add_argument("--controller", choices=ALGORITHMS, help="law for explicit weights --q --s --r")
+    law.add_argument("--q", type=float, nargs="+", help="[q_Δe, q_1, ..., q_N] (no_silc: one value q)")
+    law.add_argument("--s", type=float, nargs="+", help="input weights [s_1..s_N]")
+    law.add_argument("--r", type=float, nargs="+", help="input-change weights [r_1..r_N]")
+    law.add_argument("--terminal", type=float, default=0.0, help="terminal cost P_N (silc_mpc only, default 0)")
+    law.add_argument("--compare", type=parse_int_list, metavar="1,2,...",
+                     help="run several presets on the same seeds, plot them together, print a table")
+    job = parser.add_argument_group("job")
+    job.add_argument("--layers", type=int, default=25, help="layers to print (default 25)")
+    job.add_argument("--grid", type=parse_grid, default=(100, 100), help="pixels MxN at 1 µm pitch (default 100x100)")
+    job.add_argument("--seed", type=int, default=0, help="random seed of the printer (default 0)")
+    job.add_argument("--seeds", type=parse_int_list, help="several seeds, e.g. 0-9 (table shows means)")
+    plant = parser.add_argument_group("printer model")
+    defaults = PrinterConfig()
+    plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
+                       help="variance of the iteration-varying kernel noise, relative to each tap (default 0.2)")
+    plant.add_argument("--noise-mode", choices=NOISE_MODES, default=defaults.noise_mode,
+                       help="one noisy kernel per layer, per droplet, or uniform within interval bounds")
+    plant.add_argument("--repetitive-error", type=float, default=defaults.repetitive_error,
+                       help="repetitive model error Δh_rep = value·h0 (default 0.1)")
+    plant.add_argument("--spreading", type=float, default=defaults.spreading_per_nm,
+                       help="LPV spreading toward lower neighbours, 1/nm (default %(default)s)")
+    plant.add_argument("--scan-noise", type=float, default=defaults.scan_noise_nm,
+                       help="AFM measurement noise std, nm (default %(default)s)")
+    out = parser.add_argument_group("output")
+    out.add_argument("--json", type=Path, help="write {config, layers: [...]} (compare: one entry per run)")
+    out.add_argument("--plot", type=Path, help="PNG with seed A Fig. 4 panels (a)-(d)")
+    out.add_argument("--quiet", action="store_true", help="no progress line per layer")
+    return parser
+
+
+def design_from_args(args: argparse.Namespace) -> ControllerDesign:
+    if args.controller is None:
+        return preset(args.test or 4)
+    if args.test is not None:
+        raise ValueError("give either --test or --controller with weights, not both")
+    if not (args.q and args.s and args.r):
+        raise ValueError("--controller needs --q, --s and --r")
+    q = list(args.q)
+    if args.controller == "no_silc":
+        if len(q) != 1:
+            raise ValueError("no_silc takes one error weight: --q q")
+        q = [q[0], 0.0]
+    return ControllerDesign(args.controller, MpcWeights(q=q, s=args.s, r=args.r, terminal=args.terminal),
+                            f"{args.controller} q={args.q} s={args.s} r={args.r} P_N={args.terminal}")
+
+
+def progress_line(label: str, m: LayerMetrics) -> str:
+    return (f"[{label}] layer {m.layer:3d}  layer_error {m.layer_error:.4f}  total_error {m.total_error:.5f}  "
+            f"roughness {m.roughness_nm:7.2f} nm  model_uncertainty {m.model_uncertainty:.4f}  "
+            f"update {m.update_ms:.3f} ms")
+
+
+def summary_row(label: str, runs: list[SimulationResult]) -> dict:
+    """Mean over seeds of the figures the README reports."""
+    def stat(name: str, select) -> float:
+        return float(np.mean([select(run.series(name)) for run in runs]))
+    return {
+        "run": label,
+        "final_layer_error": stat("layer_error", lambda s: s[-1]),
+        "mean_layer_error_last10": stat("layer_error", lambda s: s[-10:].mean()),
+        "final_total_error": stat("total_error", lambda s: s[-1]),
+        "mean_total_error_last10": stat("total_error", lambda s: s[-10:].mean()),
+        "total_error_layer5": stat("total_error", lambda s: s[min(4, len(s) - 1)]),
+        "roughness_first_nm": stat("roughness_nm", lambda s: s[0]),
+        "roughness_final_nm": stat("roughness_nm", lambda s: s[-1]),
+        "model_uncertainty_first": stat("model_uncertainty", lambda s: s[0]),
+        "model_uncertainty_final": stat("model_uncertainty", lambda s: s[-1]),
+        "median_update_ms": stat("update_ms", np.median),
+    }
+
+
+def format_table(rows: list[dict]) -> str:
+    columns = list(rows[0])
+    header = " | ".join(f"{c:>12s}" if c != "run" else f"{c:<34s}" for c in columns)
+    lines = [header, "-" * len(header)]
+    for row in rows:
+        cells = [f"{row['run']:<34s}"] + [f"{row[c]:12.5g}" for c in columns[1:]]
+        lines.append(" | ".join(cells))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.layers < 1:
+            raise ValueError("--layers must be at least 1")
+        designs = [preset(n) for n in args.compare] if args.compare else [design_from_args(args)]
+        seeds = args.seeds or [args.seed]
+        base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
+                             noise_mode=args.noise_mode, repetitive_error=args.repetitive_error,
+                             spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
+    except ValueError as error:
+        parser.error(str(error))
+    runs: dict[str, list[SimulationResult]] = {}
+    for design in designs:
+        label = design.label or design.algorithm
+        for seed in seeds:
+            name = label if len(seeds) == 1 else f"{label} seed {seed}"
+            show = None if args.quiet else (lambda m, name=name: print(progress_line(name, m), flush=True))
+            runs.setdefault(label, []).append(simulate(design, base.with_(seed=seed), args.layers, progress=show))
+    rows = [summary_row(label, results) for label, results in runs.items()]
+    print()
+    print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.layers} layers, grid {args.grid[0]}x{args.grid[1]}:")
+    print(format_table(rows))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"summary": rows, "runs": {label: [r.as_dict() for r in results] for label, results in runs.items()}}
+        if len(runs) == 1 and len(seeds) == 1:
+            payload = next(iter(runs.values()))[0].as_dict()
+        args.json.write_text(json.dumps(payload, indent=1))
+        print(f"wrote {args.json}")
+    if args.plot:
+        plot_fig4({label: results[0].metrics for label, results in runs.items()}, args.plot,
+                  f"seed {seeds[0]}, {args.grid[0]}x{args.grid[1]} grid")
+        print(f"wrote {args.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
