@@ -1,0 +1,135 @@
+"""Controller state, the simulation loop, the reproduction of seed A's findings, and silc-sim."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from silc_ros.metrics import compute_layer_metrics
+from silc_ros.plant import EjetPrinter, PrinterConfig
+from silc_ros.presets import PRESETS, preset
+from silc_ros.references import flat_film
+from silc_ros.simulator import build_controller, simulate
+
+SMALL = PrinterConfig(rows=32, cols=32)
+
+
+def test_simulation_is_deterministic_bit_for_bit():
+    a = simulate(preset(4), SMALL.with_(seed=3), 6, keep_maps=True)
+    b = simulate(preset(4), SMALL.with_(seed=3), 6, keep_maps=True)
+    assert all(np.array_equal(x, y) for x, y in zip(a.scans_nm + a.pulse_widths_us, b.scans_nm + b.pulse_widths_us))
+    assert [m.layer_error for m in a.metrics] == [m.layer_error for m in b.metrics]
+
+
+def test_controller_restored_from_checkpoint_continues_identically():
+    config = SMALL.with_(seed=1)
+    reference = flat_film(config.shape)
+    printer = EjetPrinter(config)
+    controller = build_controller(preset(6), config, reference)
+    pulse = controller.start(printer.scan())
+    maps, checkpoint = [], None
+    for layer in range(1, 6):
+        printer.print_layer(pulse)
+        pulse, _ = controller.update(printer.scan())
+        maps.append(pulse)
+        if layer == 2:
+            checkpoint = controller.state()
+            scans_after = []
+        elif checkpoint is not None:
+            scans_after.append(printer.scan())
+    fresh = build_controller(preset(6), config, reference)
+    fresh.restore(**checkpoint)
+    replayed = [fresh.update(scan)[0] for scan in scans_after]
+    assert all(np.array_equal(x, y) for x, y in zip(replayed, maps[2:]))
+
+
+def test_controller_output_is_float32_and_saturated_to_limits():
+    config = SMALL.with_(calibration=SMALL.calibration.__class__(max_pulse_us=1100.0))
+    result = simulate(preset(1), config, 4, keep_maps=True)
+    for pulse in result.pulse_widths_us:
+        assert pulse.dtype == np.float32 and pulse.min() >= 0 and pulse.max() <= 1100.0
+
+
+def test_controller_refuses_bad_scans():
+    config = SMALL
+    controller = build_controller(preset(2), config, flat_film(config.shape))
+    controller.start(np.zeros(config.shape, np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        controller.update(np.zeros((3, 3), np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        controller.update(np.full(config.shape, np.nan, np.float32))
+    assert controller.layer == 0
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_every_preset_learns_the_repetitive_error_on_an_lti_plant(name):
+    """Noise and LPV off, 10 % repetitive error: the layer error is learned; total error too unless
+    the design weights the layer error more (test 3 lets total error drift, as seed A Fig. 4b shows)."""
+    config = SMALL.with_(noise_variance=0.0, spreading_per_nm=0.0, scan_noise_nm=0.0)
+    result = simulate(preset(name), config, 25)
+    layer, total = result.series("layer_error"), result.series("total_error")
+    assert layer[-1] < 0.5 * max(layer)
+    q = preset(name).weights.q
+    if q[1] >= q[0]:
+        assert total[-1] < 0.5 * total[0]
+    else:
+        assert total[-1] > total[0]
+
+
+def test_seed_a_findings_hold_on_a_few_seeds():
+    """Layer-error emphasis (test 3) vs total-error emphasis (test 1), and SILC-MPC vs SILC (seed A Fig. 4)."""
+    def final(name, series):
+        return np.mean([simulate(preset(name), SMALL.with_(seed=s), 25).series(series)[-5:].mean() for s in range(3)])
+    total = {t: final(t, "total_error") for t in ("test1", "test3", "test4")}
+    assert total["test3"] > total["test1"] > total["test4"]
+    roughness = simulate(preset(4), SMALL, 25).series("roughness_nm")
+    assert roughness[-1] < 0.5 * roughness[0]
+
+
+def test_metrics_definitions():
+    reference = flat_film((4, 4), 150.0)
+    previous = np.zeros((4, 4))
+    scan = np.full((4, 4), 120.0)
+    m = compute_layer_metrics(reference, 1, previous, scan, 0.25, 1.5)
+    assert m.layer_error == pytest.approx(30 / 150) and m.total_error == pytest.approx(30 / 150)
+    assert m.roughness_nm == 0.0 and m.model_uncertainty == 0.25 and m.update_ms == 1.5
+    scan[0, 0] = 124.0
+    assert compute_layer_metrics(reference, 1, previous, scan).roughness_nm > 0
+
+
+def run_cli(*args, cwd):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "silc_ros.cli.sim", *args], capture_output=True, text=True,
+                          cwd=cwd, env=env, timeout=120)
+
+
+def test_silc_sim_writes_json_and_plot(tmp_path):
+    out = run_cli("--test", "5", "--layers", "4", "--grid", "24x20", "--seed", "2", "--json", str(tmp_path / "r.json"),
+                  "--plot", str(tmp_path / "r.png"), cwd=tmp_path.parent)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count("layer ") >= 4
+    payload = json.loads((tmp_path / "r.json").read_text())
+    assert payload["config"]["seed"] == 2 and payload["config"]["printer"]["rows"] == 24
+    assert [row["layer"] for row in payload["layers"]] == [1, 2, 3, 4]
+    assert set(payload["layers"][0]) == {"layer", "layer_error", "total_error", "roughness_nm",
+                                         "model_uncertainty", "update_ms"}
+    assert (tmp_path / "r.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_silc_sim_compare_prints_a_table(tmp_path):
+    out = run_cli("--compare", "2,4", "--layers", "3", "--grid", "16x16", "--quiet", "--seeds", "0-1",
+                  "--json", str(tmp_path / "c.json"), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "test 2" in out.stdout and "test 4" in out.stdout and "mean_total_error_last10" in out.stdout
+    assert len(json.loads((tmp_path / "c.json").read_text())["runs"]["test 4: SILC-MPC N=2 P_N=1"]) == 2
+
+
+@pytest.mark.parametrize("args", [["--grid", "10by10"], ["--controller", "ho_silc", "--q", "1", "1"],
+                                  ["--controller", "silc_mpc", "--q", "1", "1", "--s", "0.1", "0.1", "--r", "0.1"],
+                                  ["--layers", "0"]])
+def test_silc_sim_bad_arguments_give_a_clear_error(args, tmp_path):
+    out = run_cli(*args, cwd=tmp_path)
+    assert out.returncode == 2 and "error:" in out.stderr
