@@ -43,8 +43,13 @@ class PulseCalibration:
         return self.reference_volume_fl * (t / self.reference_pulse_us) ** self.exponent
 
     def input_um(self, pulse_width_us: np.ndarray) -> np.ndarray:
-        """Input ``f`` = cube root of droplet volume (µm), seed A eq. (1)."""
-        return np.cbrt(self.volume_fl(pulse_width_us))
+        """Input ``f`` = cube root of droplet volume (µm), seed A eq. (1).
+
+        Computed as ``V_ref^(1/3) (t_p / t_ref)^(alpha/3)``, one power instead of power + cube root
+        (it runs on every layer update).
+        """
+        t = np.maximum(np.asarray(pulse_width_us, dtype=float), 0.0) / self.reference_pulse_us
+        return np.cbrt(self.reference_volume_fl) * t ** (self.exponent / 3.0)
 
     def pulse_width_us(self, input_um: np.ndarray) -> np.ndarray:
         """Inverse calibration: pulse width (µs) that gives input ``f`` (negative f → 0 µs)."""

@@ -67,6 +67,7 @@ class LayerController:
         self._reference_spectrum = self.grid.forward(reference.increment_nm)
         first = np.broadcast_to(np.asarray(first_pulse_width_us, dtype=float), reference.shape)
         self._first_pulse = self._to_wire(first)
+        self._buffer = np.empty((2,) + reference.shape)  # scan and input, transformed in one call
         self.layer = 0
         self.input_um: np.ndarray | None = None
         self.previous_scan_nm: np.ndarray | None = None
@@ -104,16 +105,18 @@ class LayerController:
         begin = time.perf_counter()
         layer = self.layer + 1
         scan = np.asarray(scan_nm, dtype=np.float32)
-        spectra = self.grid.forward(np.stack([scan.astype(float), self.input_um]))
-        scan_spectrum, input_spectrum = spectra[0], spectra[1]
+        self._buffer[0] = scan
+        self._buffer[1] = self.input_um
+        scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
         reference = self._reference_spectrum
         total_error = (1 if self.run_to_run else layer) * reference - scan_spectrum
         layer_error = reference - (scan_spectrum - self._previous_scan_spectrum)
         next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
         wanted = self.calibration.pulse_width_us(next_input)
         pulse = self._to_wire(wanted)
-        saturated = float(np.mean((wanted < self.calibration.min_pulse_us) | (wanted > self.calibration.max_pulse_us)
-                                  | (next_input < 0)))
+        clipped = np.count_nonzero((next_input < 0) | (wanted > self.calibration.max_pulse_us)
+                                   | (wanted < self.calibration.min_pulse_us))
+        saturated = clipped / next_input.size
         self.input_um = self.calibration.input_um(pulse)
         if not self.run_to_run:
             self.previous_scan_nm = scan.copy()
