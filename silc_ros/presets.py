@@ -29,7 +29,7 @@ from .no_silc import no_silc_law
 from .silc_mpc import MpcWeights, silc_mpc_law
 from .spectral_law import SpectralLaw
 
-ALGORITHMS = ("no_silc", "ho_silc", "silc_mpc")
+ALGORITHMS = ("no_silc", "ho_silc", "silc_mpc", "silc_mpc_constrained")
 
 
 #: Length unit of the design costs: errors are weighted in µm (1000 nm), see the module docstring.
@@ -65,6 +65,9 @@ class ControllerDesign:
             return no_silc_law(transfer, w.q[0], w.s[0], w.r[0])
         if self.algorithm == "ho_silc":
             return ho_silc_law(transfer, w.q[0], w.q[1], w.s[0], w.r[0])
+        if self.algorithm == "silc_mpc_constrained":
+            from .constrained_mpc import constrained_silc_mpc_law  # lazy: it imports this module
+            return constrained_silc_mpc_law(transfer, w)
         return silc_mpc_law(transfer, w)
 
     def as_dict(self) -> dict:

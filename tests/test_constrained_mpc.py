@@ -1,0 +1,290 @@
+"""Constrained SILC-MPC: ADMM against a dense bound-constrained least squares of cost (8)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.optimize
+from hypothesis import given, settings, strategies as st
+
+from silc_ros.calibration import PulseCalibration
+from silc_ros.constrained_mpc import (ConstrainedDesign, ConstrainedSilcMpcLaw, HorizonBoxSolver,
+                                      constrained_design, input_bounds_um)
+from silc_ros.controller import LayerController
+from silc_ros.kernels import SpectralGrid, gaussian_kernel, kernel_transfer
+from silc_ros.plant import PrinterConfig
+from silc_ros.presets import ALGORITHMS, PRESETS, ControllerDesign
+from silc_ros.references import flat_film
+from silc_ros.silc_mpc import MpcWeights, horizon_matrices, silc_mpc_law, silc_mpc_plan
+from silc_ros.silc_mpc_dense import lifted_plant
+from silc_ros.simulator import simulate
+
+SHAPE = (6, 8)
+#: Kernel with unit DC gain: the weights see errors and inputs in the same units.
+KERNEL = gaussian_kernel(size=3, sigma_x_px=0.8, sigma_y_px=0.7, total_nm_per_um=1.0, skew=0.2)
+TIGHT = {"tolerance": 1e-11, "max_iterations": 50000}
+
+
+def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_error, increment):
+    """Cost (8) as ``‖A f - b‖²`` over the stacked horizon, built term by term from the predictions.
+
+    Eq. (5): ``Δe_{l+1} = d - H f_1``, ``e_{l+1} = e_l + d - H f_1`` with ``d = Δe_l + H f_l``;
+    eq. (13): ``e_{l+j} = e_l + j r - H Σ_{k<=j} f_k``; effort terms ``s_j |f_j|²``, ``r_j |f_j - f_{j-1}|²``.
+    """
+    n, size = weights.horizon, plant.shape[0]
+    eye = np.eye(size)
+    f0, e0, d0, ref = (np.ravel(v) for v in (input_um, total_error, layer_error, increment))
+    d = d0 + plant @ f0
+    rows, rhs = [], []
+
+    def term(weight, blocks, target):
+        a = np.zeros((size, size * n))
+        for j, block in blocks:
+            a[:, j * size:(j + 1) * size] += block
+        rows.append(np.sqrt(weight) * a)
+        rhs.append(np.sqrt(weight) * target)
+
+    q = weights.q
+    term(q[0], [(0, plant)], d)                      # Δe_{l+1} = d - H f_1
+    term(q[1], [(0, plant)], e0 + d)                 # e_{l+1}
+    for j in range(2, n + 1):
+        term(q[j], [(k, plant) for k in range(j)], e0 + j * ref)
+    term(weights.terminal, [(k, plant) for k in range(n)], e0 + n * ref)
+    for j in range(n):
+        term(weights.s[j], [(j, eye)], np.zeros(size))
+        term(weights.r[j], [(j, eye)] + ([(j - 1, -eye)] if j else []), f0 if j == 0 else np.zeros(size))
+    return np.vstack(rows), np.concatenate(rhs)
+
+
+def dense_constrained_solve(weights, data, lower, upper):
+    """Bound-constrained minimiser of cost (8) by scipy's BVLS (exact active set)."""
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data)
+    n = weights.horizon
+    lo, hi = np.tile(np.ravel(lower), n), np.tile(np.ravel(upper), n)
+    fixed = lo == hi                                           # keep-out pixels: eliminate them
+    solution = lo.copy()
+    result = scipy.optimize.lsq_linear(a[:, ~fixed], b - a[:, fixed] @ lo[fixed], bounds=(lo[~fixed], hi[~fixed]),
+                                       method="bvls", tol=1e-15)
+    solution[~fixed] = result.x
+    return solution.reshape((n,) + SHAPE)
+
+
+def weights_of(horizon: int, terminal: float = 0.5) -> MpcWeights:
+    return MpcWeights(q=np.linspace(1.0, 0.5, horizon + 1), s=np.full(horizon, 0.03), r=np.full(horizon, 0.01),
+                      terminal=terminal)
+
+
+def random_data(seed: int, scale: float = 1.0):
+    """``f_l, e_l, Δe_l, r`` maps that push the plan outside ``[0, 2]`` in places."""
+    rng = np.random.default_rng(seed)
+    increment = np.zeros(SHAPE)
+    increment[1:5, 2:6] = 1.0                                    # a pad with a zero margin
+    return (rng.uniform(0.0, 2.0, SHAPE), scale * rng.normal(0.0, 1.5, SHAPE),
+            scale * rng.normal(0.0, 1.0, SHAPE), increment)
+
+
+def law_on(weights, **options) -> ConstrainedSilcMpcLaw:
+    return ConstrainedSilcMpcLaw(kernel_transfer(KERNEL, SHAPE), weights, **options)
+
+
+def spectra(grid, data):
+    return [grid.forward(v) for v in data]
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_matches_dense_bound_constrained_least_squares(horizon):
+    weights = weights_of(horizon)
+    grid = SpectralGrid(SHAPE)
+    for seed in range(3):
+        data = random_data(seed)
+        law = law_on(weights, input_limits_um=(0.0, 2.0), **TIGHT)
+        solution = law.plan(grid, *spectra(grid, data))
+        lower, upper = law.bounds(grid)
+        expected = dense_constrained_solve(weights, data, lower, upper)
+        active = np.isclose(expected, 0.0) | np.isclose(expected, 2.0)
+        assert active.any() and not active.all()          # the bounds bind, not everywhere
+        assert solution.converged and solution.residual <= 1e-11
+        np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+
+
+def test_matches_dense_with_keep_out_map():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    data = random_data(7)
+    keep_out = np.zeros(SHAPE, bool)
+    keep_out[0, :] = keep_out[:, 0] = True
+    bound = np.where(keep_out, 0.0, 1.5)
+    law = law_on(weights, input_limits_um=(0.1, 2.0), upper_bound_um=bound, **TIGHT)
+    solution = law.plan(grid, *spectra(grid, data))
+    lower, upper = law.bounds(grid)
+    assert np.all(lower[keep_out] == 0) and np.all(upper[keep_out] == 0) and np.all(lower[~keep_out] == 0.1)
+    expected = dense_constrained_solve(weights, data, lower, upper)
+    np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+    assert np.all(solution.horizon_um[:, keep_out] == 0.0)
+
+
+def test_kkt_residual_is_zero_only_at_the_minimiser():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    data = random_data(3)
+    law = law_on(weights, **TIGHT)
+    solution = law.plan(grid, *spectra(grid, data))
+    lower, upper = law.bounds(grid)
+    plan = law.unconstrained_plan(*spectra(grid, data))
+    solver = law.solver(grid)
+    assert solver.kkt_residual(solution.horizon_um, plan, lower, upper) <= 1e-11
+    perturbed = np.clip(solution.horizon_um + 1e-3 * np.random.default_rng(0).normal(size=solution.horizon_um.shape),
+                        lower, upper)
+    assert solver.kkt_residual(perturbed, plan, lower, upper) > 1e-5
+
+
+def test_gradient_is_the_lifted_hessian_times_the_offset():
+    """∇J = X (f - P) by FFT equals the dense lifted gradient ``2 Aᵀ(A f - b)/2``."""
+    weights = weights_of(3)
+    grid = SpectralGrid(SHAPE)
+    data = random_data(5)
+    law = law_on(weights)
+    plan = law.unconstrained_plan(*spectra(grid, data))
+    f = np.random.default_rng(1).uniform(0, 2, (3,) + SHAPE)
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data)
+    expected = (a.T @ (a @ f.ravel() - b)).reshape(f.shape)
+    np.testing.assert_allclose(law.solver(grid).gradient(f, plan), expected, atol=1e-10)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_inactive_bounds_give_the_unconstrained_fast_solver(horizon):
+    weights = weights_of(horizon)
+    grid = SpectralGrid(SHAPE)
+    transfer = kernel_transfer(KERNEL, SHAPE)
+    rng = np.random.default_rng(horizon)
+    data = (1.0 + 0.05 * rng.normal(size=SHAPE), 0.05 * rng.normal(size=SHAPE), 0.05 * rng.normal(size=SHAPE),
+            np.ones(SHAPE))
+    specs = spectra(grid, data)
+    unconstrained = grid.inverse(silc_mpc_plan(transfer, weights, *specs))
+    assert unconstrained.min() > 0.1 and unconstrained.max() < 1.9
+    law = law_on(weights, input_limits_um=(0.0, 2.0))
+    solution = law.plan(grid, *specs)
+    assert solution.iterations == 0 and solution.residual == 0.0
+    np.testing.assert_allclose(solution.horizon_um, unconstrained, atol=1e-12)
+    law.reset()
+    np.testing.assert_allclose(law.next_input(grid, *specs), silc_mpc_law(transfer, weights).next_input(grid, *specs),
+                               atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(q=st.lists(st.floats(0.0, 2.0), min_size=3, max_size=3), s=st.floats(0.001, 0.5), r=st.floats(0.0, 0.5),
+       terminal=st.floats(0.0, 3.0), seed=st.integers(0, 10_000), scale=st.floats(0.01, 20.0),
+       f_max=st.floats(0.2, 5.0), f_min=st.floats(-1.0, 0.15), iterations=st.integers(1, 40))
+def test_returned_input_always_satisfies_the_bounds(q, s, r, terminal, seed, scale, f_max, f_min, iterations):
+    weights = MpcWeights(q=q, s=(s, s), r=(r, r), terminal=terminal)
+    grid = SpectralGrid(SHAPE)
+    rng = np.random.default_rng(seed)
+    bound = np.where(rng.random(SHAPE) < 0.2, 0.0, rng.uniform(0.0, 2 * f_max, SHAPE))
+    law = law_on(weights, input_limits_um=(f_min, f_max), upper_bound_um=bound, max_iterations=iterations)
+    lower, upper = law.bounds(grid)
+    assert np.all(lower >= 0) and np.all(lower <= upper) and np.all(upper <= f_max)
+    for layer in range(2):                                     # also from a warm start
+        solution = law.plan(grid, *spectra(grid, random_data(seed + layer, scale)))
+        assert np.all(np.isfinite(solution.horizon_um))
+        assert np.all(solution.horizon_um >= lower) and np.all(solution.horizon_um <= upper)
+        assert law.last_iterations == solution.iterations <= iterations
+        assert law.last_residual == solution.residual >= 0
+
+
+def test_warm_start_reduces_iterations():
+    config = PrinterConfig(rows=24, cols=24, seed=3)
+    from silc_ros.patterns import square_pad
+
+    reference = square_pad(config.shape, margin_px=5)
+    counts = {}
+    for warm in (True, False):
+        design = constrained_design(PRESETS["test6"].weights, tolerance=1e-8, warm_start=warm)
+        law = design.build_law(kernel_transfer(config.kernel, config.shape))
+        controller = LayerController(law, reference, config.calibration, 1000.0)
+        from silc_ros.plant import EjetPrinter
+
+        printer = EjetPrinter(config)
+        pulse = controller.start(printer.scan())
+        for _ in range(6):
+            printer.print_layer(pulse)
+            pulse, _ = controller.update(printer.scan())
+        counts[warm] = law.iteration_history
+    assert len(counts[True]) == 6 and counts[True][0] == counts[False][0]
+    assert sum(counts[True][1:]) < sum(counts[False][1:])
+
+
+def test_registered_in_presets_and_normalised_like_the_fast_law():
+    assert "silc_mpc_constrained" in ALGORITHMS
+    weights = PRESETS["test4"].weights
+    transfer = kernel_transfer(gaussian_kernel(), SHAPE)
+    law = ControllerDesign("silc_mpc_constrained", weights).build_law(transfer)
+    fast = ControllerDesign("silc_mpc", weights).build_law(transfer)
+    assert isinstance(law, ConstrainedSilcMpcLaw) and law.name == "silc_mpc_constrained"
+    assert law.input_filter.shape == fast.input_filter.shape
+    np.testing.assert_allclose(law.input_filter, fast.input_filter, atol=1e-12)
+    assert tuple(law.parameters["input_limits_um"]) == PulseCalibration().input_limits_um
+    grid = SpectralGrid(SHAPE)
+    rng = np.random.default_rng(0)
+    data = [rng.uniform(0.9, 1.1, SHAPE)] + [rng.normal(0, 5.0, SHAPE) for _ in range(2)] + [np.full(SHAPE, 150.0)]
+    np.testing.assert_allclose(law.next_input(grid, *spectra(grid, data)), fast.next_input(grid, *spectra(grid, data)),
+                               atol=1e-10)
+
+
+def test_design_subclass_carries_bounds_into_simulate_and_keeps_out():
+    from silc_ros.patterns import square_pad, with_keep_out
+
+    config = PrinterConfig(rows=20, cols=20, seed=2)
+    keep_out = np.zeros(config.shape, bool)
+    keep_out[:, :3] = True
+    reference = with_keep_out(square_pad(config.shape, margin_px=5), keep_out)
+    f_min, f_max = config.calibration.input_limits_um
+    design = constrained_design(PRESETS["test4"].weights, config.calibration,
+                                upper_bound_um=reference.input_upper_bound_um(f_max))
+    assert isinstance(design, ConstrainedDesign) and design.as_dict()["upper_bound_map"]
+    result = simulate(design, config, layers=4, reference=reference, keep_maps=True)
+    assert len(result.metrics) == 4
+    for pulse in result.pulse_widths_us[1:]:
+        assert np.all(pulse[keep_out] == 0.0)
+        assert pulse.max() <= config.calibration.max_pulse_us
+
+
+def test_flat_film_where_nothing_binds_follows_the_fast_law():
+    config = PrinterConfig(rows=16, cols=16, seed=4)
+    fast = simulate(PRESETS["test4"], config, layers=5, keep_maps=True)
+    constrained = simulate(ControllerDesign("silc_mpc_constrained", PRESETS["test4"].weights), config, layers=5,
+                           keep_maps=True)
+    for a, b in zip(fast.pulse_widths_us, constrained.pulse_widths_us):
+        np.testing.assert_allclose(a, b, rtol=1e-5)
+
+
+def test_bounds_validation():
+    with pytest.raises(ValueError):
+        input_bounds_um(SHAPE, (1.0, 1.0))
+    with pytest.raises(ValueError):
+        input_bounds_um(SHAPE, None, np.zeros((2, 2)))
+    with pytest.raises(ValueError):
+        input_bounds_um(SHAPE, None, -np.ones(SHAPE))
+    lower, upper = input_bounds_um(SHAPE, (-0.5, 3.0))
+    assert np.all(lower == 0) and np.all(upper == 3.0)
+    with pytest.raises(ValueError):
+        law_on(weights_of(1), relaxation=2.5)
+    with pytest.raises(ValueError):
+        HorizonBoxSolver(horizon_matrices(np.zeros((2, 2)), MpcWeights(q=(1, 1), s=(0,), r=(0,))), SpectralGrid((2, 2)))
+    law = law_on(weights_of(1))
+    with pytest.raises(ValueError):
+        law.next_input(SpectralGrid((4, 4)), *[np.zeros((4, 3))] * 4)
+
+
+def test_controller_runs_the_law_and_reports_diagnostics():
+    config = PrinterConfig(rows=12, cols=12)
+    law = ControllerDesign("silc_mpc_constrained", PRESETS["test6"].weights).build_law(
+        kernel_transfer(config.kernel, config.shape))
+    controller = LayerController(law, flat_film(config.shape), config.calibration, 1000.0)
+    controller.start(np.zeros(config.shape))
+    pulse, info = controller.update(np.full(config.shape, 140.0))
+    assert pulse.shape == config.shape and info.layer == 1
+    assert law.last_iterations == 0 and law.last_residual == 0.0       # nothing binds on a flat film
+    bump = np.full(config.shape, 280.0)
+    bump[3:7, 3:7] = 900.0                                              # far too high: wants f < 0 there
+    pulse, info = controller.update(bump)
+    assert law.last_iterations >= 1 and law.last_residual <= law.parameters["tolerance"]
+    assert info.saturated_fraction == 0.0 and pulse.min() == 0.0
