@@ -1,0 +1,259 @@
+"""``silc-rmc``: robust monotonic convergence analysis of SILC designs (seed B) and layer-to-layer stability.
+
+Four modes (one per run):
+
+- default: the RMC figures of one NO-SILC design ``--q --s --r`` on the
+  interval plant (seed B Theorem 1, eq. 10-11, Sec. V-VI);
+- ``--map``: the design-space map of seed B Fig. 4a (``q`` fixed, ``r`` and
+  ``s`` swept over [1e-10, 1e10]) with the boundaries for 1σ, 2σ, 3σ;
+- ``--run-to-run``: seed B's experiment (Sec. VII-C, Fig. 4b) on the emulated
+  printer;
+- ``--layer-stability``: spectral radius of the layer-to-layer loop of seed A's
+  tests 1-6 (or ``--tests``), nominal and over a plant-error disc.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..kernels import gaussian_kernel, kernel_transfer
+from ..presets import preset
+from ..rmc import (DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, iid_interval_mean_square_gain,
+                   log_weight_grid, no_silc_rmc, plot_rmc_map, radius_matrix_norms, rmc_map)
+
+EPILOG = """\
+units: kernels and bounds in nm of height per µm of input f; r_int, r_max in nm/µm and, in
+brackets, relative to the DC gain H_o(0,0). The filters are the ones the controller runs
+(ControllerDesign.build_law), so the weights mean what they mean in silc-sim.
+
+examples:
+  silc-rmc --q 1 --s 1e-4 --r 1e-2                      # seed B's far-outside design, 1σ bounds
+  silc-rmc --s 1e-2 --r 1e-3 --sigma-level 3 --json out/rmc.json
+  silc-rmc --s 1e-3 --r 1e-2 --bounds-file bounds.json  # {"lower": [[...]], "upper": [[...]]}
+  silc-rmc --map --points 201 --plot out/fig4a.png      # seed B Fig. 4a, 201x201 designs
+  silc-rmc --run-to-run --iterations 30 --seeds 0,1,2 --plot out/fig4b.png
+  silc-rmc --layer-stability --tests 1,2,3,4,5,6 --plot out/rho.png
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="silc-rmc", description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--map", action="store_true", help="sweep r and s on a log grid (seed B Fig. 4a)")
+    mode.add_argument("--run-to-run", action="store_true",
+                      help="run seed B's run-to-run experiment on the emulated printer (Fig. 4b)")
+    mode.add_argument("--layer-stability", action="store_true",
+                      help="layer-to-layer spectral radius of HO-SILC / SILC-MPC presets")
+    design = parser.add_argument_group("design (NO-SILC weights, seed B Sec. VII-B)")
+    design.add_argument("--q", type=float, default=1.0, help="error weight (default 1; the map keeps it fixed)")
+    design.add_argument("--s", type=float, default=1e-2, help="input weight (default 1e-2)")
+    design.add_argument("--r", type=float, default=1e-3, help="input-change weight (default 1e-3)")
+    bounds = parser.add_argument_group("interval plant (seed B Sec. III-A, VII-A)")
+    bounds.add_argument("--sigma", type=float, default=DEFAULT_TAP_SIGMA_NM_PER_UM,
+                        help=f"per-tap standard deviation σ, nm/µm (default {DEFAULT_TAP_SIGMA_NM_PER_UM:g})")
+    bounds.add_argument("--sigma-level", type=float, default=1.0,
+                        help="bounds h0 ∓ aσ with a = this (default 1; the map draws 1, 2, 3)")
+    bounds.add_argument("--bounds-file", type=Path,
+                        help="explicit bounds: .json {\"lower\": [[..]], \"upper\": [[..]]} or .npz; overrides σ")
+    grid = parser.add_argument_group("grid and kernel")
+    grid.add_argument("--rows", type=int, default=100, help="grid rows M (default 100)")
+    grid.add_argument("--cols", type=int, default=100, help="grid columns N (default 100)")
+    grid.add_argument("--kernel-size", type=int, default=5, help="side of the default Gaussian kernel h0 (default 5)")
+    sweep = parser.add_argument_group("--map")
+    sweep.add_argument("--points", type=int, default=201, help="grid points per weight (default 201)")
+    sweep.add_argument("--weight-range", type=float, nargs=2, default=(1e-10, 1e10), metavar=("LOW", "HIGH"),
+                       help="range of r and s (default 1e-10 1e10)")
+    sweep.add_argument("--designs", default="run-to-run",
+                       help="designs to overlay, 's,r;s,r;...' or 'run-to-run' (the --run-to-run set) or 'none'")
+    r2r = parser.add_argument_group("--run-to-run")
+    r2r.add_argument("--iterations", type=int, default=30, help="iterations per run (default 30)")
+    r2r.add_argument("--seeds", default="0,1,2", help="comma-separated printer seeds (default 0,1,2)")
+    layer = parser.add_argument_group("--layer-stability")
+    layer.add_argument("--tests", default="1,2,3,4,5,6", help="seed A Table 1 presets (default 1-6)")
+    layer.add_argument("--circle-points", type=int, default=64,
+                       help="points on the plant-error circle |ΔH| = r_int per bin (default 64)")
+    out = parser.add_argument_group("output")
+    out.add_argument("--json", type=Path, help="write every figure to this JSON file")
+    out.add_argument("--plot", type=Path, help="write the figure of the mode to this PNG")
+    return parser
+
+
+def _interval(args, level: float | None = None) -> IntervalKernel:
+    if args.bounds_file is not None:
+        return IntervalKernel.from_file(args.bounds_file)
+    return IntervalKernel.from_sigma(gaussian_kernel(args.kernel_size), args.sigma,
+                                     args.sigma_level if level is None else level)
+
+
+def _shape(args) -> tuple[int, int]:
+    if args.rows < 1 or args.cols < 1:
+        raise ValueError("--rows and --cols must be positive")
+    return (args.rows, args.cols)
+
+
+def _write_json(path: Path | None, payload: dict) -> None:
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2, default=float))
+    print(f"wrote {path}")
+
+
+def run_single(args) -> int:
+    shape = _shape(args)
+    interval = _interval(args)
+    analysis = no_silc_rmc(interval, args.q, args.s, args.r, shape)
+    figures = analysis.summary()
+    gain = iid_interval_mean_square_gain(analysis.closed_loop, analysis.error_filter, shape,
+                                         float(interval.radius.max()), interval.radius.size)
+    norms = radius_matrix_norms(interval.radius, shape)
+    dc = analysis.dc_gain
+    rows = [
+        ("bounds", interval.label),
+        ("r_int = ‖H_r‖₁ (Prop. 3)", f"{analysis.r_int:.6g} nm/µm  [{analysis.r_int / dc:.4g} of DC gain]"),
+        ("‖H_r‖₁, ‖H_r‖₂, ‖H_r‖∞", f"{norms['1']:.6g}, {norms['2']:.6g}, {norms['inf']:.6g} nm/µm"),
+        ("‖T_o‖∞, T_o = L_f - L_e H_o", f"{analysis.norm_closed_loop:.6g}"),
+        ("‖L_e‖∞", f"{analysis.norm_error_filter:.6g} µm/nm  [{analysis.norm_error_filter * dc:.4g} × DC gain]"),
+        ("r_max (eq. 11)", f"{analysis.r_max:.6g} nm/µm  [{analysis.r_max / dc:.4g} of DC gain]"),
+        ("RMC verdict r_int ≤ r_max (Thm 1)", "satisfied" if analysis.rmc else "NOT satisfied"),
+        ("rate bound ‖T_o‖∞ + r_int‖L_e‖∞", f"{analysis.rate_bound:.6g}"),
+        ("φ = 1/(r_max - r_int) (Sec. V)", f"{analysis.phi:.6g} µm/nm"),
+        ("‖S‖∞, S(0,0) (Sec. VI)", f"{analysis.norm_sensitivity:.6g}, {figures['S_dc']:.6g}"),
+        ("‖K_o‖∞, K_o(0,0) (Sec. VI-C)", f"{analysis.norm_precompensator:.6g}, {figures['K_o_dc']:.6g}"),
+        ("‖P‖∞ = 1/(1-‖T_o‖∞²) (eq. 10)", f"{analysis.lyapunov_norm:.6g}"),
+        ("BCCB radius min (1-|T_o|)/|L_e|", f"{analysis.bccb_radius:.6g} nm/µm (exact, spatially invariant only)"),
+        ("i.i.d. interval mean-square gain G", f"{gain:.4g} (< 1: bounded dither in the simulator)"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    print(f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g} on a {shape[0]}x{shape[1]} grid")
+    for name, value in rows:
+        print(f"  {name:<{width}}  {value}")
+    _write_json(args.json, {"design": {"q": args.q, "s": args.s, "r": args.r}, "grid": list(shape),
+                            "interval": interval.as_dict(), "radius_norms": norms,
+                            "figures": figures, "iid_mean_square_gain": gain})
+    return 0
+
+
+def _overlay(spec: str) -> dict[str, tuple[float, float]]:
+    from ..run_to_run import DEFAULT_DESIGNS
+
+    if spec == "none":
+        return {}
+    if spec == "run-to-run":
+        return {label: (s, r) for label, s, r in DEFAULT_DESIGNS}
+    designs = {}
+    for item in filter(None, spec.split(";")):
+        s, r = (float(v) for v in item.split(","))
+        designs[f"s={s:g} r={r:g}"] = (s, r)
+    return designs
+
+
+def run_map(args) -> int:
+    shape = _shape(args)
+    weights = log_weight_grid(args.points, *args.weight_range)
+    levels = (None,) if args.bounds_file is not None else SIGMA_LEVELS
+    maps, payload = {}, {"q": args.q, "grid": list(shape), "weights": weights.tolist(), "levels": {}}
+    begin = time.perf_counter()
+    for level in levels:
+        interval = _interval(args, level)
+        rmc = rmc_map(interval, shape, weights, weights, args.q)
+        key = 1.0 if level is None else level
+        maps[key] = (rmc, interval.r_int)
+        satisfied = rmc.verdict(interval.r_int)
+        boundary = [float(weights[np.argmax(row)]) if row.any() else None for row in satisfied]
+        payload["levels"][f"{key:g}"] = {"label": interval.label, "r_int_nm_per_um": interval.r_int,
+                                         "satisfied_fraction": float(satisfied.mean()),
+                                         "smallest_s_satisfied_per_r": boundary}
+    seconds = time.perf_counter() - begin
+    print(f"RMC map: {args.points}x{args.points} NO-SILC designs (q={args.q:g}), {shape[0]}x{shape[1]} grid, "
+          f"{len(levels)} bound level(s) in {seconds:.3f} s")
+    print("  level   r_int (nm/µm)   satisfied   smallest s satisfied at r = 1e-5, 1e-2, 1, 1e2")
+    for key, (rmc, r_int) in maps.items():
+        satisfied = rmc.verdict(r_int)
+        picks = []
+        for r in (1e-5, 1e-2, 1.0, 1e2):
+            row = satisfied[int(np.argmin(np.abs(np.log10(weights) - np.log10(r))))]
+            picks.append(f"{weights[np.argmax(row)]:.2e}" if row.any() else "none")
+        print(f"  {key:g}σ    {r_int:12.4g}   {satisfied.mean():9.1%}   {', '.join(picks)}")
+    if args.plot:
+        plot_rmc_map(maps, args.plot, _overlay(args.designs))
+        print(f"wrote {args.plot}")
+    _write_json(args.json, payload)
+    return 0
+
+
+def run_run_to_run(args) -> int:
+    from ..run_to_run import format_table, plot_run_to_run, run_experiment
+
+    seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
+    if args.iterations < 2 or not seeds:
+        raise ValueError("need --iterations >= 2 and at least one seed")
+    from ..plant import PrinterConfig
+
+    base = PrinterConfig(rows=args.rows, cols=args.cols, kernel=gaussian_kernel(args.kernel_size))
+    begin = time.perf_counter()
+    result = run_experiment(q=args.q, sigma=args.sigma, level=args.sigma_level, iterations=args.iterations,
+                            seeds=seeds, base=base)
+    print(f"run-to-run: kernels within h0 ± {result.halfwidth:g} nm/µm ({args.sigma_level:g}σ), "
+          f"{args.iterations} iterations, seeds {list(seeds)}, {time.perf_counter() - begin:.1f} s")
+    print(format_table(result))
+    if args.plot:
+        plot_run_to_run(result, args.plot)
+        print(f"wrote {args.plot}")
+    _write_json(args.json, result.as_dict())
+    return 0
+
+
+def run_layer_stability(args) -> int:
+    from ..layer_stability import analyse_design, plot_spectral_radius_maps, spectral_radius_map
+
+    shape = _shape(args)
+    kernel = gaussian_kernel(args.kernel_size)
+    radii = tuple(IntervalKernel.from_sigma(kernel, args.sigma, a).r_int for a in SIGMA_LEVELS)
+    names = [f"test{t.strip()}" if t.strip().isdigit() else t.strip() for t in args.tests.split(",") if t.strip()]
+    reports, maps = [], {}
+    print(f"layer-to-layer loop on ({shape[0]}x{shape[1]}), plant-error discs |ΔH| ≤ r_int(aσ) = "
+          + ", ".join(f"{r:g}" for r in radii) + " nm/µm")
+    print("| test | ρ nominal (bin) | ρ at DC | layers/decade (slowest) | ρ worst 1σ | 2σ | 3σ "
+          "| stability radius nm/µm | steady total error (layers) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name in names:
+        design = preset(name)
+        report = analyse_design(design, kernel, shape, radii, args.circle_points, name)
+        reports.append(report)
+        maps[name] = spectral_radius_map(design.build_law(kernel_transfer(kernel, shape)), kernel_transfer(kernel, shape))
+        worst = " | ".join(f"{report.rho_worst_case[r]:.5f}" for r in radii)
+        print(f"| {name} | {report.rho_nominal:.6f} {report.worst_bin} | {report.dc_rate:.4f} | "
+              f"{report.layers_per_decade:.4g} | {worst} | {report.stability_radius:.4g} | "
+              f"{report.total_error_offset:.4g} |")
+    if args.plot:
+        plot_spectral_radius_maps(maps, shape, args.plot, "layer-to-layer spectral radius ρ(A(u,v)), nominal plant")
+        print(f"wrote {args.plot}")
+    _write_json(args.json, {"grid": list(shape), "radii_nm_per_um": list(radii),
+                            "designs": [r.as_dict() for r in reports]})
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.map:
+            return run_map(args)
+        if args.run_to_run:
+            return run_run_to_run(args)
+        if args.layer_stability:
+            return run_layer_stability(args)
+        return run_single(args)
+    except (ValueError, OSError, KeyError) as error:
+        print(f"silc-rmc: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
