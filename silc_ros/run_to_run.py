@@ -184,7 +184,8 @@ def plot_run_to_run(result: RunToRunResult, path: str | Path, title: str = "") -
     iterations = np.arange(1, result.iterations + 1)
     for row in result.rows:
         verdict = "RMC" if row.verdicts.get(result.level, next(iter(row.verdicts.values()))) else "not RMC"
-        line, = ax.plot(iterations, row.errors.mean(axis=0), marker=".", label=f"{row.label} ({verdict})")
+        line, = ax.plot(iterations, row.errors.mean(axis=0), marker=".",
+                        label=f"{row.label} ({verdict} at {result.level:g}σ)")
         ax.fill_between(iterations, row.errors.min(axis=0), row.errors.max(axis=0), color=line.get_color(),
                         alpha=0.15)
     ax.set_yscale("log")
