@@ -1,0 +1,99 @@
+"""Seed B's run-to-run experiment driver and the silc-rmc CLI."""
+import json
+
+import numpy as np
+import pytest
+
+from silc_ros.cli.rmc import main
+from silc_ros.kernels import gaussian_kernel
+from silc_ros.plant import EjetPrinter, PrinterConfig
+from silc_ros.presets import no_silc_design
+from silc_ros.rmc import IntervalKernel, design_rmc
+from silc_ros.run_to_run import format_table, late_growth_factor, plot_run_to_run, run_experiment, run_to_run_config
+
+SMALL = PrinterConfig(rows=24, cols=24)
+
+
+def test_printed_kernels_lie_within_the_interval_bounds():
+    halfwidth = 2.0
+    config = run_to_run_config(halfwidth, seed=4, base=SMALL)
+    assert config.run_to_run and config.noise_mode == "interval" and config.repetitive_error == 0
+    printer = EjetPrinter(config)
+    impulse = np.zeros(config.shape)
+    impulse[12, 12] = 1.0
+    kernel = np.asarray(config.kernel)
+    observed = []
+    for iteration in (1, 2):
+        increment, _ = printer.deposit(impulse, iteration)
+        taps = increment[10:15, 10:15]
+        assert np.all(taps >= kernel - halfwidth - 1e-12) and np.all(taps <= kernel + halfwidth + 1e-12)
+        observed.append(taps)
+    assert not np.allclose(observed[0], observed[1])  # drawn afresh every iteration
+    assert np.abs(observed[0] - kernel).max() > 0.5 * halfwidth
+
+
+def test_experiment_rows_carry_the_rmc_figures_and_converged_errors():
+    designs = (("inside", 1e-1, 1e-1), ("far", 1e-4, 1e-2))
+    result = run_experiment(designs, sigma=1.0, level=1.0, iterations=8, seeds=(0, 1), base=SMALL)
+    inside, far = result.rows
+    analysis = design_rmc(no_silc_design(1.0, 1e-1, 1e-1), IntervalKernel.from_sigma(SMALL.kernel, 1.0, 1),
+                          SMALL.shape)
+    assert inside.r_max == pytest.approx(analysis.r_max)
+    assert inside.verdicts[1] and not far.verdicts[1]
+    assert inside.errors.shape == (2, 8)
+    # a converged RMC design's error is its sensitivity at DC (the flat film lives there)
+    assert inside.final_error[0] == pytest.approx(abs(analysis.sensitivity.ravel()[0]), abs=0.01)
+    assert 0 < far.mean_square_gain < inside.mean_square_gain * 1e4
+    assert "| inside |" in format_table(result)
+    assert json.loads(json.dumps(result.as_dict()))["designs"][1]["label"] == "far"
+
+
+def test_late_growth_factor():
+    assert late_growth_factor(0.1 * 1.05 ** np.arange(20)) == pytest.approx(1.05)
+    assert late_growth_factor(np.full(10, 0.3)) == pytest.approx(1.0)
+
+
+def test_plot_run_to_run(tmp_path):
+    result = run_experiment((("a", 1e-2, 1e-3),), iterations=3, seeds=(0,), base=SMALL)
+    path = plot_run_to_run(result, tmp_path / "fig4b.png")
+    assert path.stat().st_size > 1000
+
+
+def test_cli_single_design_table_and_json(tmp_path, capsys):
+    path = tmp_path / "one.json"
+    assert main(["--q", "1", "--s", "1e-4", "--r", "1e-2", "--rows", "40", "--cols", "40", "--json", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "NOT satisfied" in out and "r_max (eq. 11)" in out
+    data = json.loads(path.read_text())
+    assert data["figures"]["rmc"] is False
+    assert data["figures"]["r_int_nm_per_um"] == pytest.approx(25.0)
+
+
+def test_cli_bounds_file(tmp_path, capsys):
+    kernel = gaussian_kernel()
+    bounds = tmp_path / "bounds.json"
+    bounds.write_text(json.dumps({"lower": (0.9 * kernel).tolist(), "upper": (1.1 * kernel).tolist()}))
+    assert main(["--s", "1e-2", "--r", "1e-3", "--bounds-file", str(bounds), "--rows", "20", "--cols", "20"]) == 0
+    assert "r_int = ‖H_r‖₁ (Prop. 3)            15 nm/µm" in capsys.readouterr().out
+    bounds.write_text(json.dumps({"lower": kernel.tolist(), "upper": (0.5 * kernel).tolist()}))
+    assert main(["--bounds-file", str(bounds)]) == 2
+
+
+def test_cli_map_writes_fig4a(tmp_path, capsys):
+    png, js = tmp_path / "fig4a.png", tmp_path / "map.json"
+    assert main(["--map", "--points", "31", "--rows", "50", "--cols", "50", "--plot", str(png), "--json", str(js)]) == 0
+    assert png.stat().st_size > 1000
+    data = json.loads(js.read_text())
+    assert set(data["levels"]) == {"1", "2", "3"}
+    assert "RMC map: 31x31" in capsys.readouterr().out
+
+
+def test_cli_run_to_run_and_layer_stability(tmp_path, capsys):
+    assert main(["--run-to-run", "--iterations", "3", "--seeds", "0", "--rows", "16", "--cols", "16",
+                 "--json", str(tmp_path / "r2r.json")]) == 0
+    assert "far s=1e-4 r=1e-2" in capsys.readouterr().out
+    assert main(["--layer-stability", "--tests", "1,4", "--rows", "16", "--cols", "16", "--circle-points", "16",
+                 "--plot", str(tmp_path / "rho.png")]) == 0
+    out = capsys.readouterr().out
+    assert "| test1 |" in out and "| test4 |" in out
+    assert (tmp_path / "rho.png").stat().st_size > 1000
