@@ -47,7 +47,9 @@ frequency), so one iteration costs one forward and one inverse FFT of the
 ``N`` horizon maps, a batched ``N x N`` matrix-vector product and a clip.
 The penalty defaults to ``ρ = sqrt(λ_min λ_max)`` of ``X`` over all
 frequencies (the classical choice for a strongly convex quadratic) and
-``α = 1.6``. The returned input is ``z``, which satisfies the bounds exactly.
+``α = 1.8`` (on the pad, ring, keep-out and staircase patterns of
+``benchmarks/compare_constrained.py`` these took the fewest iterations among
+``ρ`` × {0.7, 1, 1.4} and ``α`` ∈ {1.6, 1.8}). The returned input is ``z``, which satisfies the bounds exactly.
 
 Stopping: the KKT tolerance
 ---------------------------
@@ -58,14 +60,21 @@ documented optimality measure is the relative natural residual
 
 ``L = max λ(X)`` (so ``∇J / L`` is in µm), ``∇J(z) = X (z - P)`` evaluated by
 FFT. ``res = 0`` exactly at the KKT point (stationarity with multipliers of
-the right sign on active bounds). Each iteration first screens the ADMM
-primal residual ``‖f - z‖`` and the step ``‖z^{k+1} - z^k‖`` (the dual
-residual over ``ρ``) against the same relative tolerance times ``‖z‖``; only
-then (K1) is evaluated (two more FFTs), and the
+the right sign on active bounds). (K1) needs ``∇J(z)``, two more FFTs, so
+each iteration first screens it with the gradient ADMM already has: the
+f-update (A1) is optimal, so ``∇J(f^{k+1}) = ρ(z^k - u^k - f^{k+1})`` exactly,
+and
+
+    screen = ‖z^{k+1} - Π_box(z^{k+1} - ∇J(f^{k+1}) / L)‖₂ / ‖z^{k+1}‖₂          (K2)
+
+differs from (K1) by at most ``‖X(z - f)‖ / (L‖z‖) ≤ ‖z - f‖ / ‖z‖`` (in
+practice (K2) ≈ (K1)). Only when (K2) passes is (K1) evaluated, and the
 solver stops when ``res(z) ≤ tolerance`` (default ``1e-4``) or after
-``max_iterations`` (default 200). For a strongly convex quadratic,
-``‖z - z*‖ ≤ (1 + L/μ) res(z) ‖z‖``, so tests that need 1e-6 agreement with a
-dense solve use ``tolerance=1e-10``.
+``max_iterations`` (default 200); the reported residual is always (K1). For a
+strongly convex quadratic the distance to the minimiser is of order
+``(L/μ) res(z) ‖z‖`` (``μ = min λ(X)``; ``L/μ ≈ 10`` for the Table 1 weights
+in µm units), so tests that need 1e-6 agreement with a dense solve use
+``tolerance=1e-11``.
 
 Warm start: after layer ``l`` the horizon ``[z_1..z_N]`` and the scaled dual
 ``u`` are kept and shifted, ``[z_2..z_N, z_N]``, to start layer ``l + 1``
@@ -74,10 +83,19 @@ Warm start: after layer ``l`` the horizon ``[z_1..z_N]`` and the scaled dual
 (``∇J(P) = 0``): the solver returns it with 0 iterations and residual 0, so
 with inactive bounds the law is the unconstrained fast solver exactly.
 
-Units: the weights act on errors in units of ``γ = |H0(0,0)|`` nm, as in
-:meth:`silc_ros.presets.ControllerDesign.build_law`: the law is built on
-``H0 / γ`` and :meth:`ConstrainedSilcMpcLaw.with_error_units` divides the
-error and reference spectra by ``γ`` before the plan. Inputs are in µm.
+Units: the weights act on errors in the design unit of
+:meth:`silc_ros.presets.ControllerDesign.build_law` (today µm, the plant
+entering as ``H0 / 1000``): the law is built on the scaled transfer and
+:meth:`ConstrainedSilcMpcLaw.with_error_units` divides the error and
+reference spectra by that unit before the plan, exactly like
+:meth:`SpectralLaw.with_error_units` does with the filters. Inputs and bounds
+are in µm.
+
+Bounds as parameters: ``ControllerDesign("silc_mpc_constrained", weights)``
+uses ``PulseCalibration()``'s limits (0 to 2 µm for 0 to 4000 µs).
+:func:`constrained_design` (a :class:`ConstrainedDesign`) takes another
+calibration, a per-pixel upper-bound map (keep-out) and ADMM settings, and
+goes through :func:`silc_ros.simulator.simulate` like any design.
 """
 from __future__ import annotations
 
@@ -94,7 +112,7 @@ from .silc_mpc import MpcWeights, horizon_matrices, silc_mpc_plan
 ALGORITHM = "silc_mpc_constrained"
 DEFAULT_TOLERANCE = 1e-4
 DEFAULT_MAX_ITERATIONS = 200
-DEFAULT_RELAXATION = 1.6
+DEFAULT_RELAXATION = 1.8
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +138,13 @@ class HorizonSolution:
     iterations: int
     residual: float
     converged: bool
+
+
+def _norm(x: np.ndarray) -> float:
+    """Euclidean norm without BLAS (``np.linalg.norm`` calls multi-threaded ``ddot``, whose idle
+    threads spin on the cores the printer and the other nodes share)."""
+    flat = x.reshape(-1)
+    return float(np.sqrt(np.einsum("i,i->", flat, flat)))
 
 
 def input_bounds_um(shape: tuple[int, int], input_limits_um: tuple[float, float] | None = None,
@@ -199,20 +224,20 @@ class HorizonBoxSolver:
         self.max_iterations = int(max_iterations)
         eye = np.eye(self.horizon)
         # entries [i][k] as half-spectrum maps, for the batched N x N products
-        self._hessian = np.ascontiguousarray(np.moveaxis(hessians, (-2, -1), (0, 1)))
-        self._regularised_inverse = np.ascontiguousarray(
-            np.moveaxis(np.linalg.inv(hessians + self.penalty * eye), (-2, -1), (0, 1)))
+        self._hessian = np.ascontiguousarray(np.moveaxis(hessians, (-2, -1), (0, 1))).astype(complex)
+        # ρ (X + ρI)^{-1}, complex so that the products with spectra need no casts
+        self._scaled_inverse = np.ascontiguousarray(
+            np.moveaxis(self.penalty * np.linalg.inv(hessians + self.penalty * eye), (-2, -1), (0, 1))).astype(complex)
 
     @staticmethod
     def _multiply(matrices: np.ndarray, spectra: np.ndarray) -> np.ndarray:
         """``out[i] = Σ_k matrices[i, k] * spectra[k]`` at every frequency."""
-        out = np.empty_like(spectra)
+        out = np.empty(spectra.shape, dtype=complex)
+        term = np.empty(spectra.shape[1:], dtype=complex)
         for i in range(matrices.shape[0]):
-            row = matrices[i]
-            acc = row[0] * spectra[0]
+            np.multiply(matrices[i, 0], spectra[0], out=out[i])
             for k in range(1, matrices.shape[1]):
-                acc += row[k] * spectra[k]
-            out[i] = acc
+                out[i] += np.multiply(matrices[i, k], spectra[k], out=term)
         return out
 
     def gradient(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray) -> np.ndarray:
@@ -225,7 +250,7 @@ class HorizonBoxSolver:
         """Relative natural residual (K1) of a feasible horizon."""
         step = horizon_um - self.gradient(horizon_um, plan_spectrum) / self.lipschitz
         gap = horizon_um - np.clip(step, lower, upper)
-        return float(np.linalg.norm(gap) / max(np.linalg.norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
+        return float(_norm(gap) / max(_norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
 
     def solve(self, plan_spectrum: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               start_um: np.ndarray | None = None, dual: np.ndarray | None = None) -> HorizonSolution:
@@ -252,19 +277,20 @@ class HorizonBoxSolver:
             z = np.clip(np.asarray(start_um, dtype=float).reshape(shape), lower, upper)
         u = np.zeros(shape) if dual is None else np.array(dual, dtype=float).reshape(shape)
         floor = 1e-12 * np.sqrt(z.size)
+        # (A1) as F = B + ρ(X + ρI)^{-1} FFT(z - u) with B = P - ρ(X + ρI)^{-1} P fixed for this layer
+        base = plan_spectrum - self._multiply(self._scaled_inverse, plan_spectrum)
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):
-            correction = self.grid.forward(z - u) - plan_spectrum
-            f = self.grid.inverse(plan_spectrum + rho * self._multiply(self._regularised_inverse, correction))
-            relaxed = alpha * f + (1.0 - alpha) * z
-            z_next = np.clip(relaxed + u, lower, upper)
-            u += relaxed - z_next
-            primal = np.linalg.norm(f - z_next)
-            step = np.linalg.norm(z_next - z)
-            z = z_next
-            scale = max(np.linalg.norm(z), floor)
-            if primal <= tol * scale and step <= tol * scale:
+            target = z - u
+            f = self.grid.inverse(base + self._multiply(self._scaled_inverse, self.grid.forward(target)))
+            relaxed = z + alpha * (f - z)
+            z = np.clip(relaxed + u, lower, upper)
+            u += relaxed - z
+            # screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), used in place of ∇J(z)
+            gradient = rho * (target - f)
+            screen = _norm(z - np.clip(z - gradient / self.lipschitz, lower, upper))
+            if screen <= tol * max(_norm(z), floor):
                 residual = self.kkt_residual(z, plan_spectrum, lower, upper)
                 if residual <= tol:
                     break
@@ -342,6 +368,28 @@ class ConstrainedSilcMpcLaw:
         self.last_residual = float("nan")
         self.iteration_history: list[int] = []
         self.residual_history: list[float] = []
+
+    def warm_start_state(self) -> dict | None:
+        """The warm start (last horizon and scaled dual) for a checkpoint; ``None`` before the first update.
+
+        A controller restored from a checkpoint without it still gives a
+        solution within the KKT tolerance, but not bit-identical to an
+        uninterrupted run (ADMM stops at a different iterate).
+        """
+        if self._previous is None:
+            return None
+        return {"horizon_um": self._previous.horizon_um.copy(), "dual": self._previous.dual.copy()}
+
+    def restore_warm_start(self, state: dict | None) -> None:
+        """Continue from :meth:`warm_start_state` (``None`` forgets the warm start)."""
+        if state is None:
+            self._previous = None
+            return
+        horizon = np.asarray(state["horizon_um"], dtype=float)
+        dual = np.asarray(state["dual"], dtype=float)
+        if horizon.shape != dual.shape or horizon.ndim != 3 or horizon.shape[0] != self.weights.horizon:
+            raise ValueError(f"warm-start state must be two (N_mpc={self.weights.horizon}, M, N) maps")
+        self._previous = HorizonSolution(horizon.copy(), dual.copy(), 0, float("nan"), False)
 
     def with_error_units(self, error_unit_nm: float) -> "ConstrainedSilcMpcLaw":
         """The same law fed with errors in nm when its weights act on errors in units of ``error_unit_nm``."""
@@ -441,3 +489,52 @@ def constrained_design(weights: MpcWeights, calibration: PulseCalibration | None
     limits = (calibration or PulseCalibration()).input_limits_um
     return ConstrainedDesign(weights=weights, label=label or f"constrained SILC-MPC N={weights.horizon}",
                              input_limits_um=limits, upper_bound_um=upper_bound_um, solver_options=solver_options)
+
+
+class ClippedSilcMpcLaw:
+    """Baseline: the unconstrained receding-horizon law with its output clipped to the same bounds.
+
+    ``f_{l+1} = Π_box(L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R)``: the first map of
+    the unconstrained plan, projected elementwise. With the scalar bounds of
+    the calibration it is what :class:`~silc_ros.controller.LayerController`
+    does to ``silc_mpc`` anyway (pulse-width saturation); with a keep-out map
+    it also zeroes the keep-out pixels, so comparisons on keep-out patterns
+    give both laws the same hard restrictions.
+    """
+
+    name = "silc_mpc_clipped"
+
+    def __init__(self, law, input_limits_um: tuple[float, float] | None = None,
+                 upper_bound_um: np.ndarray | None = None) -> None:
+        self.law = law
+        self.input_filter = law.input_filter
+        self.input_limits_um = input_limits_um
+        self.upper_bound_um = upper_bound_um
+        self.parameters = {**law.parameters, "clipped_to_bounds": True,
+                           "upper_bound_map": upper_bound_um is not None}
+        self._bounds: tuple[np.ndarray, np.ndarray] | None = None
+
+    def with_error_units(self, error_unit_nm: float) -> "ClippedSilcMpcLaw":
+        return ClippedSilcMpcLaw(self.law.with_error_units(error_unit_nm), self.input_limits_um, self.upper_bound_um)
+
+    def next_input(self, grid: SpectralGrid, *spectra: np.ndarray) -> np.ndarray:
+        if self._bounds is None:
+            self._bounds = input_bounds_um(grid.shape, self.input_limits_um, self.upper_bound_um)
+        return np.clip(self.law.next_input(grid, *spectra), *self._bounds)
+
+
+@dataclass(frozen=True, eq=False)
+class ClippedDesign(ControllerDesign):
+    """``silc_mpc`` whose output is clipped to per-pixel bounds (the baseline of the comparisons)."""
+
+    algorithm: str = "silc_mpc"
+    weights: MpcWeights = None
+    label: str = ""
+    input_limits_um: tuple[float, float] | None = None
+    upper_bound_um: np.ndarray | None = None
+
+    def build_normalised_law(self, transfer: np.ndarray) -> ClippedSilcMpcLaw:
+        return ClippedSilcMpcLaw(super().build_normalised_law(transfer), self.input_limits_um, self.upper_bound_um)
+
+    def as_dict(self) -> dict:
+        return {**super().as_dict(), "clipped_to_bounds": True, "upper_bound_map": self.upper_bound_um is not None}

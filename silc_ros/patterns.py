@@ -314,7 +314,16 @@ def pattern_reference(name: str, shape: tuple[int, int], increment_nm: float = D
     return builders[name](shape, increment_nm=increment_nm, **options)
 
 
-def pattern_errors(reference: Reference, layer: int, scan_nm: np.ndarray) -> dict[str, float]:
+def erode_periodic(mask: np.ndarray, pixels: int) -> np.ndarray:
+    """``mask`` shrunk by ``pixels`` (4-neighbour steps) on the periodic grid."""
+    mask = np.asarray(mask, dtype=bool).copy()
+    for _ in range(int(pixels)):
+        mask &= (np.roll(mask, 1, 0) & np.roll(mask, -1, 0) & np.roll(mask, 1, 1) & np.roll(mask, -1, 1))
+    return mask
+
+
+def pattern_errors(reference: Reference, layer: int, scan_nm: np.ndarray, interior_px: int = 3
+                   ) -> dict[str, float]:
     """Pattern metrics after ``layer`` layers from the scan (nm).
 
     - ``total_error``: ``‖e_l‖₂ / ‖g_d(l)‖₂`` over the whole grid, ``e_l = g_d(l) - s_l``
@@ -322,13 +331,18 @@ def pattern_errors(reference: Reference, layer: int, scan_nm: np.ndarray) -> dic
     - ``roughness_nm``: standard deviation of ``e_l`` over the film (for a flat
       film this is the std of the scan; for a pattern it discounts the intended
       shape);
+    - ``interior_roughness_nm``: the same over the film shrunk by
+      ``interior_px`` pixels (edges excluded; the whole film if that empties it);
     - ``outside_rms_nm``: RMS height outside the film (margin and keep-out),
       where the target is 0: material that was not asked for.
     """
     target = reference.total_nm(layer)
     error = target - np.asarray(scan_nm, dtype=float)
     film = reference.film_mask
+    interior = erode_periodic(film, interior_px)
+    interior = interior if interior.any() else film
     outside = ~film
     return {"total_error": float(np.linalg.norm(error) / np.linalg.norm(target)),
             "roughness_nm": float(np.std(error[film])),
+            "interior_roughness_nm": float(np.std(error[interior])),
             "outside_rms_nm": float(np.sqrt(np.mean(error[outside] ** 2))) if outside.any() else 0.0}

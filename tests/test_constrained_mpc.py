@@ -7,7 +7,7 @@ import scipy.optimize
 from hypothesis import given, settings, strategies as st
 
 from silc_ros.calibration import PulseCalibration
-from silc_ros.constrained_mpc import (ConstrainedDesign, ConstrainedSilcMpcLaw, HorizonBoxSolver,
+from silc_ros.constrained_mpc import (ClippedDesign, ConstrainedDesign, ConstrainedSilcMpcLaw, HorizonBoxSolver,
                                       constrained_design, input_bounds_um)
 from silc_ros.controller import LayerController
 from silc_ros.kernels import SpectralGrid, gaussian_kernel, kernel_transfer
@@ -288,3 +288,37 @@ def test_controller_runs_the_law_and_reports_diagnostics():
     pulse, info = controller.update(bump)
     assert law.last_iterations >= 1 and law.last_residual <= law.parameters["tolerance"]
     assert info.saturated_fraction == 0.0 and pulse.min() == 0.0
+
+
+def test_warm_start_state_round_trip_is_bit_identical():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    first, second = (spectra(grid, random_data(seed)) for seed in (11, 12))
+    law = law_on(weights)
+    law.plan(grid, *first)
+    state = law.warm_start_state()
+    expected = law.next_input(grid, *second)
+    other = law_on(weights)
+    assert other.warm_start_state() is None
+    other.restore_warm_start(state)
+    np.testing.assert_array_equal(other.next_input(grid, *second), expected)
+    with pytest.raises(ValueError):
+        other.restore_warm_start({"horizon_um": np.zeros((3,) + SHAPE), "dual": np.zeros((3,) + SHAPE)})
+
+
+def test_clipped_baseline_is_the_fast_law_projected_onto_the_same_bounds():
+    transfer = kernel_transfer(gaussian_kernel(), SHAPE)
+    weights = PRESETS["test4"].weights
+    keep_out = np.zeros(SHAPE, bool)
+    keep_out[:, :2] = True
+    bound = np.where(keep_out, 0.0, 2.0)
+    clipped = ClippedDesign(weights=weights, upper_bound_um=bound).build_law(transfer)
+    fast = PRESETS["test4"].build_law(transfer)
+    assert clipped.input_filter.shape == fast.input_filter.shape
+    grid = SpectralGrid(SHAPE)
+    rng = np.random.default_rng(2)
+    data = spectra(grid, [rng.uniform(0, 2, SHAPE), rng.normal(0, 300, SHAPE), rng.normal(0, 300, SHAPE),
+                          np.full(SHAPE, 150.0)])
+    expected = np.clip(fast.next_input(grid, *data), 0.0, bound)
+    np.testing.assert_allclose(clipped.next_input(grid, *data), expected, atol=1e-12)
+    assert np.all(clipped.next_input(grid, *data)[keep_out] == 0.0)

@@ -9,9 +9,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from silc_ros.metrics import compute_layer_metrics  # noqa: E402
-from silc_ros.patterns import (PATTERNS, PatternReference, ScheduledReference, heightmap_reference,  # noqa: E402
-                               load_heightmap, pattern_errors, pattern_reference, ring, square_pad, staircase,
-                               stopping_staircase, with_keep_out)
+from silc_ros.patterns import (PATTERNS, PatternReference, ScheduledReference, erode_periodic,  # noqa: E402
+                               heightmap_reference, load_heightmap, pattern_errors, pattern_reference, ring,
+                               square_pad, staircase, stopping_staircase, with_keep_out)
 from silc_ros.references import Reference, flat_film  # noqa: E402
 
 
@@ -115,7 +115,12 @@ def test_pattern_by_name_and_errors():
         pattern_reference("triangle", (4, 4))
     ref = square_pad((10, 10), margin_px=2)
     scan = ref.total_nm(3).copy()
-    assert pattern_errors(ref, 3, scan) == {"total_error": 0.0, "roughness_nm": 0.0, "outside_rms_nm": 0.0}
+    assert pattern_errors(ref, 3, scan) == {"total_error": 0.0, "roughness_nm": 0.0, "interior_roughness_nm": 0.0,
+                                            "outside_rms_nm": 0.0}
     scan[0, 0] = 30.0
-    errors = pattern_errors(ref, 3, scan)
-    assert errors["outside_rms_nm"] == pytest.approx(30.0 / np.sqrt(100 - 36)) and errors["roughness_nm"] == 0.0
+    scan[2, 2] += 12.0                                                    # a pad corner pixel, not interior
+    errors = pattern_errors(ref, 3, scan, interior_px=1)
+    assert errors["outside_rms_nm"] == pytest.approx(30.0 / np.sqrt(100 - 36))
+    assert errors["roughness_nm"] == pytest.approx(np.std(np.r_[-12.0, np.zeros(35)]))
+    assert errors["interior_roughness_nm"] == 0.0
+    assert erode_periodic(ref.film_mask, 1).sum() == 16 and erode_periodic(np.ones((3, 3), bool), 5).all()
