@@ -131,14 +131,14 @@ def summarise(results):
     return rows
 
 
-def wins(rows):
-    """Seeds-averaged verdict per pattern: does the constrained law have lower total error / roughness?"""
+def wins(results):
+    """Per pattern and metric: in how many seeds the constrained law's layer-25 value is lower."""
     verdict = {}
-    by = {(r["pattern"], r["law"]): r for r in rows}
-    for pattern in dict.fromkeys(r["pattern"] for r in rows):
-        a, b = by[(pattern, "silc_mpc (clipped)")], by[(pattern, "silc_mpc_constrained")]
-        verdict[pattern] = {m: b[m][0] < a[m][0] for m in METRICS}
-    return verdict
+    for pattern, entry in results.items():
+        clipped, constrained = entry["laws"]["silc_mpc (clipped)"], entry["laws"]["silc_mpc_constrained"]
+        verdict[pattern] = {m: sum(b["layers"][-1][m] < a["layers"][-1][m] for a, b in zip(clipped, constrained))
+                            for m in METRICS}
+    return verdict, len(clipped)
 
 
 def markdown_table(rows, layers):
@@ -177,13 +177,13 @@ def plot(results, path, pattern="pad"):
             ax.fill_between(layers, mean - std, mean + std, color=colours[label], alpha=0.2)
         row = reference.shape[0] // 2
         scan = np.mean([run["final_scan"][row] for run in runs], axis=0)
-        axes[2].plot(scan, color=colours[label], label=label)
+        axes[2].plot(scan, ".-", color=colours[label], label=label)
     layers_done = len(next(iter(entry["laws"].values()))[0]["layers"])
     axes[2].plot(reference.total_nm(layers_done)[reference.shape[0] // 2], "k--", label="target $g_d$")
     axes[0].set(xlabel="layer", ylabel="total error ‖e_l‖/‖g_d(l)‖", title=f"{pattern}: total error")
     axes[1].set(xlabel="layer", ylabel="std of e_l over film (nm)", title=f"{pattern}: roughness")
-    axes[2].set(xlabel="column (px)", ylabel="height (nm)",
-                title=f"{pattern}: mid-row height after layer {layers_done} (seed mean)")
+    axes[2].set(xlabel="column (px)", ylabel="height (nm)", xlim=(reference.shape[1] * 0.15, reference.shape[1] * 0.4),
+                title=f"{pattern}: mid-row height at the left edge, layer {layers_done}")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -215,13 +215,15 @@ def main(argv=None):
     rows = summarise(results)
     print(markdown_table(rows, args.layers))
     print()
-    for pattern, verdict in wins(rows).items():
-        print(f"{pattern}: constrained lower on " + ", ".join(f"{m}={'yes' if v else 'no'}" for m, v in verdict.items()))
+    verdict, seeds = wins(results)
+    for pattern, counts in verdict.items():
+        print(f"{pattern}: seeds (of {seeds}) where the constrained law is lower at layer {args.layers}: "
+              + ", ".join(f"{m} {n}" for m, n in counts.items()))
     print(f"({time.perf_counter() - start:.0f} s)")
     if args.plot:
         plot(results, args.plot, "pad" if "pad" in results else patterns[0])
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "verdict": wins(rows)}, indent=1))
+        Path(args.json).write_text(json.dumps({"rows": rows, "seeds_constrained_lower": verdict}, indent=1))
 
 
 if __name__ == "__main__":
