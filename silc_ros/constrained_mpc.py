@@ -314,7 +314,7 @@ class ConstrainedSilcMpcLaw:
     ----------
     transfer : ndarray
         Nominal ``H0(u, v)`` on the half spectrum, as the weights see it
-        (normalised by ``γ`` when built through :mod:`silc_ros.presets`).
+        (scaled to the design unit when built through :mod:`silc_ros.presets`).
     weights : MpcWeights
         ``q, s, r, P_N`` of seed A eq. (8).
     input_limits_um : (float, float), optional
