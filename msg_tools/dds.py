@@ -39,5 +39,10 @@ def apply_loopback_profile(environ: MutableMapping[str, str] | None = None) -> s
     for name in PROFILE_VARIABLES:
         env[name] = profile
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    # SYSTEM_DEFAULT leaves the transports to the profile. With LOCALHOST, rmw_fastrtps adds
+    # its own on top of it (sockets on 0.0.0.0 and on the host's interface address).
+    if user_profile:
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
+    else:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
     return profile

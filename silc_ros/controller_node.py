@@ -23,7 +23,7 @@ from rclpy.node import Node
 from . import ros_interface as ri
 from .durable_state import save_state, scalar
 from .node_params import (CALIBRATION_SPECS, GRID_SPECS, JOB_SPECS, KERNEL_SPECS, JobNodeMixin, ParameterError, ParamSpec,
-                          declare_parameters, node_main, printer_config_from_values, startup_job)
+                          declare_parameters, guarded, node_main, printer_config_from_values, startup_job)
 from .presets import ALGORITHMS, PRESETS, ControllerDesign, preset
 from .references import DEFAULT_INCREMENT_NM, flat_film
 from .silc_mpc import MpcWeights
@@ -128,8 +128,12 @@ class ControllerNode(JobNodeMixin, Node):
             self.activate(job[0])
 
     def refuse(self, what: str, reason: str, layer: Any = "?", level: int = ri.ERROR) -> None:
-        log = self.get_logger().error if level >= ri.ERROR else self.get_logger().warning
-        log(f"ignored {what}: {reason} (job {self.job_id or '-'})")
+        text = f"ignored {what}: {reason} (job {self.job_id or '-'})"
+        # one call site per severity: rclpy refuses a severity change at the same call site
+        if level >= ri.ERROR:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
         self._diag(level, ri.DIAG_CONTROLLER_INPUT, f"ignored {what}: {reason}", job=self.job_id or "", layer=layer,
                    reason=reason)
 
@@ -176,6 +180,7 @@ class ControllerNode(JobNodeMixin, Node):
         if layer <= self.layers:
             self.map_pub.publish(ri.grid_to_msg(pulse, self.job_id, layer))
 
+    @guarded
     def on_scan(self, msg: Any) -> None:
         try:
             grid = ri.msg_to_grid(msg, self.config.shape)

@@ -208,6 +208,21 @@ def startup_job(values: dict[str, Any]) -> tuple[str, int] | None:
         raise ParameterError(str(exc)) from None
 
 
+def guarded(callback: Callable[..., None]) -> Callable[..., None]:
+    """Wrap a node callback so an unexpected exception is refused and reported, never fatal."""
+    import functools
+    import traceback
+
+    @functools.wraps(callback)
+    def wrapper(self: Any, *args: Any) -> None:
+        try:
+            callback(self, *args)
+        except Exception as exc:  # noqa: BLE001 - a node of the cell must not die on one message
+            self.get_logger().error(f"internal error in {callback.__name__}: {exc!r}\n{traceback.format_exc()}")
+            self.refuse(f"message on {callback.__name__}", f"internal error {exc!r}")
+    return wrapper
+
+
 class JobNodeMixin:
     """What the printer and controller nodes share: diagnostics, durable state, the job-command skeleton.
 
@@ -253,6 +268,7 @@ class JobNodeMixin:
             return False, None
         return True, state
 
+    @guarded
     def on_command(self, msg: Any) -> None:
         from .ros_interface import parse_command
         try:

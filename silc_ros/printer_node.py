@@ -24,7 +24,7 @@ from rclpy.node import Node
 from . import ros_interface as ri
 from .durable_state import save_state, scalar
 from .node_params import (CALIBRATION_SPECS, GRID_SPECS, JOB_SPECS, KERNEL_SPECS, PLANT_SPECS, JobNodeMixin,
-                          declare_parameters, node_main, printer_config_from_values, startup_job)
+                          declare_parameters, guarded, node_main, printer_config_from_values, startup_job)
 from .plant import EjetPrinter, check_pulse_width_map
 
 SPECS = GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + PLANT_SPECS + JOB_SPECS
@@ -133,6 +133,7 @@ class PrinterNode(JobNodeMixin, Node):
         self.try_print()
 
     # -- maps --------------------------------------------------------------------------------
+    @guarded
     def on_map(self, msg: Any) -> None:
         try:
             grid = ri.msg_to_grid(msg, self.config.shape)

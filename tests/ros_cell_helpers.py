@@ -1,0 +1,137 @@
+"""Helpers of the ROS cell tests: node subprocesses, an in-process probe node, cell bags.
+
+Every DDS graph runs in its own ROS_DOMAIN_ID (``ros_env`` / ``ros_domain``
+fixtures); every process started here is killed at teardown (``procs``).
+"""
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from msg_tools_helpers import Processes, procs  # noqa: F401  (fixture re-exported)
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = ("-p", "rows:=24", "-p", "cols:=24")
+
+
+def node_cmd(module: str, *ros_args: str, namespace: str = "") -> list[str]:
+    """Command line of ``python -m silc_ros.<module> --ros-args ...``."""
+    args = ["--ros-args", "--log-level", "info"]
+    if namespace:
+        args += ["-r", f"__ns:=/{namespace}"]
+    return [sys.executable, "-m", f"silc_ros.{module}", *args, *ros_args]
+
+
+def cell_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "silc_ros.cell", *args]
+
+
+class Probe:
+    """An in-process rclpy node that talks to a cell: publishes maps/scans/commands, collects everything."""
+
+    def __init__(self, namespace: str = "") -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import Float32MultiArray, String
+
+        from msg_tools.dds import apply_loopback_profile
+        from silc_ros import ros_interface as ri
+
+        apply_loopback_profile()
+        self.ri = ri
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("probe", namespace=namespace or None, context=self.context)
+        qos = ri.data_qos()
+        self.map_pub = self.node.create_publisher(Float32MultiArray, ri.PULSE_WIDTH_MAP, qos)
+        self.scan_pub = self.node.create_publisher(Float32MultiArray, ri.TOPOGRAPHY_SCAN, qos)
+        self.command_pub = self.node.create_publisher(String, ri.JOB_COMMAND, ri.command_qos())
+        self.scans: list[Any] = []
+        self.maps: list[Any] = []
+        self.statuses: list[Any] = []
+        self.node.create_subscription(Float32MultiArray, ri.TOPOGRAPHY_SCAN,
+                                      lambda m: self._collect(self.scans, m), qos)
+        self.node.create_subscription(Float32MultiArray, ri.PULSE_WIDTH_MAP,
+                                      lambda m: self._collect(self.maps, m), qos)
+        self.node.create_subscription(DiagnosticArray, ri.DIAGNOSTICS,
+                                      lambda m: self.statuses.extend(ri.statuses(m)), qos)
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _collect(self, store: list, msg: Any) -> None:
+        try:
+            store.append(self.ri.msg_to_grid(msg))
+        except ValueError:
+            pass   # the malformed messages a test sends itself
+
+    def spin_until(self, done: Callable[[], bool], timeout: float = 30.0, what: str = "") -> None:
+        deadline = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what or done}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def wait_matched(self, publisher: Any, count: int = 1, timeout: float = 30.0) -> None:
+        self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout, "subscriber match")
+
+    def wait_ready(self, role: str, timeout: float = 30.0) -> None:
+        """Wait for a ``<role>/ready`` status whose writers all matched this probe."""
+        name = f"{role}/ready"
+        self.spin_until(lambda: any(s.name == name and all(int(v) >= 1 for k, v in s.values.items()
+                                                          if k != "topography_image")
+                                    for s in self.statuses), timeout, name)
+
+    def command(self, command: str, job_id: str, layers: int, grant: int = 0, seq: int = 0) -> None:
+        self.command_pub.publish(self.ri.JobCommand(command, job_id, layers, grant, seq).to_msg())
+
+    def publish_map(self, array: np.ndarray, job_id: str, layer: int) -> None:
+        self.map_pub.publish(self.ri.grid_to_msg(array, job_id, layer))
+
+    def errors(self, name: str) -> list[Any]:
+        return [s for s in self.statuses if s.name == name and s.level >= self.ri.ERROR]
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown(timeout_sec=0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@contextlib.contextmanager
+def probe(namespace: str = "") -> Iterator[Probe]:
+    p = Probe(namespace)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def read_with_rosbags(bag: Path) -> list[tuple[str, str, Any]]:
+    """Every message of a bag as ``(topic, msgtype, decoded)`` with the independent rosbags reader."""
+    from rosbags.highlevel import AnyReader
+    out = []
+    with AnyReader([Path(bag)]) as reader:
+        for connection, _timestamp, raw in reader.messages():
+            out.append((connection.topic, connection.msgtype, reader.deserialize(raw, connection.msgtype)))
+    return out
+
+
+def rosbags_grid(msg: Any) -> tuple[str, int, np.ndarray]:
+    """``(job, layer, array)`` of a rosbags-decoded Float32MultiArray, decoded generically from its layout."""
+    dims = msg.layout.dim
+    shape = [int(d.size) for d in dims]
+    assert [int(d.stride) for d in dims] == [int(np.prod(shape[i:])) for i in range(len(shape))]
+    data = np.asarray(msg.data, dtype=np.float32)[msg.layout.data_offset:].reshape(shape)
+    job, layer = dims[0].label.split(";")
+    return job.split("=", 1)[1], int(layer.split("=", 1)[1]), data[0]

@@ -1,0 +1,142 @@
+"""``silc-cell`` end to end: exit code, bag read back with rosbags, metrics equal ``simulate``, loopback only."""
+from __future__ import annotations
+
+import os
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags, rosbags_grid
+from silc_ros.plant import PrinterConfig
+from silc_ros.presets import preset
+from silc_ros.report import read_cell_bag
+from silc_ros.simulator import simulate
+
+LAYERS = 25
+GRID = (24, 24)
+METRICS = ("layer_error", "total_error", "roughness_nm", "model_uncertainty")
+
+
+def _descendants(root: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            children.setdefault(ppid, []).append(int(entry))
+    out, todo = set(), [root]
+    while todo:
+        pid = todo.pop()
+        out.add(pid)
+        todo.extend(children.get(pid, []))
+    return out
+
+
+def _inet_sockets() -> dict[str, tuple[str, str]]:
+    """inode -> (protocol, local address hex) of every IPv4/IPv6 UDP/TCP socket."""
+    table = {}
+    for proto in ("udp", "udp6", "tcp", "tcp6"):
+        try:
+            lines = Path(f"/proc/net/{proto}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            table[fields[9]] = (proto, fields[1].rsplit(":", 1)[0])
+    return table
+
+
+def _is_loopback(proto: str, address: str) -> bool:
+    if proto.endswith("6"):
+        if address == "00000000000000000000000001000000":            # ::1
+            return True
+        if address.startswith("0000000000000000FFFF0000"):            # ::ffff:a.b.c.d
+            return address[-2:] == "7F"
+        return False
+    return address[-2:] == "7F"                                      # 127.x.x.x (little-endian hex)
+
+
+def _sample_sockets(root: int, seen: dict[int, set], stop: threading.Event) -> None:
+    while not stop.is_set():
+        table = _inet_sockets()
+        for pid in _descendants(root) - {root}:
+            try:
+                for fd in os.listdir(f"/proc/{pid}/fd"):
+                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if target.startswith("socket:["):
+                        inode = target[8:-1]
+                        if inode in table:
+                            seen.setdefault(pid, set()).add(table[inode])
+            except OSError:
+                continue
+        time.sleep(0.05)
+
+
+def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
+    bag = tmp_path / "cell_bag"
+    report = tmp_path / "report.png"
+    summary = tmp_path / "summary.json"
+    cmd = cell_cmd("--test", "4", "--layers", str(LAYERS), "--seed", "3", "--bag", str(bag), "--report",
+                   str(report), "--grid", f"{GRID[0]}x{GRID[1]}", "--summary-json", str(summary))
+    proc = subprocess.Popen(cmd, cwd=REPO, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    seen: dict[int, set] = {}
+    stop = threading.Event()
+    sampler = threading.Thread(target=_sample_sockets, args=(proc.pid, seen, stop), daemon=True)
+    sampler.start()
+    try:
+        out, err = proc.communicate(timeout=150)
+    finally:
+        stop.set()
+        sampler.join(timeout=5)
+        if proc.poll() is None:
+            os.killpg(proc.pid, 9)
+            proc.wait()
+    assert proc.returncode == 0, f"stdout:\n{out}\nstderr:\n{err}"
+    progress = [line for line in out.splitlines() if line.startswith("[supervisor] layer ")]
+    assert len(progress) == LAYERS
+    assert f"bag: {bag}" in out and str(report) in out
+    assert report.stat().st_size > 10_000 and summary.exists()
+
+    # no process of the cell had a socket on a non-loopback address
+    assert len(seen) >= 4, f"sampled sockets of too few cell processes: {seen}"
+    bad = {pid: [s for s in socks if not _is_loopback(*s)] for pid, socks in seen.items()}
+    assert not any(bad.values()), f"non-loopback sockets: {bad}"
+
+    # every message decodes with the independent rosbags reader
+    messages = read_with_rosbags(bag)
+    by_topic: dict[str, list] = {}
+    for topic, msgtype, msg in messages:
+        by_topic.setdefault(topic, []).append((msgtype, msg))
+    assert set(by_topic) == {"/job_command", "/pulse_width_map", "/topography_scan", "/topography_image",
+                             "/diagnostics"}
+    scans = [rosbags_grid(m) for _, m in by_topic["/topography_scan"]]
+    maps = [rosbags_grid(m) for _, m in by_topic["/pulse_width_map"]]
+    assert [layer for _, layer, _ in scans] == list(range(0, LAYERS + 1))
+    assert [layer for _, layer, _ in maps] == list(range(1, LAYERS + 1))
+    assert len({job for job, _, _ in scans + maps}) == 1
+    images = [m for _, m in by_topic["/topography_image"]]
+    assert len(images) == LAYERS + 1
+    first = images[0]
+    assert (first.encoding, first.height, first.width, first.step, first.header.frame_id) == \
+        ("32FC1", GRID[0], GRID[1], 4 * GRID[1], "afm")
+    np.testing.assert_array_equal(np.frombuffer(bytes(first.data), "<f4").reshape(GRID), scans[0][2])
+
+    # metrics from the bag equal silc-sim's for the same test and seed
+    record = read_cell_bag(bag)
+    assert record.duplicates == 0 and record.layers == LAYERS
+    from_bag = record.metrics()
+    sim = simulate(preset("test4"), PrinterConfig(rows=GRID[0], cols=GRID[1], seed=3), LAYERS, keep_maps=True)
+    assert len(from_bag) == LAYERS
+    for name in METRICS:
+        np.testing.assert_allclose([getattr(m, name) for m in from_bag], sim.series(name), rtol=1e-5, err_msg=name)
+    for layer in range(1, LAYERS + 1):
+        np.testing.assert_allclose(record.maps[layer], sim.pulse_widths_us[layer - 1], rtol=1e-6)
+        np.testing.assert_allclose(record.scans[layer], sim.scans_nm[layer - 1], rtol=1e-5, atol=1e-3)
