@@ -32,9 +32,8 @@ from silc_ros.constrained_mpc import ClippedDesign, constrained_design  # noqa: 
 from silc_ros.patterns import pattern_errors, ring, square_pad, staircase, with_keep_out  # noqa: E402
 from silc_ros.plant import PrinterConfig  # noqa: E402
 from silc_ros.presets import preset  # noqa: E402
-from silc_ros.references import DEFAULT_INCREMENT_NM, flat_film  # noqa: E402
-from silc_ros.simulator import preprint_pulse_width_us, simulate  # noqa: E402
-import silc_ros.simulator as simulator  # noqa: E402
+from silc_ros.references import flat_film  # noqa: E402
+from silc_ros.simulator import simulate  # noqa: E402
 
 METRICS = ("total_error", "roughness_nm", "interior_roughness_nm", "outside_rms_nm")
 
@@ -57,12 +56,6 @@ PATTERN_BUILDERS = {
 }
 
 
-def first_layer_pulse_us(config, reference):
-    """Pre-print of the pattern: the flat-film pre-print pulse scaled by ``Δg_d / 150 nm`` (0 off the film)."""
-    f_flat = config.calibration.input_um(preprint_pulse_width_us(config))
-    return config.calibration.pulse_width_us(f_flat * reference.increment_nm / DEFAULT_INCREMENT_NM)
-
-
 def designs(reference, calibration):
     weights = preset("test4").weights
     f_max = calibration.input_limits_um[1]
@@ -75,26 +68,11 @@ def designs(reference, calibration):
 
 def run_one(design, config, reference, layers):
     """Simulate and return per-layer pattern metrics plus solver diagnostics and the final scan."""
-    captured = {}
-    build = simulator.build_controller
-
-    def keep_controller(*args, **kwargs):
-        captured["controller"] = controller = build(*args, **kwargs)
-        return controller
-
-    simulator.build_controller = keep_controller            # to read the law's diagnostics afterwards
-    try:
-        per_layer = []
-        result = simulate(design, config, layers, reference=reference, keep_maps=True,
-                          first_pulse_width_us=first_layer_pulse_us(config, reference))
-    finally:
-        simulator.build_controller = build
-    for layer, scan in enumerate(result.scans_nm, start=1):
-        per_layer.append(pattern_errors(reference, layer, scan))
-    law = captured["controller"].law
+    result = simulate(design, config, layers, reference=reference, keep_maps=True)
+    per_layer = [pattern_errors(reference, layer, scan) for layer, scan in enumerate(result.scans_nm, start=1)]
     return {"layers": per_layer, "update_ms": result.series("update_ms").tolist(),
-            "iterations": list(getattr(law, "iteration_history", [])),
-            "residuals": list(getattr(law, "residual_history", [])),
+            "iterations": [s["solver_iterations"] for s in result.solver],
+            "residuals": [s["solver_residual"] for s in result.solver],
             "final_scan": result.scans_nm[-1], "final_pulse": result.pulse_widths_us[-1]}
 
 

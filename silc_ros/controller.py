@@ -32,6 +32,8 @@ class UpdateInfo:
     layer: int
     update_ms: float
     saturated_fraction: float
+    solver_iterations: int | None = None
+    solver_residual: float | None = None
 
 
 class LayerController:
@@ -122,7 +124,10 @@ class LayerController:
             self.previous_scan_nm = scan.copy()
             self._previous_scan_spectrum = scan_spectrum
         self.layer = layer
-        return pulse, UpdateInfo(layer, 1e3 * (time.perf_counter() - begin), saturated)
+        elapsed_ms = 1e3 * (time.perf_counter() - begin)
+        # iterative laws (constrained SILC-MPC) report their last solve; linear laws have none
+        return pulse, UpdateInfo(layer, elapsed_ms, saturated, getattr(self.law, "last_iterations", None),
+                                 getattr(self.law, "last_residual", None))
 
     def state(self) -> dict:
         """Checkpointable learning state (everything needed to continue bit for bit)."""

@@ -5,7 +5,9 @@ reference ``Δg_d``, ``g_d(l) = l Δg_d``:
 
 - ``layer_error``  = ‖Δe_l‖₂ / ‖Δg_d‖₂,  ``Δe_l = Δg_d - (s_l - s_{l-1})``  (Fig. 4a)
 - ``total_error``  = ‖e_l‖₂ / ‖g_d(l)‖₂, ``e_l = g_d(l) - s_l``           (Fig. 4b)
-- ``roughness_nm`` = standard deviation of ``s_l`` over the film          (Fig. 4c)
+- ``roughness_nm`` = standard deviation over the film of the total height
+  ``s_l`` (Fig. 4c); for a patterned reference, of ``s_l - g_d(l)``, i.e.
+  the height with the desired pattern taken out (the same on a flat film)
 - ``model_uncertainty`` = mean over droplets of ‖h(g_{l-1}) - h0‖_F/‖h0‖_F,
   reported by the printer                                                (Fig. 4d)
 - ``update_ms``    = wall time of the controller update after layer ``l``.
@@ -57,7 +59,7 @@ def compute_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np
         layer=int(layer),
         layer_error=float(np.linalg.norm(layer_error) / np.linalg.norm(reference.increment_nm)),
         total_error=float(np.linalg.norm(total_error) / np.linalg.norm(reference.total_nm(layer))),
-        roughness_nm=float(np.std(np.asarray(scan_nm, dtype=float)[film])),
+        roughness_nm=float(np.std(total_error[film])),
         model_uncertainty=float(model_uncertainty),
         update_ms=float(update_ms),
     )

@@ -14,32 +14,38 @@ from typing import Callable
 
 import numpy as np
 
-from .controller import LayerController
+from .controller import LayerController, UpdateInfo
 from .kernels import kernel_transfer
 from .metrics import LayerMetrics, compute_layer_metrics
 from .plant import EjetPrinter, PrinterConfig
 from .presets import ControllerDesign
 from .references import Reference, flat_film
 
-#: Mean thickness of the first layer from "conventional pre-prints" (seed A Sec. 4), nm.
+#: Mean thickness of the first layer from "conventional pre-prints" (seed A Sec. 4), nm, for a 150 nm increment.
 FIRST_LAYER_TARGET_NM = 130.0
+NOMINAL_INCREMENT_NM = 150.0
 
 
-def preprint_pulse_width_us(config: PrinterConfig, target_nm: float = FIRST_LAYER_TARGET_NM) -> float:
-    """Uniform pulse width whose first layer is ``target_nm`` thick on average.
+def preprint_pulse_width_us(config: PrinterConfig, increment_nm: float | np.ndarray = NOMINAL_INCREMENT_NM
+                            ) -> float | np.ndarray:
+    """Pulse width (scalar or map) of the first layer, from "conventional pre-prints".
 
-    Pre-prints measure the true mean gain, repetitive model error included:
-    ``f = target / (Σ h0 · (1 + repetitive_error))``.
+    Pre-prints measure the true mean gain, repetitive model error included, and
+    aim at 130 nm per 150 nm of desired increment (seed A Sec. 4):
+    ``f = (130/150) Δg_d / (Σ h0 · (1 + repetitive_error))``; 0 where nothing is to be printed.
     """
     gain = float(np.sum(config.kernel)) * (1.0 + config.repetitive_error)
-    return float(config.calibration.pulse_width_us(target_nm / gain))
+    target = FIRST_LAYER_TARGET_NM / NOMINAL_INCREMENT_NM * np.asarray(increment_nm, dtype=float)
+    pulse = config.calibration.pulse_width_us(target / gain)
+    return float(pulse) if pulse.ndim == 0 else pulse
 
 
 def build_controller(design: ControllerDesign, config: PrinterConfig, reference: Reference,
                      first_pulse_width_us: float | None = None) -> LayerController:
     """Controller for ``design`` on the printer's nominal kernel ``h0``."""
     law = design.build_law(kernel_transfer(config.kernel, config.shape))
-    first = preprint_pulse_width_us(config) if first_pulse_width_us is None else first_pulse_width_us
+    first = preprint_pulse_width_us(config, reference.increment_nm) if first_pulse_width_us is None \
+        else first_pulse_width_us
     return LayerController(law, reference, config.calibration, first, run_to_run=config.run_to_run)
 
 
@@ -51,18 +57,27 @@ class SimulationResult:
     metrics: list[LayerMetrics] = field(default_factory=list)
     scans_nm: list[np.ndarray] = field(default_factory=list)
     pulse_widths_us: list[np.ndarray] = field(default_factory=list)
+    solver: list[dict] = field(default_factory=list)
 
     def series(self, name: str) -> np.ndarray:
         return np.array([getattr(m, name) for m in self.metrics])
 
     def as_dict(self) -> dict:
-        return {"config": self.config, "layers": [m.as_dict() for m in self.metrics]}
+        """JSON form; iterative laws add ``solver_iterations`` and ``solver_residual`` to each layer."""
+        layers = [m.as_dict() for m in self.metrics]
+        for row, solver in zip(layers, self.solver):
+            row.update(solver)
+        return {"config": self.config, "layers": layers}
 
 
 def simulate(design: ControllerDesign, config: PrinterConfig | None = None, layers: int = 25,
              reference: Reference | None = None, first_pulse_width_us: float | None = None,
-             keep_maps: bool = False, progress: Callable[[LayerMetrics], None] | None = None) -> SimulationResult:
-    """Print ``layers`` layers under ``design`` and return the per-layer metrics."""
+             keep_maps: bool = False, progress: Callable[[LayerMetrics, UpdateInfo], None] | None = None
+             ) -> SimulationResult:
+    """Print ``layers`` layers under ``design`` and return the per-layer metrics.
+
+    ``progress(metrics, update_info)`` is called after every layer.
+    """
     if layers < 1:
         raise ValueError("layers must be at least 1")
     config = config or PrinterConfig()
@@ -86,8 +101,11 @@ def simulate(design: ControllerDesign, config: PrinterConfig | None = None, laye
         if config.run_to_run:
             metrics = replace(metrics, layer=printed.layer)
         result.metrics.append(metrics)
+        if info.solver_iterations is not None:
+            result.solver.append({"solver_iterations": int(info.solver_iterations),
+                                  "solver_residual": float(info.solver_residual)})
         if progress:
-            progress(metrics)
+            progress(metrics, info)
         if not config.run_to_run:
             previous_scan = scan
     return result

@@ -133,3 +133,32 @@ def test_silc_sim_compare_prints_a_table(tmp_path):
 def test_silc_sim_bad_arguments_give_a_clear_error(args, tmp_path):
     out = run_cli(*args, cwd=tmp_path)
     assert out.returncode == 2 and "error:" in out.stderr
+
+
+def test_silc_sim_pattern_with_keep_out_runs_the_constrained_law(tmp_path):
+    mask = np.zeros((24, 24))
+    mask[10:14, 10:14] = 1
+    np.save(tmp_path / "hole.npy", mask)
+    out = run_cli("--controller", "silc_mpc_constrained", "--q", "0.6", "0.6", "0.6", "--s", "0.02", "0.02",
+                  "--r", "0.007", "0.007", "--terminal", "1", "--pattern", "pad", "--keep-out",
+                  str(tmp_path / "hole.npy"), "--grid", "24x24", "--layers", "3", "--json", str(tmp_path / "k.json"),
+                  cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "solver" in out.stdout and "KKT residual" in out.stdout
+    layers = json.loads((tmp_path / "k.json").read_text())["layers"]
+    assert all("solver_iterations" in row and row["solver_residual"] >= 0 for row in layers)
+
+
+def test_keep_out_pixels_get_no_droplets():
+    from silc_ros.cli.sim import with_keep_out_bounds
+    from silc_ros.patterns import square_pad, with_keep_out
+    config = PrinterConfig(rows=24, cols=24)
+    keep_out = np.zeros(config.shape, bool)
+    keep_out[10:14, 10:14] = True
+    reference = with_keep_out(square_pad(config.shape), keep_out)
+    for name in ("test4",):
+        for design in (with_keep_out_bounds(preset(name), reference, config),
+                       with_keep_out_bounds(preset(name).__class__("silc_mpc_constrained", preset(name).weights),
+                                            reference, config)):
+            result = simulate(design, config, 4, reference=reference, keep_maps=True)
+            assert all(np.all(p[keep_out] == 0) for p in result.pulse_widths_us[1:])

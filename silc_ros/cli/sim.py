@@ -15,10 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controller import UpdateInfo
 from ..metrics import LayerMetrics
 from ..plant import NOISE_MODES, PrinterConfig
 from ..plots import plot_fig4
+from ..constrained_mpc import ClippedDesign, constrained_design
+from ..patterns import PATTERNS, load_heightmap, pattern_reference, with_keep_out, read_gray_image
 from ..presets import ALGORITHMS, ControllerDesign, preset
+from ..references import DEFAULT_INCREMENT_NM, Reference
 from ..silc_mpc import MpcWeights
 from ..simulator import SimulationResult, simulate
 
@@ -59,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     law.add_argument("--q", type=float, nargs="+", help="[q_Δe, q_1, ..., q_N] (no_silc: one value q)")
     law.add_argument("--s", type=float, nargs="+", help="input weights [s_1..s_N]")
     law.add_argument("--r", type=float, nargs="+", help="input-change weights [r_1..r_N]")
-    law.add_argument("--terminal", type=float, default=0.0, help="terminal cost P_N (silc_mpc only, default 0)")
+    law.add_argument("--terminal", type=float, default=0.0,
+                     help="terminal cost P_N (silc_mpc and silc_mpc_constrained, default 0)")
     law.add_argument("--compare", type=parse_int_list, metavar="1,2,...",
                      help="run several presets on the same seeds, plot them together, print a table")
     job = parser.add_argument_group("job")
@@ -67,6 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     job.add_argument("--grid", type=parse_grid, default=(100, 100), help="pixels MxN at 1 µm pitch (default 100x100)")
     job.add_argument("--seed", type=int, default=0, help="random seed of the printer (default 0)")
     job.add_argument("--seeds", type=parse_int_list, help="several seeds, e.g. 0-9 (table shows means)")
+    job.add_argument("--pattern", default="flat",
+                     help=f"desired topography: one of {', '.join(PATTERNS)}, or a .npy / grayscale .png "
+                          "heightmap (full scale = --increment per layer, black = no film); default flat")
+    job.add_argument("--keep-out", type=Path, metavar="FILE",
+                     help=".npy/.png mask (nonzero = nothing may be printed); needs silc_mpc or silc_mpc_constrained")
+    job.add_argument("--increment", type=float, default=DEFAULT_INCREMENT_NM,
+                     help="desired increment per layer at full scale, nm (default 150)")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
     plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
@@ -102,10 +114,41 @@ def design_from_args(args: argparse.Namespace) -> ControllerDesign:
                             f"{args.controller} q={args.q} s={args.s} r={args.r} P_N={args.terminal}")
 
 
-def progress_line(label: str, m: LayerMetrics) -> str:
-    return (f"[{label}] layer {m.layer:3d}  layer_error {m.layer_error:.4f}  total_error {m.total_error:.5f}  "
+def reference_from_args(args: argparse.Namespace, shape: tuple[int, int]) -> Reference:
+    """The desired topography of ``--pattern`` / ``--keep-out`` on the grid."""
+    if args.pattern.endswith((".npy", ".png")):
+        reference = load_heightmap(args.pattern, args.increment, shape)
+    else:
+        reference = pattern_reference(args.pattern, shape, args.increment)
+    if args.keep_out:
+        mask, _ = read_gray_image(args.keep_out)
+        if mask.shape != shape:
+            raise ValueError(f"keep-out mask {mask.shape} does not match the grid {shape}")
+        reference = with_keep_out(reference, mask > 0)
+    return reference
+
+
+def with_keep_out_bounds(design: ControllerDesign, reference: Reference, config: PrinterConfig) -> ControllerDesign:
+    """Enforce a keep-out region: inside the constrained solve, or by clipping the unconstrained SILC-MPC."""
+    keep_out = getattr(reference, "keep_out_mask", None)
+    if keep_out is None or not keep_out.any():
+        return design
+    upper = reference.input_upper_bound_um(config.calibration.input_limits_um[1])
+    if design.algorithm == "silc_mpc_constrained":
+        return constrained_design(design.weights, config.calibration, upper_bound_um=upper, label=design.label)
+    if design.algorithm == "silc_mpc":
+        return ClippedDesign(weights=design.weights, label=design.label + " (clipped)",
+                             input_limits_um=config.calibration.input_limits_um, upper_bound_um=upper)
+    raise ValueError("keep-out regions need --controller silc_mpc or silc_mpc_constrained (or --test 4-6)")
+
+
+def progress_line(label: str, m: LayerMetrics, info: UpdateInfo | None = None) -> str:
+    line = (f"[{label}] layer {m.layer:3d}  layer_error {m.layer_error:.4f}  total_error {m.total_error:.5f}  "
             f"roughness {m.roughness_nm:7.2f} nm  model_uncertainty {m.model_uncertainty:.4f}  "
             f"update {m.update_ms:.3f} ms")
+    if info is not None and info.solver_iterations is not None:
+        line += f"  solver {info.solver_iterations} it, KKT residual {info.solver_residual:.1e}"
+    return line
 
 
 def summary_row(label: str, runs: list[SimulationResult]) -> dict:
@@ -148,15 +191,18 @@ def main(argv: list[str] | None = None) -> int:
         base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
                              noise_mode=args.noise_mode, repetitive_error=args.repetitive_error,
                              spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
-    except ValueError as error:
+        reference = reference_from_args(args, args.grid)
+        designs = [with_keep_out_bounds(d, reference, base) for d in designs]
+    except (ValueError, OSError) as error:
         parser.error(str(error))
     runs: dict[str, list[SimulationResult]] = {}
     for design in designs:
         label = design.label or design.algorithm
         for seed in seeds:
             name = label if len(seeds) == 1 else f"{label} seed {seed}"
-            show = None if args.quiet else (lambda m, name=name: print(progress_line(name, m), flush=True))
-            runs.setdefault(label, []).append(simulate(design, base.with_(seed=seed), args.layers, progress=show))
+            show = None if args.quiet else (lambda m, i, name=name: print(progress_line(name, m, i), flush=True))
+            runs.setdefault(label, []).append(simulate(design, base.with_(seed=seed), args.layers,
+                                                              reference=reference, progress=show))
     rows = [summary_row(label, results) for label, results in runs.items()]
     print()
     print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.layers} layers, grid {args.grid[0]}x{args.grid[1]}:")
