@@ -11,10 +11,14 @@ on the periodic ``M x N`` grid (BCCB assumption, seed B Sec. II-C).
 
 - ``h(g)`` is linear parameter-varying in the topography printed so far:
   material spreads toward lower neighbours,
-  ``h(g)^{(m,n)}(a,b) ∝ h0(a,b) exp(-κ (g(m+a, n+b) - g(m,n)))``, normalised so
+  ``h(g)^{(m,n)}(a,b) ∝ h0(a,b) exp(-κ ρ tanh((g(m+a, n+b) - g(m,n)) / ρ))``, normalised so
   that ``Σ_ab h(g)^{(m,n)}(a,b) = Σ_ab h0(a,b)`` (droplet volume conserved) and
   equal to ``h0`` on a flat surface; as the film flattens ``h(g_l) → h0``
-  (seed A Fig. 4c-d). ``κ`` is ``spreading_per_nm``.
+  (seed A Fig. 4c-d). ``κ`` is ``spreading_per_nm``; ``ρ``
+  (``spreading_saturation_nm``) bounds the effect of tall steps, so a droplet
+  on the edge of a µm-high pad shifts at most a factor ``e^{κρ}`` of its
+  weight toward the drop instead of all of it (for height differences well
+  below ``ρ`` the response is the linear ``exp(-κ Δg)``).
 - ``Δh_l`` is white noise, mean 0 and variance ``noise_variance`` (0.2,
   seed A Sec. 2) *relative to each nominal tap*: ``Δh_l(a,b) = ε(a,b) h0(a,b)``,
   ``ε ~ N(0, 0.2)`` drawn afresh each layer. With ``noise_mode="layer"`` (the
@@ -66,6 +70,7 @@ class PrinterConfig:
     noise_mode: str = "layer"
     repetitive_error: float = 0.1
     spreading_per_nm: float = 0.004
+    spreading_saturation_nm: float = 250.0
     substrate_roughness_nm: float = 15.0
     substrate_correlation_px: float = 3.0
     scan_noise_nm: float = 0.5
@@ -86,7 +91,7 @@ class PrinterConfig:
             raise ValueError(f"noise_mode must be one of {NOISE_MODES}, got {self.noise_mode!r}")
         for name in ("pitch_um", "noise_variance", "repetitive_error", "spreading_per_nm",
                      "substrate_roughness_nm", "substrate_correlation_px", "scan_noise_nm",
-                     "interval_halfwidth"):
+                     "interval_halfwidth", "spreading_saturation_nm"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0 or (name == "pitch_um" and value == 0):
                 raise ValueError(f"{name} must be finite and nonnegative (pitch positive), got {value!r}")
@@ -104,6 +109,7 @@ class PrinterConfig:
                 "kernel_nm_per_um": np.asarray(self.kernel).tolist(),
                 "noise_variance": self.noise_variance, "noise_mode": self.noise_mode,
                 "repetitive_error": self.repetitive_error, "spreading_per_nm": self.spreading_per_nm,
+                "spreading_saturation_nm": self.spreading_saturation_nm,
                 "substrate_roughness_nm": self.substrate_roughness_nm,
                 "substrate_correlation_px": self.substrate_correlation_px,
                 "scan_noise_nm": self.scan_noise_nm, "interval_halfwidth": self.interval_halfwidth,
@@ -185,7 +191,10 @@ class EjetPrinter:
         taps = self._taps[:, None, None]
         if kappa == 0:
             return np.broadcast_to(taps, (len(self._taps),) + topography_nm.shape).copy()
+        saturation = self.config.spreading_saturation_nm
         rise = self._neighbour_stack(topography_nm) - topography_nm
+        if saturation > 0:
+            rise = saturation * np.tanh(rise / saturation)
         weights = taps * np.exp(np.clip(-kappa * rise, -50.0, 50.0))
         return weights * (self._taps.sum() / weights.sum(axis=0))
 
