@@ -26,7 +26,8 @@ arrays = st.one_of(
 def test_printer_prints_valid_maps_and_refuses_the_rest_unchanged(pulse):
     printer = EjetPrinter(CONFIG)
     before = printer.topography_nm.copy()
-    valid = (pulse.shape == (8, 8) and not np.iscomplexobj(pulse) and np.all(np.isfinite(pulse.astype(float)))
+    numeric = np.issubdtype(pulse.dtype, np.integer) or np.issubdtype(pulse.dtype, np.floating)
+    valid = (pulse.shape == (8, 8) and numeric and np.all(np.isfinite(pulse.astype(float)))
              and pulse.min() >= 0 and pulse.max() <= CONFIG.calibration.max_pulse_us)
     try:
         printer.print_layer(pulse)
