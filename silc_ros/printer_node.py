@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -67,7 +68,9 @@ class PrinterNode(JobNodeMixin, Node):
         self.diag_pub = self.create_publisher(self._msg("diag"), ri.DIAGNOSTICS, qos)
         self.start_ready_announcements({ri.TOPOGRAPHY_SCAN: self.scan_pub, ri.TOPOGRAPHY_IMAGE: self.image_pub,
                                         ri.DIAGNOSTICS: self.diag_pub})
-        self.create_subscription(self._msg("scan"), ri.PULSE_WIDTH_MAP, self.on_map, qos)
+        self.map_sub = self.create_subscription(self._msg("scan"), ri.PULSE_WIDTH_MAP, self.on_map, qos)
+        self._deferred_until: float | None = None
+        self.create_timer(0.1, self._deferred_publish)
         self.create_subscription(self._msg("command"), ri.JOB_COMMAND, self.on_command, ri.command_qos())
         self.get_logger().info(f"printer ready: grid {self.config.rows}x{self.config.cols}, seed {self.config.seed}, "
                                f"state_dir {self.state_dir or '(none)'}")
@@ -114,7 +117,8 @@ class PrinterNode(JobNodeMixin, Node):
             self.get_logger().info(f"job {job_id}: new job on a fresh substrate")
         self.job_id, self.printer, self.last_scan, self.pending = job_id, printer, scan, None
         self._diag(ri.OK, ri.DIAG_PRINTER_JOB, f"job {job_id} active at layer {printer.layer}", job=job_id,
-                   layer=printer.layer, resumed=state is not None)
+                   layer=printer.layer, resumed=state is not None, seed=self.config.seed,
+                   printer_config=self._fingerprint)
         return True
 
     def stop_job(self) -> None:
@@ -128,7 +132,9 @@ class PrinterNode(JobNodeMixin, Node):
             self.granted, newly = 0, True
         self.layers = cmd.layers
         self.granted = max(self.granted, cmd.grant)
-        if newly or cmd.command in ("start", "republish"):
+        if newly and self.printer.layer > 0:
+            self.defer_publish()      # resumed: answer once the controller can hear the scan and reply
+        elif newly or cmd.command in ("start", "republish"):
             self.publish_latest()
         self.try_print()
 
@@ -193,6 +199,18 @@ class PrinterNode(JobNodeMixin, Node):
                        mean_increment_nm=self.last_increment, config_json=self._fingerprint)
         self.get_logger().debug(f"job {self.job_id}: printed layer {layer}")
         self.publish_latest(republished=False)
+
+    def defer_publish(self, limit_s: float = 5.0) -> None:
+        """Publish the latest scan as soon as a map writer and a scan reader are matched (or after ``limit_s``)."""
+        self._deferred_until = time.monotonic() + limit_s
+
+    def _deferred_publish(self) -> None:
+        if self._deferred_until is None:
+            return
+        matched = self.map_sub.get_publisher_count() >= 1 and self.scan_pub.get_subscription_count() >= 1
+        if matched or time.monotonic() >= self._deferred_until:
+            self._deferred_until = None
+            self.publish_latest()
 
     def publish_latest(self, republished: bool = True) -> None:
         """Publish the scan (array + image) of the last printed layer and its diagnostic."""

@@ -8,6 +8,7 @@ supervisor uses live, so live and recorded metrics agree exactly.
 """
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,6 +46,12 @@ class CellRecord:
     model_uncertainty: dict[int, float] = field(default_factory=dict)
     update_ms: dict[int, float] = field(default_factory=dict)
     duplicates: int = 0
+    printer_config: dict = field(default_factory=dict)   # PrinterConfig.as_dict() the printer reported
+
+    @property
+    def seed(self) -> int:
+        """The printer's recorded random seed."""
+        return int(self.printer_config["seed"])
 
     def metrics(self) -> list[LayerMetrics]:
         """Per-layer metrics of layers ``1..max`` recorded (consecutive from the substrate)."""
@@ -92,7 +99,11 @@ def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job
             if cmd.job_id == record.job_id:
                 record.layers, record.increment_nm, record.run_to_run = cmd.layers, cmd.increment_nm, cmd.run_to_run
         elif message.topic == topic[ri.DIAGNOSTICS]:
-            collect_layer_reports(ri.statuses(msg), record.job_id, record.model_uncertainty, record.update_ms)
+            for status in collect_layer_reports(ri.statuses(msg), record.job_id, record.model_uncertainty,
+                                                record.update_ms):
+                if status.name == ri.DIAG_PRINTER_JOB and "printer_config" in status.values and \
+                        not record.printer_config:
+                    record.printer_config = json.loads(status.values["printer_config"])
         else:
             grid = ri.msg_to_grid(msg)
             if not record.job_id and job_id is None:

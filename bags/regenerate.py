@@ -1,0 +1,56 @@
+"""Regenerate the reference bags of ``bags/`` with ``silc-cell`` and check them against ``simulate``.
+
+    python bags/regenerate.py            # writes bags/test2_seed0 and bags/test4_seed0
+
+Each bag is one 25-layer job on the default 100x100 grid, seed 0, recorded with
+zstd chunk compression (about 1.6 MB each): every scan (layers 0..25), map
+(layers 1..25), image, job command and diagnostic of the cell. Job ids are fixed
+(``ref-test2-seed0``, ``ref-test4-seed0``) so the bags differ between
+regenerations only in timestamps and the measured ``update_ms``.
+``tests/test_replay_bags.py`` reads them with rosbags and replays them.
+"""
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+JOBS = {"test2_seed0": ("2", "ref-test2-seed0"), "test4_seed0": ("4", "ref-test4-seed0")}
+LAYERS, SEED, GRID = 25, 0, "100x100"
+
+
+def main() -> int:
+    sys.path.insert(0, str(REPO))
+    import numpy as np
+
+    from silc_ros.plant import PrinterConfig
+    from silc_ros.presets import preset
+    from silc_ros.report import read_cell_bag
+    from silc_ros.simulator import simulate
+
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(100, 200)))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
+    for name, (test, job_id) in JOBS.items():
+        bag = HERE / name
+        cmd = [sys.executable, "-m", "silc_ros.cell", "--test", test, "--layers", str(LAYERS), "--seed", str(SEED),
+               "--grid", GRID, "--bag", str(bag), "--force", "--no-report", "--job-id", job_id]
+        print("+", " ".join(cmd), flush=True)
+        subprocess.run(cmd, cwd=REPO, env=env, check=True)
+        record = read_cell_bag(bag)
+        rows, cols = (int(v) for v in GRID.split("x"))
+        sim = simulate(preset(f"test{test}"), PrinterConfig(rows=rows, cols=cols, seed=SEED), LAYERS)
+        for field in ("layer_error", "total_error", "roughness_nm", "model_uncertainty"):
+            np.testing.assert_allclose([getattr(m, field) for m in record.metrics()], sim.series(field), rtol=1e-5)
+        size = sum(f.stat().st_size for f in bag.iterdir())
+        print(f"{bag.relative_to(REPO)}: {len(record.scans)} scans, {len(record.maps)} maps, "
+              f"{size / 1e6:.2f} MB, metrics equal simulate", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

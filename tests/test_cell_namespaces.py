@@ -1,0 +1,45 @@
+"""Two namespaced cells on one ROS domain run concurrently without interfering."""
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+
+from ros_cell_helpers import REPO, cell_cmd
+from silc_ros.plant import PrinterConfig
+from silc_ros.presets import preset
+from silc_ros.report import read_cell_bag
+from silc_ros.simulator import simulate
+
+LAYERS = 8
+CELLS = {"cell1": ("2", 1), "cell2": ("4", 2)}
+
+
+def test_two_namespaced_cells_side_by_side(ros_env, tmp_path):
+    procs = {}
+    try:
+        for ns, (test, seed) in CELLS.items():
+            cmd = cell_cmd("--test", test, "--seed", str(seed), "--layers", str(LAYERS), "--grid", "24x24",
+                           "--namespace", ns, "--bag", str(tmp_path / ns), "--no-report")
+            procs[ns] = subprocess.Popen(cmd, cwd=REPO, env=ros_env, stdout=subprocess.PIPE,
+                                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+        outputs = {ns: p.communicate(timeout=150) for ns, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for ns, p in procs.items():
+        assert p.returncode == 0, f"{ns}: {outputs[ns]}"
+    assert ros_env["ROS_DOMAIN_ID"]
+    for ns, (test, seed) in CELLS.items():
+        record = read_cell_bag(tmp_path / ns, namespace=ns)
+        assert record.namespace == f"/{ns}"
+        from msg_tools.bag_reader import open_bag_summary
+        topics = {t.name for t in open_bag_summary(tmp_path / ns).topics}
+        assert all(t.startswith(f"/{ns}/") for t in topics), topics
+        assert sorted(record.scans) == list(range(LAYERS + 1)) and record.duplicates == 0
+        sim = simulate(preset(test), PrinterConfig(rows=24, cols=24, seed=seed), LAYERS)
+        for field in ("layer_error", "total_error", "roughness_nm", "model_uncertainty"):
+            np.testing.assert_allclose([getattr(m, field) for m in record.metrics()], sim.series(field),
+                                       rtol=1e-5, err_msg=f"{ns} {field}")
