@@ -77,6 +77,18 @@ class Probe:
                 raise AssertionError(f"timed out after {timeout} s waiting for {what or done}")
             self.executor.spin_once(timeout_sec=0.05)
 
+    def retry_until(self, send: Callable[[], None], done: Callable[[], bool], what: str,
+                    period: float = 0.5, attempts: int = 100) -> None:
+        """``send()`` every ``period`` until ``done()`` (for the first exchange, while endpoints match)."""
+        for _ in range(attempts):
+            send()
+            try:
+                self.spin_until(done, period)
+                return
+            except AssertionError:
+                continue
+        raise AssertionError(f"no {what} after {attempts} attempts")
+
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:

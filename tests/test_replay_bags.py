@@ -56,13 +56,7 @@ def test_recorded_scans_into_fresh_controller_reproduce_maps(procs, ros_domain, 
     with probe() as p:
         p.wait_matched(p.scan_pub)
         # the substrate scan until the layer-1 map comes back (duplicates are answered with the same map)
-        for _ in range(100):
-            p.scan_pub.publish(scans[0])
-            try:
-                p.spin_until(lambda: p.maps, 0.5)
-                break
-            except AssertionError:
-                continue
+        p.retry_until(lambda: p.scan_pub.publish(scans[0]), lambda: p.maps, "layer-1 map")
         for layer in range(1, 26):
             p.scan_pub.publish(scans[layer])
             if layer < 25:
@@ -89,13 +83,7 @@ def test_recorded_maps_into_fresh_printer_reproduce_scans(procs, ros_domain, ros
     with probe() as p:
         p.wait_matched(p.map_pub)
         p.wait_matched(p.command_pub)
-        for _ in range(100):      # ask for the substrate scan until it arrives
-            p.command("republish", record.job_id, 25, grant=25)
-            try:
-                p.spin_until(lambda: p.scans, 0.5)
-                break
-            except AssertionError:
-                continue
+        p.retry_until(lambda: p.command("republish", record.job_id, 25, grant=25), lambda: p.scans, "substrate scan")
         for layer in range(1, 26):
             p.map_pub.publish(maps[layer])
             p.spin_until(lambda: any(s.layer == layer for s in p.scans), 30, f"scan {layer}")

@@ -34,14 +34,7 @@ def _malformed(kind: str):
 
 def _handshake(p, send, name: str) -> None:
     """Send something the node refuses until its diagnostic comes back (all endpoints matched)."""
-    for _ in range(100):
-        send()
-        try:
-            p.spin_until(lambda: any(s.name == name for s in p.statuses), 0.3)
-            return
-        except AssertionError:
-            continue
-    raise AssertionError(f"no {name} diagnostic came back")
+    p.retry_until(send, lambda: any(s.name == name for s in p.statuses), f"{name} diagnostic", period=0.3)
 
 
 def test_printer_refuses_bad_maps_and_stays_consistent(procs, ros_domain, ros_env):  # noqa: F811
