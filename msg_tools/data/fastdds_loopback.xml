@@ -30,16 +30,6 @@
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
       <builtin>
-        <!-- processes of a cell start within a few seconds of each other on a loaded host: announce
-             for 2 s at start-up and every second after, so a peer that missed the first
-             announcements is found within a second instead of the default 3 s period -->
-        <discovery_config>
-          <initialAnnouncements>
-            <count>10</count>
-            <period><nanosec>200000000</nanosec></period>
-          </initialAnnouncements>
-          <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
-        </discovery_config>
         <metatrafficUnicastLocatorList>
           <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
         </metatrafficUnicastLocatorList>
