@@ -16,6 +16,8 @@ from silc_ros.simulator import simulate
 
 BAGS = {"test2": REPO / "bags" / "test2_seed0", "test4": REPO / "bags" / "test4_seed0"}
 FIELDS = ("layer_error", "total_error", "roughness_nm", "model_uncertainty")
+STALE = "reference bag does not match the current core model; after a deliberate plant/law change run " \
+        "`python bags/regenerate.py` and commit the new bags"
 
 
 @pytest.mark.parametrize("test", sorted(BAGS))
@@ -33,9 +35,10 @@ def test_reference_bag_decodes_and_matches_simulate(test):
     sim = simulate(preset(test), config, 25, keep_maps=True)
     metrics = record.metrics()
     for name in FIELDS:
-        np.testing.assert_allclose([getattr(m, name) for m in metrics], sim.series(name), rtol=1e-5, err_msg=name)
+        np.testing.assert_allclose([getattr(m, name) for m in metrics], sim.series(name), rtol=1e-5,
+                                   err_msg=f"{name}: {STALE}")
     for layer in range(1, 26):
-        np.testing.assert_array_equal(record.maps[layer], sim.pulse_widths_us[layer - 1])
+        np.testing.assert_array_equal(record.maps[layer], sim.pulse_widths_us[layer - 1], err_msg=STALE)
 
 
 def _raw(bag: Path, suffix: str) -> dict[int, bytes]:
@@ -90,7 +93,7 @@ def test_recorded_maps_into_fresh_printer_reproduce_scans(procs, ros_domain, ros
         replayed = {s.layer: s.array for s in reversed(p.scans)}
         assert sorted(replayed) == list(range(26))
         for layer, array in replayed.items():
-            np.testing.assert_array_equal(array, record.scans[layer], err_msg=f"scan {layer}")
+            np.testing.assert_array_equal(array, record.scans[layer], err_msg=f"scan {layer}: {STALE}")
         p.spin_until(lambda: sum(s.name == ri.DIAG_PRINTER_LAYER for s in p.statuses) >= 25, 30, "diagnostics")
         uncertainty = {s.integer("layer"): s.number("model_uncertainty") for s in p.statuses
                        if s.name == ri.DIAG_PRINTER_LAYER}

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 1291144592
+    nanoseconds: 1434469814
   starting_time:
-    nanoseconds_since_epoch: 1797149731912016763
-  message_count: 216
+    nanoseconds_since_epoch: 1797150171632050714
+  message_count: 217
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -58,7 +58,7 @@ rosbag2_bagfile_information:
           nsec: 4294967295
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 112
+    message_count: 113
   - topic_metadata:
       name: /job_command
       type: std_msgs/msg/String
@@ -154,9 +154,9 @@ rosbag2_bagfile_information:
   files:
   - path: test2_seed0_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797149731912016763
+      nanoseconds_since_epoch: 1797150171632050714
     duration:
-      nanoseconds: 1291144592
-    message_count: 216
+      nanoseconds: 1434469814
+    message_count: 217
   custom_data: null
   ros_distro: jazzy
