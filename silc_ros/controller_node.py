@@ -6,14 +6,18 @@ with the layer-1 map; the scan of layer ``n`` is answered with the map of layer
 ``n + 1`` (none beyond the job's layer count; the update still runs so its
 ``update_ms`` is reported). A duplicate scan (same job and layer as the last one
 learned from) is not learned from again: the map already computed for it is
-re-published, so retries are safe. With ``state_dir`` the learning state is
-checkpointed atomically after every update; a restarted controller continues
-bit for bit.
+re-published, so retries are safe. With ``state_dir`` the learning state (``f_l``, the
+last scan and so ``e_l``/``Δe_l``, the constrained law's warm start, the last map
+and update report) is checkpointed atomically after every update, before the map
+is published; a restarted controller continues bit for bit and, unless a scan
+reaches it first, re-offers its last map (the printer prints it or, if already
+printed, refuses it and re-publishes that layer's scan).
 """
 from __future__ import annotations
 
 import json
 import sys
+import time
 from dataclasses import replace
 from typing import Any
 
@@ -42,7 +46,11 @@ LAW_SPECS = (
               "uniform layer-1 pulse width (-1 = preprint_pulse_width_us of this kernel and calibration "
               "with the default repetitive error: 620.8 µs for the defaults)"),
     ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm", "desired increment Δg_d per layer (flat film)"),
+    ParamSpec("max_scan_abs_nm", 1e6, "float", "nm",
+              "largest plausible |height| in a scan (1 mm); a scan beyond it is refused, not learned from"),
 )
+#: A controller restored mid-job re-publishes its last map after this long unless a scan came first (s).
+REPUBLISH_AFTER_RESTORE_S = 1.0
 SPECS = LAW_SPECS + GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + JOB_SPECS
 DESCRIPTION = """\
 Between-layer SILC controller: learns from each topography scan (nm) and publishes the next
@@ -75,6 +83,8 @@ def design_from_values(values: dict[str, Any]) -> ControllerDesign:
             design = base
             if values["terminal"] >= 0:
                 design = replace(base, weights=replace(base.weights, terminal=values["terminal"]))
+        if values["n_mpc"] < 0:
+            raise ParameterError(f"n_mpc must be at least 1 (0 = from the weights), got {values['n_mpc']}")
         if values["n_mpc"] and values["n_mpc"] != design.weights.horizon:
             raise ParameterError(f"n_mpc={values['n_mpc']} but the weights have horizon {design.weights.horizon}")
         return design
@@ -102,6 +112,9 @@ class ControllerNode(JobNodeMixin, Node):
         self.first_pulse_width_us = preprint_pulse_width_us(self.config) if first < 0 else first
         self.run_to_run = self.config.run_to_run
         self.state_dir = values["state_dir"]
+        self.max_scan_abs_nm = values["max_scan_abs_nm"]
+        if self.max_scan_abs_nm <= 0:
+            raise ParameterError(f"max_scan_abs_nm must be positive, got {self.max_scan_abs_nm!r}")
         self._fingerprint = json.dumps({"design": self.design.as_dict(), "printer": self.config.as_dict(),
                                         "first": self.first_pulse_width_us,
                                         "increment_nm": values["increment_nm"]}, sort_keys=True)
@@ -112,6 +125,7 @@ class ControllerNode(JobNodeMixin, Node):
         self.last_update: dict[str, Any] | None = None
         self.update_count = 0
         self._early_scan: Any = None
+        self._republish_at: float | None = None
         qos = ri.data_qos()
         from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Float32MultiArray, String
@@ -120,6 +134,7 @@ class ControllerNode(JobNodeMixin, Node):
         self.start_ready_announcements({ri.PULSE_WIDTH_MAP: self.map_pub, ri.DIAGNOSTICS: self.diag_pub})
         self.create_subscription(Float32MultiArray, ri.TOPOGRAPHY_SCAN, self.on_scan, qos)
         self.create_subscription(String, ri.JOB_COMMAND, self.on_command, ri.command_qos())
+        self.create_timer(0.1, self._republish_after_restore)
         self.get_logger().info(f"controller ready: {self.design.label or self.design.algorithm}, grid "
                                f"{self.config.rows}x{self.config.cols}, first pulse {self.first_pulse_width_us:.6g} µs")
         job = startup_job(values)
@@ -143,16 +158,37 @@ class ControllerNode(JobNodeMixin, Node):
         ok, state = self.load_job_state(job_id)
         if not ok:
             return False
-        last_map = None
+        last_map = last_update = None
         if state is not None:
-            controller.restore(int(scalar(state, "layer")), state["input_um"], state["previous_scan_nm"])
-            last_map = (int(scalar(state, "map_layer")), np.asarray(state["map_us"], dtype=np.float32))
+            try:
+                controller.restore(int(scalar(state, "layer")), state["input_um"], state["previous_scan_nm"])
+                if "warm_horizon_um" in state and hasattr(controller.law, "restore_warm_start"):
+                    controller.law.restore_warm_start({"horizon_um": state["warm_horizon_um"],
+                                                       "dual": state["warm_dual"]})
+                last_map = (int(scalar(state, "map_layer")), np.asarray(state["map_us"], dtype=np.float32))
+                if "last_update_json" in state:
+                    last_update = json.loads(str(scalar(state, "last_update_json"))) or None
+            except (KeyError, ValueError) as exc:
+                self.refuse(f"job {job_id}", f"checkpoint {self._state_file(job_id)} is unusable: {exc}")
+                return False
             self.get_logger().info(f"job {job_id}: restored its checkpoint after layer {controller.layer}")
-        self.job_id, self.controller, self.last_map, self.last_update = job_id, controller, last_map, None
+            # nobody re-sends a scan to a restarted controller: offer the map it last computed (idempotent)
+            self._republish_at = time.monotonic() + REPUBLISH_AFTER_RESTORE_S
+        self.job_id, self.controller, self.last_map, self.last_update = job_id, controller, last_map, last_update
         return True
 
+    def _republish_after_restore(self) -> None:
+        if self._republish_at is None or time.monotonic() < self._republish_at or self.job_id is None:
+            return
+        if self.map_pub.get_subscription_count() >= 1 or time.monotonic() >= self._republish_at + 5.0:
+            self._republish_at = None
+            if self.last_map is not None:
+                self.get_logger().info(f"job {self.job_id}: re-publishing the map of layer {self.last_map[0]} "
+                                       "after the restore")
+                self._publish_map()
+
     def stop_job(self) -> None:
-        self.job_id, self.controller, self.last_map = None, None, None
+        self.job_id, self.controller, self.last_map, self._republish_at = None, None, None, None
 
     def handle_command(self, cmd: ri.JobCommand) -> None:
         if abs(cmd.increment_nm - float(self.reference.increment_nm.flat[0])) > 1e-9 or \
@@ -171,9 +207,13 @@ class ControllerNode(JobNodeMixin, Node):
         if path is None:
             return
         state = self.controller.state()
+        extra = {}
+        warm = getattr(self.controller.law, "warm_start_state", lambda: None)()
+        if warm is not None:   # constrained SILC-MPC: without its warm start a restart is not bit-identical
+            extra = {"warm_horizon_um": warm["horizon_um"], "warm_dual": warm["dual"]}
         save_state(path, job_id=self.job_id, layer=state["layer"], input_um=state["input_um"],
                    previous_scan_nm=state["previous_scan_nm"], map_layer=self.last_map[0], map_us=self.last_map[1],
-                   config_json=self._fingerprint)
+                   last_update_json=json.dumps(self.last_update), config_json=self._fingerprint, **extra)
 
     def _publish_map(self) -> None:
         layer, pulse = self.last_map
@@ -182,12 +222,23 @@ class ControllerNode(JobNodeMixin, Node):
 
     @guarded
     def on_scan(self, msg: Any) -> None:
+        self.touch()
         try:
             grid = ri.msg_to_grid(msg, self.config.shape)
         except ValueError as exc:
             self.refuse("scan", f"bad layout: {exc}")
             return
         n, what = grid.layer, f"scan of job {grid.job_id} layer {grid.layer}"
+        finite = np.isfinite(grid.array)
+        if not finite.all():
+            self.refuse(what, f"{int(finite.size - finite.sum())} NaN/Inf values", n)
+            return
+        peak = float(np.max(np.abs(grid.array)))
+        if peak > self.max_scan_abs_nm:
+            self.refuse(what, f"|height| {peak:.6g} nm beyond the plausible {self.max_scan_abs_nm:g} nm", n)
+            return
+        if grid.job_id == self.job_id:
+            self._republish_at = None     # the printer answered: the chain continues by itself
         if self.job_id is None or grid.job_id != self.job_id:
             # kept: the substrate scan can overtake the job command that starts the job
             self._early_scan = msg
@@ -223,10 +274,10 @@ class ControllerNode(JobNodeMixin, Node):
             return
         self.last_map = (n + 1, pulse)
         self.update_count += 1
-        self._checkpoint()
-        self._publish_map()
         self.last_update = {"job": self.job_id, "layer": n, "next_layer": n + 1, "update_ms": info.update_ms,
                             "saturated_fraction": info.saturated_fraction}
+        self._checkpoint()
+        self._publish_map()
         self._diag(ri.OK, ri.DIAG_CONTROLLER_UPDATE, f"update after layer {n}", **self.last_update)
 
 

@@ -15,8 +15,10 @@ everything from ``--ros-args`` on goes to rclpy unchanged.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
+import time
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -27,6 +29,8 @@ from .kernels import DEFAULT_KERNEL_SUM_NM_PER_UM, gaussian_kernel
 from .plant import NOISE_MODES, PrinterConfig
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: A node with an active job but no input for this long announces ``<role>/ready`` again (s).
+IDLE_READY_S = 1.0
 
 
 class ParameterError(ValueError):
@@ -163,9 +167,44 @@ PLANT_SPECS = (
 )
 
 
+#: Rough working set of printer or controller per pixel: the printer keeps ~K² float64 grids per
+#: kernel tap plus a few dozen float64/complex grids (scan, FFTs, law spectra, checkpoints).
+WORKING_GRIDS = 32
+
+
+def available_memory_bytes() -> int:
+    """Physical memory available now (``/proc/meminfo`` MemAvailable, else sysconf); 0 if unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        return 0
+
+
+def check_grid_memory(rows: int, cols: int, kernel_side: int, available: int | None = None) -> None:
+    """:class:`ParameterError` if a ``rows x cols`` grid with a ``kernel_side`` kernel cannot fit in memory."""
+    if rows < 1 or cols < 1:
+        raise ParameterError(f"grid must be at least 1x1, got {rows}x{cols}")
+    need = rows * cols * 8 * (kernel_side * kernel_side + WORKING_GRIDS)
+    available = available_memory_bytes() if available is None else available
+    if available and need > available // 2:
+        raise ParameterError(f"grid {rows}x{cols} with a {kernel_side}x{kernel_side} kernel needs about "
+                             f"{need / 2**30:.1f} GiB, more than half of the {available / 2**30:.1f} GiB "
+                             "of memory available")
+
+
 def kernel_from_values(values: dict[str, Any]) -> np.ndarray:
     """The nominal kernel h0 from the kernel parameters."""
     try:
+        for name in ("kernel_sigma_x_px", "kernel_sigma_y_px", "kernel_total_nm_per_um"):
+            if not values["kernel"] and values[name] <= 0:
+                raise ParameterError(f"parameter {name} must be positive, got {values[name]!r}")
         if values["kernel"]:
             taps = np.asarray(values["kernel"], dtype=float)
             side = int(round(math.sqrt(taps.size)))
@@ -183,11 +222,13 @@ def kernel_from_values(values: dict[str, Any]) -> np.ndarray:
 def printer_config_from_values(values: dict[str, Any]) -> PrinterConfig:
     """A validated :class:`PrinterConfig` from grid, kernel, calibration and (optional) plant parameters."""
     try:
+        kernel = kernel_from_values(values)
+        check_grid_memory(values["rows"], values["cols"], kernel.shape[0])
         calibration = PulseCalibration(values["reference_pulse_us"], values["reference_volume_fl"],
                                        values["calibration_exponent"], values["min_pulse_us"],
                                        values["max_pulse_us"])
         plant = {spec.name: values[spec.name] for spec in PLANT_SPECS if spec.name in values}
-        return PrinterConfig(rows=values["rows"], cols=values["cols"], kernel=kernel_from_values(values),
+        return PrinterConfig(rows=values["rows"], cols=values["cols"], kernel=kernel,
                              run_to_run=values.get("run_to_run", False), calibration=calibration, **plant)
     except ParameterError:
         raise
@@ -246,12 +287,22 @@ class JobNodeMixin:
         The supervisor starts a job only when these counts show that every writer of
         the cell has matched every reader it needs (recorders included): graph
         discovery alone does not say that two *other* participants have matched.
+        A node with an active job announces too (with ``job``) once it has had no
+        input for :data:`IDLE_READY_S`, so a restarted supervisor of that job finds it.
         """
         def announce() -> None:
-            if self.job_id is None:
-                self._diag(0, f"{self.role}/ready", f"{self.role} ready",
-                           **{topic: pub.get_subscription_count() for topic, pub in publishers.items()})
+            idle = self.job_id is None
+            if idle or time.monotonic() - self.last_activity >= IDLE_READY_S:
+                counts = {topic: pub.get_subscription_count() for topic, pub in publishers.items()}
+                job = {} if idle else {"job": self.job_id}
+                self._diag(0, f"{self.role}/ready", f"{self.role} ready" + ("" if idle else f", idle in job "
+                                                                            f"{self.job_id}"), **counts, **job)
+        self.last_activity = time.monotonic()
         self.create_timer(period_s, announce)
+
+    def touch(self) -> None:
+        """Note input activity (a node busy with its job does not announce ``<role>/ready``)."""
+        self.last_activity = time.monotonic()
 
     def load_job_state(self, job_id: str) -> tuple[bool, dict | None]:
         """``(ok, state)``: the durable state of ``job_id`` (None if there is none); not ok if unusable."""
@@ -271,6 +322,7 @@ class JobNodeMixin:
     @guarded
     def on_command(self, msg: Any) -> None:
         from .ros_interface import parse_command
+        self.touch()
         try:
             cmd = parse_command(msg.data)
         except ValueError as exc:

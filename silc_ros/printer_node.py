@@ -10,11 +10,13 @@ is printed. A duplicate of the last printed layer makes the printer re-publish
 that layer's scan (idempotent), so a retrying supervisor or controller recovers.
 With ``state_dir`` the printed state is saved atomically after every layer
 (before its scan is published); a printer restarted for the same job resumes
-from it without reprinting.
+from it without reprinting. The state holds the job's print log (layer, pid,
+time of every print, across restarts), so "printed exactly once" can be audited.
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from typing import Any
@@ -61,6 +63,7 @@ class PrinterNode(JobNodeMixin, Node):
         self.pending: tuple[int, np.ndarray] | None = None
         self.printed_count = 0   # layers printed by this process (tests, diagnostics)
         self.refused_count = 0
+        self.print_log: list[tuple[int, int, int]] = []   # (layer, pid, time ns) of every print of the job
         self._fingerprint = config_fingerprint(self.config)
         qos = ri.data_qos()
         self.scan_pub = self.create_publisher(self._msg("scan"), ri.TOPOGRAPHY_SCAN, qos)
@@ -110,10 +113,13 @@ class PrinterNode(JobNodeMixin, Node):
             scan = np.asarray(state["scan_nm"], dtype=np.float32)
             self.last_uncertainty = float(scalar(state, "model_uncertainty"))
             self.last_increment = float(scalar(state, "mean_increment_nm"))
+            log = state.get("print_log")
+            self.print_log = [tuple(int(v) for v in row) for row in log.reshape(-1, 3)] if log is not None else []
             self.get_logger().info(f"job {job_id}: resumed from durable state after layer {printer.layer}")
         else:
             scan = printer.scan()
             self.last_uncertainty = self.last_increment = float("nan")
+            self.print_log = []
             self.get_logger().info(f"job {job_id}: new job on a fresh substrate")
         self.job_id, self.printer, self.last_scan, self.pending = job_id, printer, scan, None
         self._diag(ri.OK, ri.DIAG_PRINTER_JOB, f"job {job_id} active at layer {printer.layer}", job=job_id,
@@ -141,6 +147,7 @@ class PrinterNode(JobNodeMixin, Node):
     # -- maps --------------------------------------------------------------------------------
     @guarded
     def on_map(self, msg: Any) -> None:
+        self.touch()
         try:
             grid = ri.msg_to_grid(msg, self.config.shape)
         except ValueError as exc:
@@ -192,11 +199,13 @@ class PrinterNode(JobNodeMixin, Node):
         self.last_uncertainty = printed.model_uncertainty
         self.last_increment = printed.mean_increment_nm
         self.printed_count += 1
+        self.print_log.append((layer, os.getpid(), time.time_ns()))
         path = self._state_file(self.job_id)
         if path is not None:
             save_state(path, job_id=self.job_id, layer=self.printer.layer, topography_nm=self.printer.topography_nm,
                        scan_nm=self.last_scan, model_uncertainty=self.last_uncertainty,
-                       mean_increment_nm=self.last_increment, config_json=self._fingerprint)
+                       mean_increment_nm=self.last_increment, config_json=self._fingerprint,
+                       print_log=np.asarray(self.print_log, dtype=np.int64).reshape(-1, 3))
         self.get_logger().debug(f"job {self.job_id}: printed layer {layer}")
         self.publish_latest(republished=False)
 

@@ -12,6 +12,16 @@
    ``max_retries`` times per layer, then aborts with a clear message.
 4. Publishes ``stop``, prints the summary (optionally as JSON), exits 0;
    non-zero on failure (1 = job failed, 2 = bad parameters, 130 = interrupted).
+
+With ``state_dir`` the supervisor checkpoints its job (next layer, last scan,
+metrics so far, command sequence) atomically after every completed layer. A
+supervisor restarted with the same ``job_id`` and ``state_dir`` (after SIGKILL,
+or by ``silc-cell --resume``) continues from there: it sends ``start`` with the
+grant in force, the printer re-publishes its latest scan (and prints a granted
+pending map), the controller answers a duplicate scan with the map and update
+report it already computed, so nothing is printed twice and no layer is lost.
+A timeout names the nodes that have vanished from the graph (no publisher of
+``topography_scan`` / ``pulse_width_map``).
 """
 from __future__ import annotations
 
@@ -28,6 +38,7 @@ from rclpy.node import Node
 from . import ros_interface as ri
 from .metrics import LayerMetrics
 from .node_params import EXIT_FAILED, EXIT_OK, ParameterError, ParamSpec, declare_parameters, node_main
+from .durable_state import load_state, save_state, scalar, state_path
 from .references import DEFAULT_INCREMENT_NM, flat_film
 from .report import cell_layer_metrics, collect_layer_reports
 
@@ -42,6 +53,10 @@ SPECS = (
     ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm", "desired increment per layer (flat film)"),
     ParamSpec("run_to_run", False, "bool", "", "seed B run-to-run mode (metrics against the substrate)"),
     ParamSpec("summary_json", "", "str", "path", "also write the summary and per-layer metrics here"),
+    ParamSpec("state_dir", "", "str", "path",
+              "durable job state: a supervisor restarted with the same job_id continues after the last "
+              "completed layer ('' = none)"),
+    ParamSpec("pace_s", 0.0, "float", "s", "shortest time between two grants (emulated print time; 0 = none)"),
 )
 DESCRIPTION = """\
 Job supervisor: starts the job, gates each layer, waits for each scan with a timeout and
@@ -62,6 +77,8 @@ class SupervisorNode(Node):
             raise ParameterError("timeouts must be positive and max_retries, settle_s nonnegative")
         if v["increment_nm"] <= 0:
             raise ParameterError("increment_nm must be positive")
+        if v["pace_s"] < 0:
+            raise ParameterError("pace_s must be nonnegative")
         try:
             self.job_id = ri.check_job_id(v["job_id"] or ri.new_job_id())
         except ValueError as exc:
@@ -88,6 +105,12 @@ class SupervisorNode(Node):
         self.error_reports: list[str] = []
         self.ready: dict[str, ri.Status] = {}
         self.failure = ""
+        self.last_grant = -float("inf")
+        self.grant_pending = False
+        self.resumed_from: int | None = None
+        self._fingerprint = json.dumps({"layers": self.layers, "increment_nm": v["increment_nm"],
+                                        "run_to_run": v["run_to_run"]}, sort_keys=True)
+        self.already_done = self._restore()
         qos = ri.data_qos()
         from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Float32MultiArray, String
@@ -96,8 +119,51 @@ class SupervisorNode(Node):
         self.create_subscription(Float32MultiArray, ri.TOPOGRAPHY_SCAN, self.on_scan, qos)
         self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, qos)
         self.create_timer(0.05, self.tick)
-        self.say(f"job {self.job_id}: {self.layers} layers; waiting for printer and controller "
+        resumed = "" if self.resumed_from is None else f" (resumed: layers 1..{self.resumed_from} done)"
+        self.say(f"job {self.job_id}: {self.layers} layers{resumed}; waiting for printer and controller "
                  f"in namespace {self.get_namespace()}")
+        if self.already_done:
+            self.say(f"job {self.job_id} was already done: {len(self.metrics)}/{self.layers} layers")
+            self._write_summary("done")
+            self.done, self.exit_code = True, EXIT_OK
+
+    # -- durable state -----------------------------------------------------------------------
+    def _state_file(self) -> Path | None:
+        return state_path(self.p["state_dir"], self.job_id, "supervisor") if self.p["state_dir"] else None
+
+    def _restore(self) -> bool:
+        """Continue a job from its checkpoint; returns whether it was already done."""
+        path = self._state_file()
+        try:
+            state = load_state(path) if path is not None else None
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        if state is None:
+            return False
+        if str(scalar(state, "config_json")) != self._fingerprint or str(scalar(state, "job_id")) != self.job_id:
+            raise ParameterError(f"state file {path} was written for another job or layer count, increment, "
+                                 "run_to_run")
+        self.metrics = [LayerMetrics(**m) for m in json.loads(str(scalar(state, "metrics_json")))]
+        self.error_reports = list(json.loads(str(scalar(state, "error_reports_json"))))
+        self.seq = int(scalar(state, "seq"))
+        self.total_retries = int(scalar(state, "total_retries"))
+        self.layer = int(scalar(state, "layer"))
+        previous = state["previous_scan_nm"]
+        if previous.size:
+            self.previous_scan = np.asarray(previous, dtype=np.float32)
+            self.reference = flat_film(self.previous_scan.shape, self.p["increment_nm"])
+        self.resumed_from = self.layer - 1
+        return bool(scalar(state, "done"))
+
+    def _checkpoint(self, done: bool = False) -> None:
+        path = self._state_file()
+        if path is None:
+            return
+        previous = self.previous_scan if self.previous_scan is not None else np.zeros((0, 0), np.float32)
+        save_state(path, job_id=self.job_id, layer=self.layer, previous_scan_nm=previous,
+                   metrics_json=json.dumps([m.as_dict() for m in self.metrics]),
+                   error_reports_json=json.dumps(self.error_reports), seq=self.seq,
+                   total_retries=self.total_retries, done=done, config_json=self._fingerprint)
 
     # -- output ------------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -162,13 +228,17 @@ class SupervisorNode(Node):
             if self.settle_until is None and self._discovered():
                 self.settle_until = now + self.p["settle_s"]
             if self.settle_until is not None and now >= self.settle_until:
-                self.phase, self.layer, self.retries = "running", 0, 0
+                resumed = self.resumed_from is not None
+                self.phase, self.retries = "running", 0
+                self.layer = self.layer if resumed else 0
                 self.deadline = now + self.p["layer_timeout_s"]
                 self.started_at = now
-                self.say(f"job {self.job_id}: printer and controller found; starting")
+                self.say(f"job {self.job_id}: printer and controller found; "
+                         + (f"resuming at layer {self.layer}" if resumed else "starting"))
+                self.last_grant = now
                 self.send("start")
-                self._diag(ri.OK, ri.DIAG_SUPERVISOR_PROGRESS, "job started", layer=0, layers=self.layers,
-                           state="started")
+                self._diag(ri.OK, ri.DIAG_SUPERVISOR_PROGRESS, "job resumed" if resumed else "job started",
+                           layer=self.layer, layers=self.layers, state="resumed" if resumed else "started")
             elif now >= self.next_discovery_report:
                 self.next_discovery_report = now + 1.0
                 print(f"[supervisor] still discovering: {self._discovery_state()}", file=sys.stderr, flush=True)
@@ -178,19 +248,36 @@ class SupervisorNode(Node):
                           f"(ROS_DOMAIN_ID and namespace must match; a node busy with another job "
                           f"does not report ready); {self._discovery_state()}")
             return
-        if now >= self.deadline:
+        if self.grant_pending and now >= self.last_grant + self.p["pace_s"]:
+            self._grant(now)
+            return
+        if now >= self.deadline and not self.grant_pending:
             missing = self._missing(self.layer)
+            gone = self._vanished()
             if self.retries >= self.p["max_retries"]:
                 self.fail(f"no {', '.join(missing)} of layer {self.layer} after {self.retries} re-publication "
-                          f"requests of {self.p['layer_timeout_s']:g} s each")
+                          f"requests of {self.p['layer_timeout_s']:g} s each{gone}")
                 return
             self.retries += 1
             self.total_retries += 1
             print(f"[supervisor] layer {self.layer}: still missing {', '.join(missing)} after "
-                  f"{self.p['layer_timeout_s']:g} s; asking for re-publication (retry {self.retries}/"
+                  f"{self.p['layer_timeout_s']:g} s{gone}; asking for re-publication (retry {self.retries}/"
                   f"{self.p['max_retries']})", file=sys.stderr, flush=True)
             self.deadline = now + self.p["layer_timeout_s"]
             self.send("republish")
+
+    def _vanished(self) -> str:
+        """``"; printer_node vanished (...)"`` for every cell node that has no writer left in the graph."""
+        gone = [f"{node} vanished (no {topic} publisher)"
+                for node, topic in (("printer_node", ri.TOPOGRAPHY_SCAN), ("controller_node", ri.PULSE_WIDTH_MAP))
+                if self.count_publishers(self.resolve_topic_name(topic)) == 0]
+        return "; " + ", ".join(gone) if gone else ""
+
+    def _grant(self, now: float) -> None:
+        self.grant_pending = False
+        self.last_grant = now
+        self.deadline = now + self.p["layer_timeout_s"]
+        self.send("grant")
 
     def _missing(self, n: int) -> list[str]:
         missing = [] if n in self.scans else ["scan"]
@@ -224,8 +311,12 @@ class SupervisorNode(Node):
                 self.finish()
                 return
             self.layer, self.retries = n + 1, 0
-            self.deadline = time.monotonic() + self.p["layer_timeout_s"]
-            self.send("grant")
+            self._checkpoint()
+            now = time.monotonic()
+            if now >= self.last_grant + self.p["pace_s"]:
+                self._grant(now)
+            else:
+                self.grant_pending = True
 
     def summary(self, outcome: str) -> dict:
         return {"job_id": self.job_id, "outcome": outcome, "layers": self.layers,
@@ -247,6 +338,7 @@ class SupervisorNode(Node):
 
     def finish(self) -> None:
         self.phase = "done"
+        self._checkpoint(done=True)
         self.send("stop")
         last = self.metrics[-1] if self.metrics else None
         wall = time.monotonic() - self.started_at

@@ -6,6 +6,7 @@ fixtures); every process started here is killed at teardown (``procs``).
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,24 @@ from msg_tools_helpers import Processes, procs  # noqa: F401  (fixture re-export
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = ("-p", "rows:=24", "-p", "cols:=24")
+
+
+def descendants(root: int) -> set[int]:
+    """``root`` and every process below it (from ``/proc``)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            children.setdefault(int(stat.rsplit(")", 1)[1].split()[1]), []).append(int(entry))
+    out, todo = set(), [root]
+    while todo:
+        pid = todo.pop()
+        out.add(pid)
+        todo.extend(children.get(pid, []))
+    return out
 
 
 def node_cmd(module: str, *ros_args: str, namespace: str = "") -> list[str]:

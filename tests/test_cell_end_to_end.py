@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags, rosbags_grid
+from ros_cell_helpers import REPO, cell_cmd, descendants, read_with_rosbags, rosbags_grid
 from silc_ros.plant import PrinterConfig
 from silc_ros.presets import preset
 from silc_ros.report import read_cell_bag
@@ -19,24 +19,6 @@ from silc_ros.simulator import simulate
 LAYERS = 25
 GRID = (24, 24)
 METRICS = ("layer_error", "total_error", "roughness_nm", "model_uncertainty")
-
-
-def _descendants(root: int) -> set[int]:
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            children.setdefault(ppid, []).append(int(entry))
-    out, todo = set(), [root]
-    while todo:
-        pid = todo.pop()
-        out.add(pid)
-        todo.extend(children.get(pid, []))
-    return out
 
 
 def _inet_sockets() -> dict[str, tuple[str, str]]:
@@ -66,7 +48,7 @@ def _is_loopback(proto: str, address: str) -> bool:
 def _sample_sockets(root: int, seen: dict[int, set], stop: threading.Event) -> None:
     while not stop.is_set():
         table = _inet_sockets()
-        for pid in _descendants(root) - {root}:
+        for pid in descendants(root) - {root}:
             try:
                 for fd in os.listdir(f"/proc/{pid}/fd"):
                     target = os.readlink(f"/proc/{pid}/fd/{fd}")

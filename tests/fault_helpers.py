@@ -1,0 +1,167 @@
+"""Helpers of the fault-injection tests: run ``silc-cell`` while killing its processes, audit the result.
+
+A :class:`CellRun` reads the cell's output line by line (the pids it prints for
+every process it starts and the supervisor's progress lines), so a test can
+SIGKILL one process at a chosen layer. Everything started is killed at the end
+(the cell and every process of its process tree, each in its own session).
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ros_cell_helpers import REPO, cell_cmd, descendants
+
+GRID = (24, 24)
+STARTED = re.compile(r"^silc-cell: started (\w+)_node \(pid (\d+)\)")
+PROGRESS = re.compile(r"^\[supervisor\] layer\s+(\d+)/(\d+)")
+RECORDER = re.compile(r"^record: recording")
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+class CellRun:
+    """``silc-cell`` in a subprocess; ``on_line(run, line)`` sees every stdout line as it comes."""
+
+    def __init__(self, env: dict, *args: str, on_line: Callable[["CellRun", str], None] | None = None) -> None:
+        self.pids: dict[str, int] = {}
+        self.layers_seen: list[int] = []
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self.on_line = on_line
+        self.proc = subprocess.Popen(cell_cmd(*args), cwd=REPO, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
+        self.tree: set[int] = {self.proc.pid}
+        self._threads = [threading.Thread(target=self._read, args=(self.proc.stdout, self.out, True), daemon=True),
+                         threading.Thread(target=self._read, args=(self.proc.stderr, self.err, False), daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _read(self, stream, store: list[str], parse: bool) -> None:
+        for line in iter(stream.readline, ""):
+            store.append(line)
+            if not parse:
+                continue
+            self.tree |= descendants(self.proc.pid)
+            if m := STARTED.match(line):
+                self.pids[m[1]] = int(m[2])
+            elif m := PROGRESS.match(line):
+                self.layers_seen.append(int(m[1]))
+            if self.on_line is not None:
+                self.on_line(self, line)
+
+    def recorder_pid(self) -> int:
+        for pid in descendants(self.proc.pid):
+            if "msg_tools.cli record" in cmdline(pid):
+                return pid
+        raise AssertionError("no recorder process under the cell")
+
+    def wait(self, timeout: float = 120.0) -> int:
+        try:
+            return self.proc.wait(timeout=timeout)
+        finally:
+            self.kill()
+
+    def kill(self) -> None:
+        """SIGKILL the cell and everything it started (each child runs in its own session)."""
+        self.tree |= descendants(self.proc.pid)
+        for pid in self.tree:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+        for t in self._threads:
+            t.join(timeout=5)
+
+    @property
+    def stdout(self) -> str:
+        return "".join(self.out)
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+
+def cell_args(bag: Path, layers: int, seed: int, *extra: str) -> list[str]:
+    return ["--test", "4", "--layers", str(layers), "--seed", str(seed), "--bag", str(bag), "--grid",
+            f"{GRID[0]}x{GRID[1]}", "--layer-timeout", "2", "--no-report", *extra]
+
+
+def print_log(bag: Path) -> np.ndarray:
+    """The printer's durable print log of the job in ``bag``: rows (layer, pid, time ns)."""
+    files = list((bag / "cell" / "state").glob("*.printer.npz"))
+    assert len(files) == 1, files
+    with np.load(files[0], allow_pickle=False) as data:
+        return data["print_log"].reshape(-1, 3)
+
+
+def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
+    """Every layer printed exactly once; recorded maps and scans equal ``simulate`` bit for bit.
+
+    Returns counts for the fault table (scans per layer, duplicates, printers that printed).
+    """
+    from silc_ros import ros_interface as ri
+    from silc_ros.cell import bag_parts, merged_record
+    from silc_ros.plant import PrinterConfig
+    from silc_ros.presets import preset
+    from silc_ros.simulator import simulate
+    from ros_cell_helpers import read_with_rosbags, rosbags_grid
+
+    log = print_log(bag)
+    assert sorted(log[:, 0].tolist()) == list(range(1, layers + 1)), f"print log layers {log[:, 0].tolist()}"
+    record = merged_record(bag, "")
+    assert sorted(record.scans) == list(range(0, layers + 1)), sorted(record.scans)
+    assert sorted(record.maps) == list(range(1, layers + 1)), sorted(record.maps)
+    sim = simulate(preset("test4"), PrinterConfig(rows=GRID[0], cols=GRID[1], seed=seed), layers, keep_maps=True)
+    for layer in range(1, layers + 1):
+        np.testing.assert_array_equal(record.maps[layer], sim.pulse_widths_us[layer - 1], err_msg=f"map {layer}")
+        np.testing.assert_array_equal(record.scans[layer], sim.scans_nm[layer - 1], err_msg=f"scan {layer}")
+    # the independent reader: every scan of a layer (re-publications included) is the same array
+    scans: dict[int, list[np.ndarray]] = {}
+    printed: dict[int, int] = {}
+    for part in bag_parts(bag):
+        if not (part / "metadata.yaml").exists():
+            continue
+        for topic, _type, msg in read_with_rosbags(part):
+            if topic == "/topography_scan":
+                _job, layer, array = rosbags_grid(msg)
+                scans.setdefault(layer, []).append(array)
+            elif topic == "/diagnostics":
+                for status in msg.status:
+                    values = {kv.key: kv.value for kv in status.values}
+                    if status.name == ri.DIAG_PRINTER_LAYER and values.get("republished") == "false":
+                        printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
+    for layer, arrays in scans.items():
+        for array in arrays[1:]:
+            np.testing.assert_array_equal(array, arrays[0], err_msg=f"re-published scan {layer}")
+    assert all(n == 1 for n in printed.values()), f"layers announced as printed more than once: {printed}"
+    return {"printed_twice": int(sum(n > 1 for n in printed.values())),
+            "lost": layers - len(set(log[:, 0].tolist())),
+            "republished_scans": sum(len(a) - 1 for a in scans.values()),
+            "printer_pids": len(set(log[:, 1].tolist())),
+            "final_scan_equal": bool(np.array_equal(record.scans[layers], sim.scans_nm[-1]))}
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
