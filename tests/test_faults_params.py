@@ -1,0 +1,71 @@
+"""Bad configuration: every node validates its parameters at start-up, one clear message, exit code 2."""
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+
+from ros_cell_helpers import node_cmd
+
+CASES = [   # (node, parameters, words the message must contain)
+    ("controller_node", ["algorithm:=silc_mpc", "preset:=''", "q:=[1.0,-0.5,1.0]", "s:=[0.1,0.1]", "r:=[0.1,0.1]"],
+     "weight q must be finite and nonnegative"),
+    ("controller_node", ["algorithm:=silc_mpc", "preset:=''", "q:=[1.0,1.0,1.0]", "s:=[0.1,-0.1]", "r:=[0.1,0.1]"],
+     "weight s must be finite and nonnegative"),
+    ("controller_node", ["n_mpc:=-1"], "n_mpc must be at least 1"),
+    ("controller_node", ["n_mpc:=3"], "n_mpc=3 but the weights have horizon 2"),
+    ("controller_node", ["kernel:=[0.0,1.0,0.0,1.0,-4.0,1.0,0.0,1.0,0.0]"], "negative taps"),
+    ("printer_node", ["kernel:=[0.0,1.0,0.0,1.0,.nan,1.0,0.0,1.0,0.0]"], "must be a list of finite numbers"),
+    ("printer_node", ["kernel:=[1.0,1.0,.inf,1.0,1.0,1.0,1.0,1.0,1.0]"], "must be a list of finite numbers"),
+    ("printer_node", ["kernel_sigma_x_px:=-0.5"], "kernel_sigma_x_px must be positive"),
+    ("printer_node", ["rows:=4096", "cols:=4096", "kernel_size:=41"], "of memory available"),
+    ("printer_node", ["rows:=100000", "cols:=100000"], "100000x100000"),
+    ("controller_node", ["rows:=4096", "cols:=4096", "kernel_size:=41"], "of memory available"),
+    ("printer_node", ["min_pulse_us:=3000.0", "max_pulse_us:=1000.0"], "pulse-width limits must satisfy"),
+    ("controller_node", ["min_pulse_us:=500.0", "max_pulse_us:=500.0"], "pulse-width limits must satisfy"),
+    ("controller_node", ["preset:=test9"], "parameter preset must be one of"),
+    ("controller_node", ["algorithm:=pid"], "parameter algorithm must be one of"),
+    ("controller_node", ["max_scan_abs_nm:=-1.0"], "max_scan_abs_nm must be positive"),
+    ("printer_node", ["noise_mode:=gaussian"], "parameter noise_mode must be one of"),
+    ("printer_node", ["seed:=1.5"], "parameter seed must be of type int"),
+    ("supervisor_node", ["layers:=0"], "layers must be at least 1"),
+    ("supervisor_node", ["pace_s:=-1.0"], "pace_s must be nonnegative"),
+    ("supervisor_node", ["job_id:=bad;id"], "must match"),
+]
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    """Run every case at once (each node exits before touching DDS) and collect (code, stderr)."""
+    import os
+    from conftest import next_domain_id
+    from msg_tools.dds import apply_loopback_profile
+    from ros_cell_helpers import REPO
+    env = dict(os.environ)   # as the ros_env fixture (module scope: one domain for all cases)
+    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
+    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    apply_loopback_profile(env)
+    env["ROS_DOMAIN_ID"] = str(next_domain_id())
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    env["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
+    procs = []
+    try:
+        for node, params, _ in CASES:
+            args = [a for p in params for a in ("-p", p)]
+            procs.append(subprocess.Popen(node_cmd(node.removesuffix("_node") + "_node", *args), env=env,
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        return [(p.wait(timeout=120), p.communicate(timeout=30)[1]) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+@pytest.mark.parametrize("index", range(len(CASES)), ids=[f"{c[0]}:{' '.join(c[1])}"[:60] for c in CASES])
+def test_bad_parameter_exits_2_with_a_clear_message(results, index):
+    node, _params, words = CASES[index]
+    code, err = results[index]
+    assert code == 2, (code, err)
+    lines = [line for line in err.splitlines() if "parameter error" in line]
+    assert len(lines) == 1 and lines[0].startswith(f"{node}: parameter error: ") and words in lines[0], err
