@@ -301,7 +301,10 @@ class JobNodeMixin:
         self.create_timer(period_s, announce)
 
     def touch(self) -> None:
-        """Note input activity (a node busy with its job does not announce ``<role>/ready``)."""
+        """Note data input (maps, scans; a node busy with its job does not announce ``<role>/ready``).
+
+        Job commands do not count: a supervisor's re-publication requests must not hide a node
+        that no longer gets any data."""
         self.last_activity = time.monotonic()
 
     def load_job_state(self, job_id: str) -> tuple[bool, dict | None]:
@@ -322,7 +325,6 @@ class JobNodeMixin:
     @guarded
     def on_command(self, msg: Any) -> None:
         from .ros_interface import parse_command
-        self.touch()
         try:
             cmd = parse_command(msg.data)
         except ValueError as exc:

@@ -37,7 +37,8 @@ from rclpy.node import Node
 
 from . import ros_interface as ri
 from .metrics import LayerMetrics
-from .node_params import EXIT_FAILED, EXIT_OK, ParameterError, ParamSpec, declare_parameters, node_main
+from .node_params import (EXIT_FAILED, EXIT_OK, IDLE_READY_S, ParameterError, ParamSpec, declare_parameters,
+                          node_main)
 from .durable_state import load_state, save_state, scalar, state_path
 from .references import DEFAULT_INCREMENT_NM, flat_film
 from .report import cell_layer_metrics, collect_layer_reports
@@ -58,6 +59,8 @@ SPECS = (
               "completed layer ('' = none)"),
     ParamSpec("pace_s", 0.0, "float", "s", "shortest time between two grants (emulated print time; 0 = none)"),
 )
+#: A node heard of less recently than ``IDLE_READY_S`` plus this (s) counts as vanished in timeout reports.
+SILENCE_MARGIN_S = 1.0
 DESCRIPTION = """\
 Job supervisor: starts the job, gates each layer, waits for each scan with a timeout and
 bounded retries, computes per-layer metrics (layer/total error, roughness, model uncertainty,
@@ -108,6 +111,7 @@ class SupervisorNode(Node):
         self.last_grant = -float("inf")
         self.grant_pending = False
         self.resumed_from: int | None = None
+        self.last_heard: dict[str, float] = {}
         self._fingerprint = json.dumps({"layers": self.layers, "increment_nm": v["increment_nm"],
                                         "run_to_run": v["run_to_run"]}, sort_keys=True)
         self.already_done = self._restore()
@@ -185,11 +189,17 @@ class SupervisorNode(Node):
         except ValueError as exc:
             self.get_logger().warning(f"ignored a malformed scan: {exc}")
             return
+        self.last_heard["printer"] = time.monotonic()
         if grid.job_id == self.job_id and grid.layer >= self.layer and grid.layer not in self.scans:
             self.scans[grid.layer] = grid.array.copy()
             self.advance()
 
     def on_diagnostics(self, msg: Any) -> None:
+        now = time.monotonic()
+        for status in ri.statuses(msg):
+            role = status.name.split("/", 1)[0]
+            if role in ("printer", "controller"):
+                self.last_heard[role] = now
         for status in collect_layer_reports(ri.statuses(msg), self.job_id, self.uncertainty, self.update_ms):
             if status.name in (ri.DIAG_PRINTER_READY, ri.DIAG_CONTROLLER_READY):
                 self.ready[status.name] = status
@@ -267,10 +277,18 @@ class SupervisorNode(Node):
             self.send("republish")
 
     def _vanished(self) -> str:
-        """``"; printer_node vanished (...)"`` for every cell node that has no writer left in the graph."""
-        gone = [f"{node} vanished (no {topic} publisher)"
-                for node, topic in (("printer_node", ri.TOPOGRAPHY_SCAN), ("controller_node", ri.PULSE_WIDTH_MAP))
-                if self.count_publishers(self.resolve_topic_name(topic)) == 0]
+        """``"; printer_node vanished (...)"`` for every cell node that is gone or silent.
+
+        Gone: no writer of its topic left in the graph (a SIGKILLed participant only leaves
+        it when its DDS lease expires). Silent: nothing heard from it for longer than a live
+        node can be quiet (an idle node announces ``<role>/ready`` after ``IDLE_READY_S``).
+        """
+        now, gone = time.monotonic(), []
+        for role, topic in (("printer", ri.TOPOGRAPHY_SCAN), ("controller", ri.PULSE_WIDTH_MAP)):
+            if self.count_publishers(self.resolve_topic_name(topic)) == 0:
+                gone.append(f"{role}_node vanished (no {topic} publisher)")
+            elif now - self.last_heard.get(role, now) > IDLE_READY_S + SILENCE_MARGIN_S:
+                gone.append(f"{role}_node vanished (silent for {now - self.last_heard[role]:.1f} s)")
         return "; " + ", ".join(gone) if gone else ""
 
     def _grant(self, now: float) -> None:

@@ -42,11 +42,18 @@ def test_printer_sigkill_restart_resumes_without_reprinting(procs, ros_domain, r
         for layer in range(1, KILL_AFTER + 1):
             grant_and_wait(layer)
         assert (state / f"{JOB}.printer.npz").exists()
+        # the printed diagnostic follows the scan: let it arrive before the kill (else only its re-publication comes)
+        p.spin_until(lambda: any(s.name == ri.DIAG_PRINTER_LAYER and s.integer("layer") == KILL_AFTER
+                                 for s in p.statuses), 20, f"printer diagnostic of layer {KILL_AFTER}")
         os.killpg(printer.pid, signal.SIGKILL)
         printer.wait(timeout=10)
         # the new printer gets the job from the transient-local job commands and resumes from its state
         restarted = procs.start(printer_cmd, ros_env)
         p.spin_until(lambda: sum(s.layer == KILL_AFTER for s in p.scans) >= 2, 60, "re-published scan after restart")
+        # its diagnostics writer may match this probe later than its scan writer: wait for one of them
+        # (a printer idle in a job announces printer/ready)
+        p.spin_until(lambda: any(s.name == ri.DIAG_PRINTER_READY and s.values.get("job") == JOB
+                                 for s in p.statuses), 30, "restarted printer's diagnostics")
         for layer in range(KILL_AFTER + 1, LAYERS + 1):
             grant_and_wait(layer)
         p.spin_until(lambda: sum(s.name == ri.DIAG_PRINTER_LAYER and s.values["republished"] == "false"
