@@ -46,17 +46,25 @@ def fft_floor(shape, repeats):
 
 
 def fast_law(name, shape, repeats):
+    """Set-up time, median update time, and (in a separate pass, tracemalloc slows allocation) peak memory."""
     config = PrinterConfig(rows=shape[0], cols=shape[1])
     reference = flat_film(shape)
-    tracemalloc.start()
-    start = time.perf_counter()
-    controller = build_controller(preset(name), config, reference)
-    setup = time.perf_counter() - start
     rng = np.random.default_rng(1)
-    controller.start(rng.normal(0, 5, shape).astype(np.float32))
+    substrate = rng.normal(0, 5, shape).astype(np.float32)
     scans = [(150.0 * (k + 1) + rng.normal(0, 5, shape)).astype(np.float32) for k in range(3)]
-    state = iter(range(10 ** 9))
-    update = median_seconds(lambda: controller.update(scans[next(state) % 3]), repeats)
+
+    def run(updates):
+        controller = build_controller(preset(name), config, reference)
+        controller.start(substrate)
+        state = iter(range(10 ** 9))
+        return median_seconds(lambda: controller.update(scans[next(state) % 3]), updates)
+
+    start = time.perf_counter()
+    build_controller(preset(name), config, reference)
+    setup = time.perf_counter() - start
+    update = run(repeats)
+    tracemalloc.start()
+    run(3)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return setup, update, peak

@@ -20,6 +20,21 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def _power(base: np.ndarray, exponent: float) -> np.ndarray:
+    """``base ** exponent`` with the exact fast kernels for the exponents of the default calibration.
+
+    ``np.power`` with a generic float exponent costs several times ``np.sqrt`` or
+    ``np.square``; the conversions run on every layer update.
+    """
+    if exponent == 0.5:
+        return np.sqrt(base)
+    if exponent == 2.0:
+        return np.square(base)
+    if exponent == 1.0:
+        return base
+    return np.power(base, exponent)
+
+
 @dataclass(frozen=True)
 class PulseCalibration:
     """Monotone pulse-width calibration and printer limits (µs, fL, µm)."""
@@ -49,13 +64,13 @@ class PulseCalibration:
         (it runs on every layer update).
         """
         t = np.maximum(np.asarray(pulse_width_us, dtype=float), 0.0) / self.reference_pulse_us
-        return np.cbrt(self.reference_volume_fl) * t ** (self.exponent / 3.0)
+        return np.cbrt(self.reference_volume_fl) * _power(t, self.exponent / 3.0)
 
     def pulse_width_us(self, input_um: np.ndarray) -> np.ndarray:
         """Inverse calibration: pulse width (µs) that gives input ``f`` (negative f → 0 µs)."""
         f = np.maximum(np.asarray(input_um, dtype=float), 0.0)
         f_ref = np.cbrt(self.reference_volume_fl)
-        return self.reference_pulse_us * (f / f_ref) ** (3.0 / self.exponent)
+        return self.reference_pulse_us * _power(f / f_ref, 3.0 / self.exponent)
 
     def saturate_us(self, pulse_width_us: np.ndarray) -> np.ndarray:
         """Clip pulse widths to the printer limits (the saturation of seed B eq. 8)."""
