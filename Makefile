@@ -7,7 +7,7 @@ STAMP := $(VENV)/.silc_ros-installed
 SOURCES := $(shell find silc_ros msg_tools -name '*.py' -o -name '*.xml' 2>/dev/null) setup.py setup.cfg package.xml requirements.txt
 OUT ?= out
 
-.PHONY: setup run sim test bench clean
+.PHONY: setup run sim test bench soak clean
 
 setup: $(STAMP)
 
@@ -32,8 +32,16 @@ sim: setup
 test: setup
 	$(PY) -m pytest -q -p no:cacheprovider tests
 
+## speed and memory benchmarks (tables + ratios; not tests)
 bench: setup
 	$(PY) benchmarks/bench_update_laws.py
+	$(PY) benchmarks/bench_constrained.py
+	$(PY) benchmarks/bench_rmc.py
+	$(PY) benchmarks/bench_cell.py
+
+## 50 consecutive cell jobs: no hang, no leaked process, flat fds and memory
+soak: setup
+	$(PY) benchmarks/soak_cell.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info $(OUT)

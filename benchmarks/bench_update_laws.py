@@ -40,34 +40,48 @@ def median_seconds(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def fft_floor(shape, repeats):
+def fft_floor_step(shape):
+    """One forward and one inverse real 2-D FFT of ``shape`` (the floor every law is compared to)."""
     x = np.random.default_rng(0).random(shape)
-    return median_seconds(lambda: scipy.fft.irfft2(scipy.fft.rfft2(x), s=shape), repeats)
+    return lambda: scipy.fft.irfft2(scipy.fft.rfft2(x), s=shape)
 
 
-def fast_law(name, shape, repeats):
-    """Set-up time, median update time, and (in a separate pass, tracemalloc slows allocation) peak memory."""
+def law_step(name, shape):
+    """Set-up time and a callable doing one layer update of the fast path."""
     config = PrinterConfig(rows=shape[0], cols=shape[1])
     reference = flat_film(shape)
     rng = np.random.default_rng(1)
     substrate = rng.normal(0, 5, shape).astype(np.float32)
     scans = [(150.0 * (k + 1) + rng.normal(0, 5, shape)).astype(np.float32) for k in range(3)]
-
-    def run(updates):
-        controller = build_controller(preset(name), config, reference)
-        controller.start(substrate)
-        state = iter(range(10 ** 9))
-        return median_seconds(lambda: controller.update(scans[next(state) % 3]), updates)
-
     start = time.perf_counter()
-    build_controller(preset(name), config, reference)
+    controller = build_controller(preset(name), config, reference)
     setup = time.perf_counter() - start
-    update = run(repeats)
+    controller.start(substrate)
+    state = iter(range(10 ** 9))
+    return setup, lambda: controller.update(scans[next(state) % 3])
+
+
+def peak_memory(name, shape):
+    """Peak traced allocation of set-up plus three updates (separate pass: tracemalloc slows allocation)."""
     tracemalloc.start()
-    run(3)
+    _, step = law_step(name, shape)
+    for _ in range(3):
+        step()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return setup, update, peak
+    return peak
+
+
+def interleaved_medians(steps: dict, repeats: int, rounds: int = 5) -> dict:
+    """Median time of each step, sampled in interleaved rounds so that drift of the machine hits all alike."""
+    samples = {key: [] for key in steps}
+    for _ in range(rounds):
+        for key, step in steps.items():
+            for _ in range(max(1, repeats // rounds)):
+                start = time.perf_counter()
+                step()
+                samples[key].append(time.perf_counter() - start)
+    return {key: statistics.median(values) for key, values in samples.items()}
 
 
 def dense_law(name, shape, repeats):
@@ -96,23 +110,27 @@ def main() -> int:
     if args.quick:
         repeats = {k: max(5, v // 10) for k, v in repeats.items()}
     print(f"{'law':24s} {'grid':>9s} {'setup ms':>9s} {'update ms':>10s} {'x FFT floor':>11s} {'peak MiB':>9s}")
-    results = {}
-    for shape in sizes:
-        n = repeats[shape[0]]
-        floor = fft_floor(shape, n)
-        print(f"{'FFT floor (rfft2+irfft2)':24s} {shape[0]:>4d}x{shape[1]:<4d} {'':>9s} {1e3 * floor:10.4f} {1.0:11.2f}")
-        for label, name in LAWS:
-            setup, update, peak = fast_law(name, shape, n)
-            results[(name, shape)] = update
-            print(f"{label:24s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setup:9.2f} {1e3 * update:10.4f} "
-                  f"{update / floor:11.2f} {peak / 2 ** 20:9.1f}")
-        results[("floor", shape)] = floor
-    for shape, (label, name) in [((20, 20), LAWS[1]), ((40, 40), LAWS[1]), ((20, 20), LAWS[2]), ((30, 30), LAWS[2])]:
-        setup, update = dense_law(name, shape, 5)
-        print(f"{'dense ' + label:24s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setup:9.1f} {1e3 * update:10.4f}")
+    # the plant first, in a fresh process as a printer node runs it (timings of the same numpy code
+    # were seen to vary several-fold later in a long benchmark process on this VM)
     for shape in sizes[:2]:
         print(f"{'plant: one layer':24s} {shape[0]:>4d}x{shape[1]:<4d} {'':>9s} "
               f"{1e3 * plant_layer(shape, 30 if shape[0] == 100 else 10):10.4f}")
+    results = {}
+    for shape in sizes:
+        setups, steps = {}, {"floor": fft_floor_step(shape)}
+        for _, name in LAWS:
+            setups[name], steps[name] = law_step(name, shape)
+        medians = interleaved_medians(steps, repeats[shape[0]])
+        floor = medians["floor"]
+        results[("floor", shape)] = floor
+        print(f"{'FFT floor (rfft2+irfft2)':24s} {shape[0]:>4d}x{shape[1]:<4d} {'':>9s} {1e3 * floor:10.4f} {1.0:11.2f}")
+        for label, name in LAWS:
+            update = results[(name, shape)] = medians[name]
+            print(f"{label:24s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setups[name]:9.2f} {1e3 * update:10.4f} "
+                  f"{update / floor:11.2f} {peak_memory(name, shape) / 2 ** 20:9.1f}")
+    for shape, (label, name) in [((20, 20), LAWS[1]), ((40, 40), LAWS[1]), ((20, 20), LAWS[2]), ((30, 30), LAWS[2])]:
+        setup, update = dense_law(name, shape, 5)
+        print(f"{'dense ' + label:24s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setup:9.1f} {1e3 * update:10.4f}")
     base = (100, 100)
     print()
     print(f"ratio SILC-MPC N=5 / SILC at 100x100: {results[('test6', base)] / results[('test2', base)]:.2f} (target ≤ 1.5)")

@@ -6,7 +6,9 @@ Every design is stored as SILC-MPC weights (seed A Sec. 4 vectors
 - ``no_silc``: first-order NO-SILC on the layer error (seed B Sec. VII-B),
   ``q = [q, 0]``, ``s = [s]``, ``r = [r]``;
 - ``ho_silc``: HO-SILC (seed A eq. 4-7), ``q = [q_Δe, q_1]``;
-- ``silc_mpc``: SILC-MPC (seed A eq. 8-13), horizon ``N_mpc = len(s)``.
+- ``silc_mpc``: SILC-MPC (seed A eq. 8-13), horizon ``N_mpc = len(s)``;
+- ``silc_mpc_constrained``: the same cost minimised under the input bounds
+  (:mod:`silc_ros.constrained_mpc`).
 
 Units of the weights. The costs are posed in micrometres: errors ``e``,
 ``Δe`` in µm of height (as an AFM heightmap reports them) and inputs ``f`` in
@@ -59,7 +61,7 @@ class ControllerDesign:
         return self.build_normalised_law(transfer / COST_UNIT_NM).with_error_units(COST_UNIT_NM)
 
     def build_normalised_law(self, transfer: np.ndarray) -> SpectralLaw:
-        """Learning filters of this design on ``transfer`` as given (no unit conversion)."""
+        """Learning filters of this design on ``transfer`` as given, i.e. already in the cost's units."""
         w = self.weights
         if self.algorithm == "no_silc":
             return no_silc_law(transfer, w.q[0], w.s[0], w.r[0])
