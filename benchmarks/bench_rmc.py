@@ -6,20 +6,10 @@ moduli, every design), and once the broadcast reference at 201x201 for compariso
 """
 from __future__ import annotations
 
-import statistics
-import time
+from timing import median_seconds
 
 from silc_ros.kernels import gaussian_kernel
 from silc_ros.rmc import IntervalKernel, log_weight_grid, rmc_map, rmc_map_broadcast
-
-
-def median_seconds(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        begin = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - begin)
-    return statistics.median(times)
 
 
 def main() -> None:

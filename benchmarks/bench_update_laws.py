@@ -27,17 +27,9 @@ from silc_ros.presets import preset  # noqa: E402
 from silc_ros.references import flat_film  # noqa: E402
 from silc_ros.silc_mpc_dense import DenseSilcMpc  # noqa: E402
 from silc_ros.simulator import build_controller  # noqa: E402
+from timing import median_seconds  # noqa: E402
 
 LAWS = (("SILC (test 2)", "test2"), ("SILC-MPC N=2 (test 4)", "test4"), ("SILC-MPC N=5 (test 6)", "test6"))
-
-
-def median_seconds(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def fft_floor_step(shape):

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -43,6 +42,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Sequence
+
+from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
 from . import ros_interface as ri
 from .cli.sim import parse_grid
@@ -307,13 +308,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"silc-cell: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS
     if resume_parts is None:
-        if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
-            if not args.force:
-                print(f"silc-cell: bag directory {bag} exists and is not empty (use --force to overwrite)",
-                      file=sys.stderr)
-                return EXIT_BAD_ARGS
-            shutil.rmtree(bag) if bag.is_dir() else bag.unlink()
-        bag.mkdir(parents=True, exist_ok=True)
+        try:
+            prepare_bag_dir(bag, force=args.force)
+        except BagExistsError:
+            print(f"silc-cell: bag directory {bag} exists and is not empty (use --force to overwrite)",
+                  file=sys.stderr)
+            return EXIT_BAD_ARGS
     else:
         _complete_parts(bag)
     report = None if args.no_report else Path(args.report) if args.report else bag / "report.png"

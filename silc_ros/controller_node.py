@@ -31,7 +31,7 @@ from .node_params import (CALIBRATION_SPECS, GRID_SPECS, JOB_SPECS, KERNEL_SPECS
 from .presets import ALGORITHMS, PRESETS, ControllerDesign, preset
 from .references import DEFAULT_INCREMENT_NM, flat_film
 from .silc_mpc import MpcWeights
-from .simulator import build_controller, preprint_pulse_width_us
+from .simulator import build_controller, design_law, preprint_pulse_width_us
 
 LAW_SPECS = (
     ParamSpec("preset", "test4", "str", "", "seed A Table 1 design ('' = explicit weights only)",
@@ -109,7 +109,9 @@ class ControllerNode(JobNodeMixin, Node):
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         first = values["first_pulse_width_us"]
-        self.first_pulse_width_us = preprint_pulse_width_us(self.config) if first < 0 else first
+        self.first_pulse_width_us = preprint_pulse_width_us(self.config, values["increment_nm"]) if first < 0 \
+            else first
+        self.law = design_law(self.design, self.config)   # designed once; each job gets a fresh controller
         self.run_to_run = self.config.run_to_run
         self.state_dir = values["state_dir"]
         self.max_scan_abs_nm = values["max_scan_abs_nm"]
@@ -123,7 +125,6 @@ class ControllerNode(JobNodeMixin, Node):
         self.controller = None
         self.last_map: tuple[int, np.ndarray] | None = None   # (layer it prints, map)
         self.last_update: dict[str, Any] | None = None
-        self.update_count = 0
         self._early_scan: Any = None
         self._republish_at: float | None = None
         qos = ri.data_qos()
@@ -154,10 +155,12 @@ class ControllerNode(JobNodeMixin, Node):
 
     def activate(self, job_id: str) -> bool:
         """Make ``job_id`` active: restore its checkpoint if there is one, else wait for its substrate scan."""
-        controller = build_controller(self.design, self.config, self.reference, self.first_pulse_width_us)
         ok, state = self.load_job_state(job_id)
         if not ok:
             return False
+        if hasattr(self.law, "reset"):
+            self.law.reset()                                # no warm start carried over from another job
+        controller = build_controller(self.design, self.config, self.reference, self.first_pulse_width_us, self.law)
         last_map = last_update = None
         if state is not None:
             try:
@@ -273,7 +276,6 @@ class ControllerNode(JobNodeMixin, Node):
             self.refuse(what, str(exc), n)
             return
         self.last_map = (n + 1, pulse)
-        self.update_count += 1
         self.last_update = {"job": self.job_id, "layer": n, "next_layer": n + 1, "update_ms": info.update_ms,
                             "saturated_fraction": info.saturated_fraction}
         self._checkpoint()

@@ -49,16 +49,23 @@ def layer_errors(reference: Reference, layer: int, previous_scan_nm: np.ndarray,
 
 
 def compute_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np.ndarray, scan_nm: np.ndarray,
-                          model_uncertainty: float = float("nan"), update_ms: float = float("nan")) -> LayerMetrics:
-    """All metrics of layer ``layer`` (≥ 1)."""
+                          model_uncertainty: float = float("nan"), update_ms: float = float("nan"),
+                          run_to_run: bool = False) -> LayerMetrics:
+    """All metrics of layer ``layer`` (≥ 1).
+
+    In seed B's run-to-run mode every iteration ``layer`` is one layer on the
+    substrate: ``previous_scan_nm`` is the substrate's and the desired total is
+    one increment. The simulator, the supervisor and the bag report all call this.
+    """
     if layer < 1:
         raise ValueError("metrics are defined for printed layers (layer >= 1)")
-    layer_error, total_error = layer_errors(reference, layer, previous_scan_nm, scan_nm)
+    desired_layer = 1 if run_to_run else layer
+    layer_error, total_error = layer_errors(reference, desired_layer, previous_scan_nm, scan_nm)
     film = reference.film_mask
     return LayerMetrics(
         layer=int(layer),
         layer_error=float(np.linalg.norm(layer_error) / np.linalg.norm(reference.increment_nm)),
-        total_error=float(np.linalg.norm(total_error) / np.linalg.norm(reference.total_nm(layer))),
+        total_error=float(np.linalg.norm(total_error) / np.linalg.norm(reference.total_nm(desired_layer))),
         roughness_nm=float(np.std(total_error[film])),
         model_uncertainty=float(model_uncertainty),
         update_ms=float(update_ms),

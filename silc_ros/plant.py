@@ -64,7 +64,7 @@ class PrinterConfig:
 
     rows: int = 100
     cols: int = 100
-    pitch_um: float = 1.0
+    pitch_um: float = 1.0          # metadata (scan pixel pitch); the model itself works in pixels
     kernel: np.ndarray = field(default_factory=gaussian_kernel)
     noise_variance: float = 0.2
     noise_mode: str = "layer"

@@ -14,7 +14,7 @@ from .metrics import LayerMetrics  # noqa: E402
 FIG4_PANELS = (
     ("layer_error", "(a) normalised layer error ‖Δe_l‖/‖Δg_d‖"),
     ("total_error", "(b) normalised total error ‖e_l‖/‖g_d(l)‖"),
-    ("roughness_nm", "(c) roughness: std of total height (nm)"),
+    ("roughness_nm", "(c) roughness: std of total height over the film (nm)"),
     ("model_uncertainty", "(d) model uncertainty mean ‖h(g_l)−h0‖_F/‖h0‖_F"),
 )
 

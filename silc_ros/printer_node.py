@@ -61,8 +61,6 @@ class PrinterNode(JobNodeMixin, Node):
         self.last_uncertainty = float("nan")
         self.last_increment = float("nan")
         self.pending: tuple[int, np.ndarray] | None = None
-        self.printed_count = 0   # layers printed by this process (tests, diagnostics)
-        self.refused_count = 0
         self.print_log: list[tuple[int, int, int]] = []   # (layer, pid, time ns) of every print of the job
         self._fingerprint = config_fingerprint(self.config)
         qos = ri.data_qos()
@@ -94,7 +92,6 @@ class PrinterNode(JobNodeMixin, Node):
     # -- diagnostics -------------------------------------------------------------------------
     def refuse(self, what: str, reason: str, layer: Any = "?") -> None:
         """One ERROR log line and one ERROR diagnostic; nothing is printed."""
-        self.refused_count += 1
         printed = self.printer.layer if self.printer is not None else 0
         self.get_logger().error(f"refused {what}: {reason}; nothing printed "
                                 f"(job {self.job_id or '-'}, printed layers {printed})")
@@ -198,7 +195,6 @@ class PrinterNode(JobNodeMixin, Node):
         self.last_scan = self.printer.scan()
         self.last_uncertainty = printed.model_uncertainty
         self.last_increment = printed.mean_increment_nm
-        self.printed_count += 1
         self.print_log.append((layer, os.getpid(), time.time_ns()))
         path = self._state_file(self.job_id)
         if path is not None:

@@ -3,14 +3,14 @@
 Everything is recomputed from what the bag holds: the scans (``topography_scan``,
 layer 0 = substrate), the printer's per-layer ``model_uncertainty`` and the
 controller's ``update_ms`` (``diagnostics``), and the job command (layer count,
-increment, run-to-run). :func:`cell_layer_metrics` is the one definition the
-supervisor uses live, so live and recorded metrics agree exactly.
+increment, run-to-run) with :func:`silc_ros.metrics.compute_layer_metrics`, the one
+definition the simulator and the supervisor (live) use too, so all three agree exactly.
 """
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,18 +18,6 @@ import numpy as np
 from . import ros_interface as ri
 from .metrics import LayerMetrics, compute_layer_metrics
 from .references import Reference, flat_film
-
-
-def cell_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np.ndarray, scan_nm: np.ndarray,
-                       model_uncertainty: float, update_ms: float, run_to_run: bool = False) -> LayerMetrics:
-    """Metrics of layer ``layer`` exactly as :func:`silc_ros.simulator.simulate` computes them.
-
-    In run-to-run mode every iteration is one layer on the substrate: the previous
-    scan is the substrate's and the desired total is one increment.
-    """
-    metrics = compute_layer_metrics(reference, 1 if run_to_run else layer, previous_scan_nm, scan_nm,
-                                    model_uncertainty, update_ms)
-    return replace(metrics, layer=layer) if run_to_run else metrics
 
 
 @dataclass
@@ -61,9 +49,9 @@ class CellRecord:
         out, previous, layer = [], self.scans[0], 1
         while layer in self.scans:
             scan = self.scans[layer]
-            out.append(cell_layer_metrics(reference, layer, previous, scan,
+            out.append(compute_layer_metrics(reference, layer, previous, scan,
                                           self.model_uncertainty.get(layer, float("nan")),
-                                          self.update_ms.get(layer, float("nan")), self.run_to_run))
+                                          self.update_ms.get(layer, float("nan")), run_to_run=self.run_to_run))
             if not self.run_to_run:
                 previous = scan
             layer += 1

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from .kernels import kernel_transfer, validate_kernel
-from .presets import ControllerDesign, no_silc_design
+from .presets import COST_UNIT_NM, ControllerDesign, no_silc_design
 
 #: Default per-tap standard deviation σ of the identified kernel, nm per µm of input.
 #: For the default 5x5 kernel (taps sum to 150 nm/µm, peak 45.5 nm/µm) this is 2.2 % of the
@@ -133,7 +133,7 @@ class IntervalKernel:
         """Read bounds from ``.json`` (``{"lower": [[...]], "upper": [[...]]}``) or ``.npz`` (arrays ``lower``, ``upper``)."""
         path = Path(path)
         if path.suffix == ".npz":
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 lower, upper = data["lower"], data["upper"]
         else:
             data = json.loads(path.read_text())
@@ -345,17 +345,6 @@ def no_silc_rmc(interval: IntervalKernel, q: float, s: float, r: float, shape: t
 
 
 # -- the design-space map of seed B Fig. 4a ------------------------------------------------------
-def design_cost_unit_nm(transfer: np.ndarray) -> float:
-    """The length unit (nm) in which :meth:`ControllerDesign.build_law` poses the error cost.
-
-    ``build_law`` designs on ``H0 / unit`` and converts back with
-    :meth:`~silc_ros.spectral_law.SpectralLaw.with_error_units`, which records the
-    unit; reading it back keeps the map in the simulator's normalisation.
-    """
-    law = no_silc_design(1.0, 1.0, 1.0).build_law(np.asarray(transfer)[:1, :1])
-    return float(law.parameters.get("error_unit_nm", 1.0))
-
-
 @dataclass(frozen=True, eq=False)
 class RmcMap:
     """NO-SILC RMC figures over an ``r x s`` grid of weights (seed B Fig. 4a), ``q`` fixed.
@@ -387,7 +376,7 @@ def rmc_map(interval: IntervalKernel, shape: tuple[int, int], r_values: np.ndarr
     """Exact NO-SILC RMC map, reduced analytically to the distinct ``|H_o|`` values.
 
     On the cost-normalised plant ``x = |H_o(k)|/unit`` (``unit`` from
-    :func:`design_cost_unit_nm`) NO-SILC gives ``T_o(k) = r/(q x² + s + r)``,
+    :data:`~silc_ros.presets.COST_UNIT_NM`) NO-SILC gives ``T_o(k) = r/(q x² + s + r)``,
     real and decreasing in ``x``, so ``‖T_o‖∞ = r/(q x_min² + s + r)``; and
     ``|L_e(k)| = q x/(q x² + s + r)`` is unimodal in ``x`` with its peak at
     ``x* = √((s + r)/q)``, so its max over the discrete set of moduli is at one
@@ -400,7 +389,7 @@ def rmc_map(interval: IntervalKernel, shape: tuple[int, int], r_values: np.ndarr
         raise ValueError("the map needs q > 0 (with q = 0 nothing is learned)")
     r_grid, s_grid = _weight_grid(r_values, s_values)
     transfer = kernel_transfer(interval.centre, shape)
-    unit = design_cost_unit_nm(transfer)
+    unit = COST_UNIT_NM
     moduli = _distinct_moduli(transfer, unit)
     c = s_grid + r_grid
     x_min = moduli[0]
@@ -419,16 +408,13 @@ def rmc_map(interval: IntervalKernel, shape: tuple[int, int], r_values: np.ndarr
 
 def rmc_map_broadcast(interval: IntervalKernel, shape: tuple[int, int], r_values: np.ndarray,
                       s_values: np.ndarray, q: float = 1.0, chunk: int = 2 ** 22) -> RmcMap:
-    """Reference for :func:`rmc_map`: the filters of every design broadcast over all distinct moduli.
-
-    Uses :func:`~silc_ros.no_silc.no_silc_filters` itself (no closed form), in
-    chunks of about ``chunk`` design-frequency pairs.
+    """Reference for :func:`rmc_map`: the NO-SILC filter formulas (seed B Sec. VII-B) evaluated for
+    every design at every distinct modulus by broadcasting, without the closed-form reduction of
+    :func:`rmc_map`, in chunks of about ``chunk`` design-frequency pairs.
     """
-    from .no_silc import no_silc_filters
-
     r_grid, s_grid = _weight_grid(r_values, s_values)
     transfer = kernel_transfer(interval.centre, shape)
-    unit = design_cost_unit_nm(transfer)
+    unit = COST_UNIT_NM
     moduli = _distinct_moduli(transfer, unit)
     flat_r, flat_s = r_grid.ravel(), s_grid.ravel()
     norm_t = np.empty(flat_r.size)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .layer_stability import fitted_rate
 from .plant import PrinterConfig
 from .presets import no_silc_design
 from .rmc import (DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, design_rmc,
@@ -63,10 +64,9 @@ def run_to_run_config(halfwidth_nm_per_um: float, seed: int = 0, base: PrinterCo
 def late_growth_factor(errors: np.ndarray) -> float:
     """Per-iteration factor ``exp(slope)`` of log error over the second half of the run (> 1: growing)."""
     errors = np.asarray(errors, dtype=float)
-    tail = errors[errors.size // 2:]
-    if tail.size < 2:
+    if errors.size - errors.size // 2 < 2:
         return float("nan")
-    return float(np.exp(np.polyfit(np.arange(tail.size), np.log(tail), 1)[0]))
+    return fitted_rate(errors, errors.size // 2)
 
 
 @dataclass

@@ -29,7 +29,7 @@ Differences from the printed equations, where the cost wins:
 - eq. (10): the off-diagonal blocks are printed as ``-H0ᵀ(P_N I + Σ Q_n) H0``;
   the cost gives ``+H0ᵀ(P_N I + Σ_{n>=max(i,j)} Q_n) H0`` (both predicted
   errors carry ``-H0``, so their product is positive). With the printed sign
-  the solve is not the minimiser of (8) (see ``tests/test_silc_mpc.py``).
+  the solve is not the minimiser of (8) (see ``tests/test_update_laws.py``).
 - eq. (12): ``Y(i)`` for ``i > 1`` is printed with the sum from ``n = 2``; the
   cost gives the sum from ``n = i`` (only ``e_{l+j}`` with ``j >= i`` depend on
   ``f_{l+i}``).
@@ -92,6 +92,24 @@ class MpcWeights:
                 "horizon": self.horizon}
 
 
+def horizon_gains(weights: MpcWeights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three weight sums of the horizon, for layers ``i = 1..N`` (arrays of length ``N``).
+
+    - ``tail_i = Σ_{j>=max(i,2)} q_j + P_N``: error weight of the Hessian blocks ``X_ik``, ``i = max(i, k)``;
+    - ``total_i = Σ_{j>=i} q_j + P_N``: gain of ``e_l`` in row ``i`` (``Z_{i,e}``);
+    - ``reference_i = Σ_{j>=max(i,2)} j q_j + N P_N``: gain of ``r`` in row ``i`` (``Y_i``).
+
+    ``q`` is indexed as in seed A: ``q[0] = q_Δe``, ``q[j] = q_j``.
+    """
+    q = np.asarray(weights.q)
+    n = weights.horizon
+    layers = range(1, n + 1)
+    tail = np.array([q[max(i, 2):].sum() for i in layers]) + weights.terminal
+    total = np.array([q[i:].sum() for i in layers]) + weights.terminal
+    reference = np.array([sum(j * q[j] for j in range(max(i, 2), n + 1)) for i in layers]) + n * weights.terminal
+    return tail, total, reference
+
+
 def horizon_matrices(power: np.ndarray, weights: MpcWeights) -> np.ndarray:
     """Per-frequency Hessians ``X(u, v)``, shape ``power.shape + (N, N)``, real symmetric.
 
@@ -101,8 +119,7 @@ def horizon_matrices(power: np.ndarray, weights: MpcWeights) -> np.ndarray:
     q = np.asarray(weights.q)
     s = np.asarray(weights.s)
     r = np.append(np.asarray(weights.r), 0.0)
-    # c[k] = sum_{j >= k, j >= 2} q_j + P_N, for k = 1..N (q index j == array index j)
-    tail = np.array([q[max(k, 2):].sum() for k in range(1, n + 1)]) + weights.terminal
+    tail = horizon_gains(weights)[0]
     idx = np.arange(1, n + 1)
     error_weight = tail[np.maximum.outer(idx, idx) - 1]
     error_weight[0, 0] += q[0] + q[1]
@@ -114,7 +131,6 @@ def horizon_matrices(power: np.ndarray, weights: MpcWeights) -> np.ndarray:
 
 def _first_row_of_inverse(hessians: np.ndarray) -> np.ndarray:
     """``[X^{-1}]_{1,:}`` for each frequency (X symmetric, so it is the first column)."""
-    n = hessians.shape[-1]
     unit = np.zeros(hessians.shape[:-1])
     unit[..., 0] = 1.0
     return np.linalg.solve(hessians, unit[..., None])[..., 0]
@@ -131,13 +147,10 @@ def silc_mpc_law(transfer: np.ndarray, weights: MpcWeights) -> SpectralLaw:
         ``q, s, r, P_N`` of seed A eq. (8).
     """
     q = np.asarray(weights.q)
-    n = weights.horizon
     power = np.abs(transfer) ** 2
     row = _first_row_of_inverse(horizon_matrices(power, weights))
     conj = np.conj(transfer)
-    total_gain = np.array([q[i:].sum() for i in range(1, n + 1)]) + weights.terminal
-    reference_gain = np.array([sum(j * q[j] for j in range(max(i, 2), n + 1)) for i in range(1, n + 1)]) \
-        + n * weights.terminal
+    _, total_gain, reference_gain = horizon_gains(weights)
     w1 = row[..., 0]
     q_first = q[0] + q[1]
     return SpectralLaw(
@@ -163,11 +176,10 @@ def silc_mpc_plan(transfer: np.ndarray, weights: MpcWeights, input_spectrum: np.
     power = np.abs(transfer) ** 2
     conj = np.conj(transfer)
     hessians = horizon_matrices(power, weights)
+    _, total_gain, reference_gain = horizon_gains(weights)
     rhs = np.zeros(power.shape + (n,), dtype=complex)
-    for i in range(1, n + 1):
-        total_gain = q[i:].sum() + weights.terminal
-        reference_gain = sum(j * q[j] for j in range(max(i, 2), n + 1)) + n * weights.terminal
-        rhs[..., i - 1] = conj * (total_gain * total_error_spectrum + reference_gain * reference_spectrum)
+    for i in range(n):
+        rhs[..., i] = conj * (total_gain[i] * total_error_spectrum + reference_gain[i] * reference_spectrum)
     q_first = q[0] + q[1]
     rhs[..., 0] += (q_first * power + weights.r[0]) * input_spectrum + q_first * conj * layer_error_spectrum
     plan = np.linalg.solve(hessians.astype(complex), rhs[..., None])[..., 0]

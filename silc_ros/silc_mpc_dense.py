@@ -17,7 +17,7 @@ import numpy as np
 import scipy.linalg
 
 from .kernels import embed_kernel
-from .silc_mpc import MpcWeights
+from .silc_mpc import MpcWeights, horizon_gains
 
 #: Largest lifted dimension ``M·N·N_mpc`` the dense solver accepts (X is then 8·n² bytes ≈ 0.6 GB).
 MAX_LIFTED_DIMENSION = 9000
@@ -66,8 +66,7 @@ class DenseSilcMpc:
         eye = np.eye(size)
         q = np.asarray(weights.q)
         r = np.append(np.asarray(weights.r), 0.0)
-        terminal = weights.terminal
-        tail = [q[max(k, 2):].sum() + terminal for k in range(1, n + 1)]
+        tail, total_gain, self._reference_gain = horizon_gains(weights)
 
         blocks = [[None] * n for _ in range(n)]
         for i in range(1, n + 1):
@@ -85,7 +84,7 @@ class DenseSilcMpc:
         zero = np.zeros((size, size))
         z_rows = []
         for i in range(1, n + 1):
-            z_e = -(q[i:].sum() + terminal) * plant.T
+            z_e = -total_gain[i - 1] * plant.T
             if i == 1:
                 z_f = -(q[0] + q[1]) * gram - r[0] * eye
                 z_d = -(q[0] + q[1]) * plant.T
@@ -93,8 +92,6 @@ class DenseSilcMpc:
                 z_f = z_d = zero
             z_rows.append([z_e, z_f, z_d])
         self.Z = np.block(z_rows)
-        self._reference_gain = np.array(
-            [sum(j * q[j] for j in range(max(i, 2), n + 1)) + n * terminal for i in range(1, n + 1)])
         self._plant_transpose = plant.T
         self._factor = scipy.linalg.cho_factor(self.X)
 

@@ -9,7 +9,7 @@ rounding for the same test and seed.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -40,13 +40,18 @@ def preprint_pulse_width_us(config: PrinterConfig, increment_nm: float | np.ndar
     return float(pulse) if pulse.ndim == 0 else pulse
 
 
+def design_law(design: ControllerDesign, config: PrinterConfig):
+    """The learning law of ``design`` on the printer's nominal kernel ``h0`` (built once per design)."""
+    return design.build_law(kernel_transfer(config.kernel, config.shape))
+
+
 def build_controller(design: ControllerDesign, config: PrinterConfig, reference: Reference,
-                     first_pulse_width_us: float | None = None) -> LayerController:
-    """Controller for ``design`` on the printer's nominal kernel ``h0``."""
-    law = design.build_law(kernel_transfer(config.kernel, config.shape))
+                     first_pulse_width_us: float | None = None, law=None) -> LayerController:
+    """Controller for ``design`` (its ``law`` if already designed); layer 1 defaults to the pre-print."""
     first = preprint_pulse_width_us(config, reference.increment_nm) if first_pulse_width_us is None \
         else first_pulse_width_us
-    return LayerController(law, reference, config.calibration, first, run_to_run=config.run_to_run)
+    return LayerController(design_law(design, config) if law is None else law, reference, config.calibration,
+                           first, run_to_run=config.run_to_run)
 
 
 @dataclass
@@ -96,10 +101,8 @@ def simulate(design: ControllerDesign, config: PrinterConfig | None = None, laye
             result.pulse_widths_us.append(pulse)
             result.scans_nm.append(scan)
         pulse, info = controller.update(scan)
-        metrics = compute_layer_metrics(reference, 1 if config.run_to_run else printed.layer, previous_scan, scan,
-                                        printed.model_uncertainty, info.update_ms)
-        if config.run_to_run:
-            metrics = replace(metrics, layer=printed.layer)
+        metrics = compute_layer_metrics(reference, printed.layer, previous_scan, scan, printed.model_uncertainty,
+                                        info.update_ms, run_to_run=config.run_to_run)
         result.metrics.append(metrics)
         if info.solver_iterations is not None:
             result.solver.append({"solver_iterations": int(info.solver_iterations),

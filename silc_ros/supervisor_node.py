@@ -36,12 +36,12 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from . import ros_interface as ri
-from .metrics import LayerMetrics
+from .metrics import LayerMetrics, compute_layer_metrics
 from .node_params import (EXIT_FAILED, EXIT_OK, IDLE_READY_S, ParameterError, ParamSpec, declare_parameters,
                           node_main)
 from .durable_state import load_state, save_state, scalar, state_path
 from .references import DEFAULT_INCREMENT_NM, flat_film
-from .report import cell_layer_metrics, collect_layer_reports
+from .report import collect_layer_reports
 
 SPECS = (
     ParamSpec("layers", 25, "int", "layers", "layers of the job"),
@@ -314,8 +314,8 @@ class SupervisorNode(Node):
                 self.reference = flat_film(scan.shape, self.p["increment_nm"])
                 self.previous_scan = scan
             else:
-                m = cell_layer_metrics(self.reference, n, self.previous_scan, scan, self.uncertainty[n],
-                                       self.update_ms[n], self.p["run_to_run"])
+                m = compute_layer_metrics(self.reference, n, self.previous_scan, scan, self.uncertainty[n],
+                                          self.update_ms[n], run_to_run=self.p["run_to_run"])
                 self.metrics.append(m)
                 if not self.p["run_to_run"]:
                     self.previous_scan = scan
