@@ -48,6 +48,7 @@ from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 from . import ros_interface as ri
 from .cli.sim import parse_grid
 from .plant import NOISE_MODES
+from .presets import preset_key
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
 GRACE_S = 10.0
@@ -337,7 +338,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     printer = ros_common + ["--log-level", args.log_level] + grid + job + _param("seed", args.seed)
     if args.noise_mode:
         printer += _param("noise_mode", args.noise_mode)
-    controller = ros_common + ["--log-level", args.log_level] + grid + job + _param("preset", design_key(args.test))
+    controller = ros_common + ["--log-level", args.log_level] + grid + job + _param("preset", preset_key(args.test))
     for name, value in (("algorithm", args.algorithm), ("q", args.q), ("s", args.s), ("r", args.r),
                         ("terminal", args.terminal), ("n_mpc", args.n_mpc)):
         if value is not None:
@@ -435,11 +436,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         cell.kill_all()
         for sig, old in previous.items():
             signal.signal(sig, old)
-
-
-def design_key(test: str) -> str:
-    """``"4"`` or ``"test4"`` → ``"test4"``."""
-    return f"test{test}" if str(test).isdigit() else str(test)
 
 
 if __name__ == "__main__":

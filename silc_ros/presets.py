@@ -99,9 +99,15 @@ PRESETS: dict[str, ControllerDesign] = {
 }
 
 
+def preset_key(name: str | int) -> str:
+    """``4``, ``"4"`` or ``"test4"`` → ``"test4"`` (unknown names pass through unchanged)."""
+    text = str(name).strip()
+    return f"test{text}" if text.isdigit() else text
+
+
 def preset(name: str | int) -> ControllerDesign:
     """Design of ``test1`` … ``test6`` (also accepts 1 … 6)."""
-    key = f"test{name}" if isinstance(name, int) or str(name).isdigit() else str(name)
+    key = preset_key(name)
     if key not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     return PRESETS[key]

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..kernels import gaussian_kernel, kernel_transfer
-from ..presets import preset
+from ..presets import preset, preset_key
 from ..rmc import (DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, iid_interval_mean_square_gain,
                    log_weight_grid, no_silc_rmc, plot_rmc_map, radius_matrix_norms, rmc_map)
 
@@ -216,7 +216,7 @@ def run_layer_stability(args) -> int:
     shape = _shape(args)
     kernel = gaussian_kernel(args.kernel_size)
     radii = tuple(IntervalKernel.from_sigma(kernel, args.sigma, a).r_int for a in SIGMA_LEVELS)
-    names = [f"test{t.strip()}" if t.strip().isdigit() else t.strip() for t in args.tests.split(",") if t.strip()]
+    names = [preset_key(t) for t in args.tests.split(",") if t.strip()]
     reports, maps = [], {}
     print(f"layer-to-layer loop on ({shape[0]}x{shape[1]}), plant-error discs |ΔH| ≤ r_int(aσ) = "
           + ", ".join(f"{r:g}" for r in radii) + " nm/µm")
