@@ -157,6 +157,9 @@ PLANT_SPECS = (
     ParamSpec("interval_halfwidth", _DEFAULTS.interval_halfwidth, "float", "nm/µm",
               "half width of the interval kernel noise (noise_mode interval)"),
     ParamSpec("repetitive_error", _DEFAULTS.repetitive_error, "float", "", "repetitive kernel error Δh_rep / h0"),
+    ParamSpec("kernel_offset", None, "floats", "nm/µm",
+              "repetitive tap offsets added to every droplet's kernel, row-major, the kernel's shape "
+              "(e.g. worst_vertex.offset_nm_per_um of silc-rmc --json: a vertex of h0 ± aσ; empty = none)"),
     ParamSpec("spreading_per_nm", _DEFAULTS.spreading_per_nm, "float", "1/nm", "LPV spreading coefficient κ"),
     ParamSpec("substrate_roughness_nm", _DEFAULTS.substrate_roughness_nm, "float", "nm", "substrate roughness"),
     ParamSpec("substrate_correlation_px", _DEFAULTS.substrate_correlation_px, "float", "px",
@@ -228,6 +231,13 @@ def printer_config_from_values(values: dict[str, Any]) -> PrinterConfig:
                                        values["calibration_exponent"], values["min_pulse_us"],
                                        values["max_pulse_us"])
         plant = {spec.name: values[spec.name] for spec in PLANT_SPECS if spec.name in values}
+        offset = plant.pop("kernel_offset", None)
+        if offset:
+            offset = np.asarray(offset, dtype=float)
+            if offset.size != kernel.size:
+                raise ParameterError(f"parameter kernel_offset has {offset.size} taps; the kernel has "
+                                     f"{kernel.size} ({kernel.shape[0]}x{kernel.shape[1]})")
+            plant["kernel_offset"] = offset.reshape(kernel.shape)
         return PrinterConfig(rows=values["rows"], cols=values["cols"], kernel=kernel,
                              run_to_run=values.get("run_to_run", False), calibration=calibration, **plant)
     except ParameterError:

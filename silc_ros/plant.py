@@ -29,6 +29,10 @@ on the periodic ``M x N`` grid (BCCB assumption, seed B Sec. II-C).
   seed B Sec. III-A: ``h̲ = h0 - aσ``, ``h̄ = h0 + aσ``), varying over space
   and iteration; ``noise_variance`` is then unused.
 - ``Δh_rep = repetitive_error · h0`` (0.1, seed A Sec. 2) is the same every layer.
+  ``kernel_offset`` (nm/µm, the kernel's shape, default none) adds a
+  repetitive error given tap by tap, the same for every droplet and layer: for
+  example a vertex ``h0 ± aσ`` of seed B's interval set
+  (:mod:`silc_ros.worst_vertex`).
 - The AFM scan is the topography plus white measurement noise of
   ``scan_noise_nm`` standard deviation, returned as float32 nm.
 - ``run_to_run=True`` is seed B's experiment (Sec. VII): every iteration
@@ -75,6 +79,7 @@ class PrinterConfig:
     substrate_correlation_px: float = 3.0
     scan_noise_nm: float = 0.5
     interval_halfwidth: float = 0.0
+    kernel_offset: np.ndarray | None = None
     run_to_run: bool = False
     calibration: PulseCalibration = field(default_factory=PulseCalibration)
     seed: int = 0
@@ -87,6 +92,12 @@ class PrinterConfig:
             raise ValueError(f"grid {self.rows}x{self.cols} exceeds the limit of {MAX_GRID_PIXELS} pixels")
         if self.kernel.shape[0] > self.rows or self.kernel.shape[1] > self.cols:
             raise ValueError(f"kernel {self.kernel.shape} does not fit the {self.rows}x{self.cols} grid")
+        if self.kernel_offset is not None:
+            offset = np.asarray(self.kernel_offset, dtype=float)
+            if offset.shape != np.shape(self.kernel) or not np.all(np.isfinite(offset)):
+                raise ValueError(f"kernel_offset must be finite with the kernel's shape {np.shape(self.kernel)}, "
+                                 f"got shape {offset.shape}")
+            object.__setattr__(self, "kernel_offset", offset)
         if self.noise_mode not in NOISE_MODES:
             raise ValueError(f"noise_mode must be one of {NOISE_MODES}, got {self.noise_mode!r}")
         for name in ("pitch_um", "noise_variance", "repetitive_error", "spreading_per_nm",
@@ -113,6 +124,7 @@ class PrinterConfig:
                 "substrate_roughness_nm": self.substrate_roughness_nm,
                 "substrate_correlation_px": self.substrate_correlation_px,
                 "scan_noise_nm": self.scan_noise_nm, "interval_halfwidth": self.interval_halfwidth,
+                "kernel_offset_nm_per_um": None if self.kernel_offset is None else self.kernel_offset.tolist(),
                 "run_to_run": self.run_to_run,
                 "calibration": vars(self.calibration).copy(), "seed": self.seed}
 
@@ -217,6 +229,8 @@ class EjetPrinter:
         lpv = self.lpv_kernels(self.topography_nm)
         uncertainty = self.model_uncertainty(lpv)
         kernels = lpv + self._kernel_noise(layer) + self.config.repetitive_error * self._taps[:, None, None]
+        if self.config.kernel_offset is not None:
+            kernels += self.config.kernel_offset.reshape(-1, 1, 1)
         increment = np.zeros(self.config.shape)
         for (a, b), tap in zip(self._offsets, kernels):
             increment += np.roll(tap * input_um, (a, b), axis=(0, 1))

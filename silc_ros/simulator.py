@@ -63,6 +63,7 @@ class SimulationResult:
     scans_nm: list[np.ndarray] = field(default_factory=list)
     pulse_widths_us: list[np.ndarray] = field(default_factory=list)
     solver: list[dict] = field(default_factory=list)
+    initial_scan_nm: np.ndarray | None = None      # the scan before layer 1 (kept with keep_maps)
 
     def series(self, name: str) -> np.ndarray:
         return np.array([getattr(m, name) for m in self.metrics])
@@ -93,6 +94,8 @@ def simulate(design: ControllerDesign, config: PrinterConfig | None = None, laye
                                "seed": config.seed,
                                "first_pulse_width_us": float(np.mean(controller.first_pulse_width_us))})
     previous_scan = printer.scan()
+    if keep_maps:
+        result.initial_scan_nm = previous_scan
     pulse = controller.start(previous_scan)
     for _ in range(layers):
         printed = printer.print_layer(pulse)

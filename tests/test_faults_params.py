@@ -18,6 +18,7 @@ CASES = [   # (node, parameters, words the message must contain)
     ("printer_node", ["kernel:=[0.0,1.0,0.0,1.0,.nan,1.0,0.0,1.0,0.0]"], "must be a list of finite numbers"),
     ("printer_node", ["kernel:=[1.0,1.0,.inf,1.0,1.0,1.0,1.0,1.0,1.0]"], "must be a list of finite numbers"),
     ("printer_node", ["kernel_sigma_x_px:=-0.5"], "kernel_sigma_x_px must be positive"),
+    ("printer_node", ["kernel_offset:=[1.0,2.0]"], "kernel_offset has 2 taps"),
     ("printer_node", ["rows:=4096", "cols:=4096", "kernel_size:=41"], "of memory available"),
     ("printer_node", ["rows:=100000", "cols:=100000"], "100000x100000"),
     ("controller_node", ["rows:=4096", "cols:=4096", "kernel_size:=41"], "of memory available"),

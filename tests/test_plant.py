@@ -90,6 +90,24 @@ def test_repetitive_error_scales_the_plant_by_one_point_one():
     assert np.mean(printer.topography_nm) == pytest.approx(1.1 * config.kernel.sum())
 
 
+def test_kernel_offset_is_a_persistent_tap_error():
+    kernel = gaussian_kernel(5, 0.9, 0.6, skew=0.3)
+    offset = np.random.default_rng(5).uniform(-2.0, 2.0, kernel.shape)
+    config = PrinterConfig(rows=20, cols=24, kernel=kernel, kernel_offset=offset, **QUIET)
+    printer = EjetPrinter(config)
+    pulse = np.random.default_rng(3).uniform(0, 3000, config.shape)
+    f = config.calibration.input_um(pulse)
+    expected = scipy.fft.irfft2(kernel_transfer(kernel + offset, config.shape) * scipy.fft.rfft2(f), s=config.shape)
+    for layer in (1, 2):   # the same every layer
+        increment, _ = printer.deposit(f, layer)
+        assert np.allclose(increment, expected, atol=1e-9)
+    assert config.as_dict()["kernel_offset_nm_per_um"] == offset.tolist()
+    with pytest.raises(ValueError, match="kernel_offset"):
+        PrinterConfig(kernel=kernel, kernel_offset=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="kernel_offset"):
+        PrinterConfig(kernel=kernel, kernel_offset=np.full(kernel.shape, np.nan))
+
+
 def test_interval_noise_stays_within_bounds():
     config = PrinterConfig(rows=12, cols=12, noise_mode="interval", interval_halfwidth=2.0, **QUIET)
     printer = EjetPrinter(config)

@@ -93,6 +93,20 @@ def test_parameter_coercion():
             coerce(spec, value)
 
 
+def test_printer_kernel_offset_parameter():
+    from silc_ros import printer_node
+    from silc_ros.node_params import printer_config_from_values
+
+    values = {spec.name: spec.default for spec in printer_node.SPECS}
+    assert printer_config_from_values(values).kernel_offset is None
+    values["kernel_offset"] = tuple(float(v) for v in range(25))
+    config = printer_config_from_values(values)
+    assert config.kernel_offset.shape == (5, 5) and config.kernel_offset[1, 0] == 5.0
+    values["kernel_offset"] = (1.0, 2.0)
+    with pytest.raises(ParameterError, match="kernel_offset has 2 taps"):
+        printer_config_from_values(values)
+
+
 def test_split_argv_translates_params_file():
     assert split_argv(["--params-file", "p.yaml", "--ros-args", "-p", "a:=1"]) == \
         (False, ["--ros-args", "--params-file", "p.yaml", "--", "--ros-args", "-p", "a:=1"])
