@@ -472,7 +472,7 @@ def plot_rmc_map(maps: dict[float, tuple[RmcMap, float]], path: str | Path,
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7.5, 6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(10, 6), constrained_layout=True)
     colours = ["tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:green"]
     levels = sorted(maps)
     for colour, level in zip(colours, levels):
@@ -494,7 +494,7 @@ def plot_rmc_map(maps: dict[float, tuple[RmcMap, float]], path: str | Path,
     ax.set_ylabel("log10 r (input-change weight)")
     ax.set_title(title or f"NO-SILC designs satisfying Theorem 1 (q = {maps[levels[0]][0].q:g}); "
                           "shaded: satisfied for the tightest bounds", fontsize=9)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     ax.grid(True, alpha=0.3)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -9,7 +9,8 @@ from silc_ros.kernels import gaussian_kernel
 from silc_ros.plant import EjetPrinter, PrinterConfig
 from silc_ros.presets import no_silc_design
 from silc_ros.rmc import IntervalKernel, design_rmc
-from silc_ros.run_to_run import format_table, late_growth_factor, plot_run_to_run, run_experiment, run_to_run_config
+from silc_ros.run_to_run import (format_table, late_growth_factor, persistent_vertex, plot_run_to_run, run_experiment,
+                                 run_to_run_config, turning_iteration)
 
 SMALL = PrinterConfig(rows=24, cols=24)
 
@@ -30,6 +31,43 @@ def test_printed_kernels_lie_within_the_interval_bounds():
         observed.append(taps)
     assert not np.allclose(observed[0], observed[1])  # drawn afresh every iteration
     assert np.abs(observed[0] - kernel).max() > 0.5 * halfwidth
+
+
+def test_vertex_plant_kernels_lie_within_the_bounds_and_persist():
+    level, iid_level = 3.0, 0.25
+    vertex = persistent_vertex(SMALL.kernel, SMALL.shape, 1.0, level - iid_level)
+    config = run_to_run_config(iid_level, seed=2, base=SMALL, kernel_offset=vertex.offset)
+    printer = EjetPrinter(config)
+    impulse = np.zeros(config.shape)
+    impulse[12, 12] = 1.0
+    kernel = np.asarray(config.kernel)
+    observed = np.array([printer.deposit(impulse, j)[0][10:15, 10:15] for j in (1, 2, 3)])
+    assert np.all(np.abs(observed - kernel) <= level + 1e-12)
+    # the persistent part is the vertex: the taps stay within ± 0.25 of h_v every iteration
+    assert np.all(np.abs(observed - vertex.kernel) <= iid_level + 1e-12)
+    assert not np.allclose(observed[0], observed[1])
+
+
+def test_vertex_plant_far_design_grows_at_the_predicted_rate_inside_design_converges():
+    designs = (("inside", 1e-2, 1e-3), ("far", 1e-4, 1e-2))
+    result = run_experiment(designs, sigma=1.0, level=3.0, iterations=40, seeds=(0,), base=SMALL, plant="vertex",
+                            iid_level=0.25)
+    inside, far = result.rows
+    assert result.vertex is not None and result.vertex.spectral_radius == pytest.approx(far.persistent_radius)
+    assert inside.verdicts[3] and inside.persistent_radius < 1
+    assert inside.growth == pytest.approx(1.0, abs=1e-3)
+    assert far.persistent_radius > 1.05
+    # the unstable mode grows by ρ(T) per iteration (linear regime), the error norm turns upward
+    assert far.mode_growth == pytest.approx(far.persistent_radius, rel=0.01)
+    assert far.growth > 1.01
+    assert 3 < far.turning_iteration < 35
+    assert far.errors[0, -1] > 1.5 * far.errors[0].min()
+    table = format_table(result)
+    assert "| far |" in table and "worst-mode growth" in table
+
+
+def test_turning_iteration():
+    assert turning_iteration(np.array([3.0, 1.0, 0.5, 0.7, 2.0])) == 3
 
 
 def test_experiment_rows_carry_the_rmc_figures_and_converged_errors():
@@ -67,6 +105,8 @@ def test_cli_single_design_table_and_json(tmp_path, capsys):
     data = json.loads(path.read_text())
     assert data["figures"]["rmc"] is False
     assert data["figures"]["r_int_nm_per_um"] == pytest.approx(25.0)
+    assert "worst BCCB member ρ(T)" in out
+    assert np.allclose(np.abs(data["worst_vertex"]["offset_nm_per_um"]), 1.0)
 
 
 def test_cli_bounds_file(tmp_path, capsys):
@@ -97,3 +137,11 @@ def test_cli_run_to_run_and_layer_stability(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| test1 |" in out and "| test4 |" in out
     assert (tmp_path / "rho.png").stat().st_size > 1000
+    path = tmp_path / "vertex.json"
+    assert main(["--run-to-run", "--plant", "vertex", "--iterations", "3", "--seeds", "0", "--rows", "16",
+                 "--cols", "16", "--json", str(path)]) == 0
+    assert "worst vertex of ± 2.75σ" in capsys.readouterr().out
+    data = json.loads(path.read_text())
+    assert data["plant"] == "vertex" and data["level"] == 3.0
+    assert np.allclose(np.abs(data["vertex"]["offset_nm_per_um"]), 2.75)
+    assert main(["--run-to-run", "--plant", "vertex", "--target", "1e-4", "--iterations", "3"]) == 2

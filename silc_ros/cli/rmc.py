@@ -7,7 +7,8 @@ Four modes (one per run):
 - ``--map``: the design-space map of seed B Fig. 4a (``q`` fixed, ``r`` and
   ``s`` swept over [1e-10, 1e10]) with the boundaries for 1σ, 2σ, 3σ;
 - ``--run-to-run``: seed B's experiment (Sec. VII-C, Fig. 4b) on the emulated
-  printer;
+  printer, with i.i.d. interval kernels (``--plant iid``) or a persistent
+  worst-case vertex plus i.i.d. variation (``--plant vertex``);
 - ``--layer-stability``: spectral radius of the layer-to-layer loop of seed A's
   tests 1-6 (or ``--tests``), nominal and over a plant-error disc.
 """
@@ -25,6 +26,7 @@ from ..kernels import gaussian_kernel, kernel_transfer
 from ..presets import preset, preset_key
 from ..rmc import (DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, iid_interval_mean_square_gain,
                    log_weight_grid, no_silc_rmc, plot_rmc_map, radius_matrix_norms, rmc_map)
+from ..worst_vertex import worst_vertex
 
 EPILOG = """\
 units: kernels and bounds in nm of height per µm of input f; r_int, r_max in nm/µm and, in
@@ -37,6 +39,7 @@ examples:
   silc-rmc --s 1e-3 --r 1e-2 --bounds-file bounds.json  # {"lower": [[...]], "upper": [[...]]}
   silc-rmc --map --points 201 --plot out/fig4a.png      # seed B Fig. 4a, 201x201 designs
   silc-rmc --run-to-run --iterations 30 --seeds 0,1,2 --plot out/fig4b.png
+  silc-rmc --run-to-run --plant vertex --sigma-level 3 --iterations 60 --plot out/fig4b_vertex.png
   silc-rmc --layer-stability --tests 1,2,3,4,5,6 --plot out/rho.png
 """
 
@@ -57,8 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     bounds = parser.add_argument_group("interval plant (seed B Sec. III-A, VII-A)")
     bounds.add_argument("--sigma", type=float, default=DEFAULT_TAP_SIGMA_NM_PER_UM,
                         help=f"per-tap standard deviation σ, nm/µm (default {DEFAULT_TAP_SIGMA_NM_PER_UM:g})")
-    bounds.add_argument("--sigma-level", type=float, default=1.0,
-                        help="bounds h0 ∓ aσ with a = this (default 1; the map draws 1, 2, 3)")
+    bounds.add_argument("--sigma-level", type=float,
+                        help="bounds h0 ∓ aσ with a = this (default 1, and 3 for --plant vertex; the map draws "
+                             "1, 2, 3)")
     bounds.add_argument("--bounds-file", type=Path,
                         help="explicit bounds: .json {\"lower\": [[..]], \"upper\": [[..]]} or .npz; overrides σ")
     grid = parser.add_argument_group("grid and kernel")
@@ -70,10 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--weight-range", type=float, nargs=2, default=(1e-10, 1e10), metavar=("LOW", "HIGH"),
                        help="range of r and s (default 1e-10 1e10)")
     sweep.add_argument("--designs", default="run-to-run",
-                       help="designs to overlay, 's,r;s,r;...' or 'run-to-run' (the --run-to-run set) or 'none'")
+                       help="designs to overlay, 's,r;s,r;...', 'run-to-run' (the --run-to-run set), 'vertex' "
+                            "(the --plant vertex set) or 'none'")
     r2r = parser.add_argument_group("--run-to-run")
     r2r.add_argument("--iterations", type=int, default=30, help="iterations per run (default 30)")
     r2r.add_argument("--seeds", default="0,1,2", help="comma-separated printer seeds (default 0,1,2)")
+    r2r.add_argument("--plant", choices=("iid", "vertex"), default="iid",
+                     help="iid: every droplet's taps i.i.d. in h0 ± aσ each iteration; vertex: the worst vertex of "
+                          "h0 ± (a - b)σ for --target, the same every iteration, plus i.i.d. ± bσ (default iid)")
+    r2r.add_argument("--iid-level", type=float, default=0.25,
+                     help="b, the i.i.d. part of --plant vertex, in σ (default 0.25)")
+    r2r.add_argument("--target", default="1e-4,1e-2", metavar="S,R",
+                     help="NO-SILC design the vertex is the worst for (default seed B's far design 1e-4,1e-2)")
     layer = parser.add_argument_group("--layer-stability")
     layer.add_argument("--tests", default="1,2,3,4,5,6", help="seed A Table 1 presets (default 1-6)")
     layer.add_argument("--circle-points", type=int, default=64,
@@ -84,11 +96,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _sigma_level(args) -> float:
+    if args.sigma_level is not None:
+        return args.sigma_level
+    return 3.0 if args.run_to_run and args.plant == "vertex" else 1.0
+
+
 def _interval(args, level: float | None = None) -> IntervalKernel:
     if args.bounds_file is not None:
         return IntervalKernel.from_file(args.bounds_file)
     return IntervalKernel.from_sigma(gaussian_kernel(args.kernel_size), args.sigma,
-                                     args.sigma_level if level is None else level)
+                                     _sigma_level(args) if level is None else level)
 
 
 def _shape(args) -> tuple[int, int]:
@@ -113,6 +131,7 @@ def run_single(args) -> int:
     gain = iid_interval_mean_square_gain(analysis.closed_loop, analysis.error_filter, shape,
                                          float(interval.radius.max()), interval.radius.size)
     norms = radius_matrix_norms(interval.radius, shape)
+    vertex = worst_vertex(analysis.closed_loop, analysis.error_filter, interval, shape)
     dc = analysis.dc_gain
     rows = [
         ("bounds", interval.label),
@@ -129,6 +148,9 @@ def run_single(args) -> int:
         ("‖P‖∞ = 1/(1-‖T_o‖∞²) (eq. 10)", f"{analysis.lyapunov_norm:.6g}"),
         ("BCCB radius min (1-|T_o|)/|L_e|", f"{analysis.bccb_radius:.6g} nm/µm (exact, spatially invariant only)"),
         ("i.i.d. interval mean-square gain G", f"{gain:.4g} (< 1: bounded dither in the simulator)"),
+        ("worst BCCB member ρ(T) (W1-W2)", f"{vertex.spectral_radius:.6g} at bin {vertex.bin} "
+                                           f"({'diverges' if vertex.spectral_radius > 1 else 'converges'} "
+                                           "on a persistent vertex kernel; exact)"),
     ]
     width = max(len(name) for name, _ in rows)
     print(f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g} on a {shape[0]}x{shape[1]} grid")
@@ -136,17 +158,17 @@ def run_single(args) -> int:
         print(f"  {name:<{width}}  {value}")
     _write_json(args.json, {"design": {"q": args.q, "s": args.s, "r": args.r}, "grid": list(shape),
                             "interval": interval.as_dict(), "radius_norms": norms,
-                            "figures": figures, "iid_mean_square_gain": gain})
+                            "figures": figures, "iid_mean_square_gain": gain, "worst_vertex": vertex.as_dict()})
     return 0
 
 
 def _overlay(spec: str) -> dict[str, tuple[float, float]]:
-    from ..run_to_run import DEFAULT_DESIGNS
+    from ..run_to_run import DEFAULT_DESIGNS, VERTEX_DESIGNS
 
     if spec == "none":
         return {}
-    if spec == "run-to-run":
-        return {label: (s, r) for label, s, r in DEFAULT_DESIGNS}
+    if spec in ("run-to-run", "vertex"):
+        return {label: (s, r) for label, s, r in (DEFAULT_DESIGNS if spec == "run-to-run" else VERTEX_DESIGNS)}
     designs = {}
     for item in filter(None, spec.split(";")):
         s, r = (float(v) for v in item.split(","))
@@ -196,12 +218,24 @@ def run_run_to_run(args) -> int:
         raise ValueError("need --iterations >= 2 and at least one seed")
     from ..plant import PrinterConfig
 
+    try:
+        target = tuple(float(v) for v in args.target.split(","))
+    except ValueError:
+        target = ()
+    if len(target) != 2:
+        raise ValueError(f"--target must be S,R (two numbers), got {args.target!r}")
+    level = _sigma_level(args)
     base = PrinterConfig(rows=args.rows, cols=args.cols, kernel=gaussian_kernel(args.kernel_size))
     begin = time.perf_counter()
-    result = run_experiment(q=args.q, sigma=args.sigma, level=args.sigma_level, iterations=args.iterations,
-                            seeds=seeds, base=base)
-    print(f"run-to-run: kernels within h0 ± {result.halfwidth:g} nm/µm ({args.sigma_level:g}σ), "
+    result = run_experiment(q=args.q, sigma=args.sigma, level=level, iterations=args.iterations,
+                            seeds=seeds, base=base, plant=args.plant, iid_level=args.iid_level, target=target)
+    plant = "i.i.d." if result.plant == "iid" else (
+        f"worst vertex of ± {level - result.iid_level:g}σ for s,r = {target[0]:g},{target[1]:g} "
+        f"+ i.i.d. ± {result.iid_level:g}σ")
+    print(f"run-to-run: kernels within h0 ± {result.halfwidth:g} nm/µm ({level:g}σ; {plant}), "
           f"{args.iterations} iterations, seeds {list(seeds)}, {time.perf_counter() - begin:.1f} s")
+    if result.vertex is not None:
+        print(f"  vertex tap signs (rows = y offsets): {np.sign(result.vertex.offset).astype(int).tolist()}")
     print(format_table(result))
     if args.plot:
         plot_run_to_run(result, args.plot)
