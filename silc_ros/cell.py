@@ -61,6 +61,13 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
 
 
+def _node_param(text: str) -> str:
+    name, sep, value = text.partition(":=")
+    if not sep or not name.isidentifier() or not value:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME:=VALUE")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="silc-cell", formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -88,6 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-mpc", type=int, help="SILC-MPC horizon (checked against the weights)")
     p.add_argument("--noise-mode", choices=NOISE_MODES, help="printer kernel noise mode")
     p.add_argument("--run-to-run", action="store_true", help="seed B run-to-run mode")
+    p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
+                   help="extra printer_node parameter, repeatable, checked by the node (printer_node --help), "
+                        "e.g. interval_halfwidth:=0.25 or kernel_offset:=[...] (25 taps, nm/µm)")
+    p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
+                   help="extra controller_node parameter, repeatable (controller_node --help), "
+                        "e.g. first_pulse_width_us:=700.0")
     p.add_argument("--job-id", help="job id (default generated)")
     p.add_argument("--layer-timeout", type=float, default=10.0, help="supervisor wait per layer, s (default 10)")
     p.add_argument("--max-retries", type=int, default=3, help="re-publication requests per layer (default 3)")
@@ -179,7 +192,7 @@ def _forward(stream, prefix: str = "", only: str | None = None,
 
 #: Job options stored in ``<bag>/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
-               "noise_mode", "run_to_run", "job_id", "state_dir")
+               "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir")
 CELL_DIR, JOB_FILE, RESUME_PREFIX = "cell", "job.json", "resume_"
 NODES = ("printer", "controller", "supervisor")
 
@@ -338,11 +351,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     printer = ros_common + ["--log-level", args.log_level] + grid + job + _param("seed", args.seed)
     if args.noise_mode:
         printer += _param("noise_mode", args.noise_mode)
+    for item in args.printer_param:
+        printer += ["-p", item]
     controller = ros_common + ["--log-level", args.log_level] + grid + job + _param("preset", preset_key(args.test))
     for name, value in (("algorithm", args.algorithm), ("q", args.q), ("s", args.s), ("r", args.r),
                         ("terminal", args.terminal), ("n_mpc", args.n_mpc)):
         if value is not None:
             controller += _param(name, value)
+    for item in args.controller_param:
+        controller += ["-p", item]
     supervisor = ros_common + _param("layers", args.layers) + _param("job_id", job_id) \
         + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \

@@ -97,6 +97,8 @@ class PrinterConfig:
             if offset.shape != np.shape(self.kernel) or not np.all(np.isfinite(offset)):
                 raise ValueError(f"kernel_offset must be finite with the kernel's shape {np.shape(self.kernel)}, "
                                  f"got shape {offset.shape}")
+            if np.sum(self.kernel) * (1.0 + self.repetitive_error) + offset.sum() <= 0:
+                raise ValueError("kernel_offset leaves the printed kernel without a positive sum")
             object.__setattr__(self, "kernel_offset", offset)
         if self.noise_mode not in NOISE_MODES:
             raise ValueError(f"noise_mode must be one of {NOISE_MODES}, got {self.noise_mode!r}")

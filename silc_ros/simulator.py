@@ -32,9 +32,12 @@ def preprint_pulse_width_us(config: PrinterConfig, increment_nm: float | np.ndar
 
     Pre-prints measure the true mean gain, repetitive model error included, and
     aim at 130 nm per 150 nm of desired increment (seed A Sec. 4):
-    ``f = (130/150) Δg_d / (Σ h0 · (1 + repetitive_error))``; 0 where nothing is to be printed.
+    ``f = (130/150) Δg_d / (Σ h0 · (1 + repetitive_error) + Σ kernel_offset)``; 0 where nothing is
+    to be printed.
     """
     gain = float(np.sum(config.kernel)) * (1.0 + config.repetitive_error)
+    if config.kernel_offset is not None:
+        gain += float(np.sum(config.kernel_offset))
     target = FIRST_LAYER_TARGET_NM / NOMINAL_INCREMENT_NM * np.asarray(increment_nm, dtype=float)
     pulse = config.calibration.pulse_width_us(target / gain)
     return float(pulse) if pulse.ndim == 0 else pulse

@@ -122,3 +122,36 @@ def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
     for layer in range(1, LAYERS + 1):
         np.testing.assert_allclose(record.maps[layer], sim.pulse_widths_us[layer - 1], rtol=1e-6)
         np.testing.assert_allclose(record.scans[layer], sim.scans_nm[layer - 1], rtol=1e-5, atol=1e-3)
+
+
+def test_cell_run_to_run_on_a_persistent_vertex_equals_simulate(ros_env, tmp_path):
+    """Seed B's experiment in the cell: the printer node gets the vertex as ``kernel_offset``."""
+    from silc_ros.presets import no_silc_design
+    from silc_ros.run_to_run import persistent_vertex, run_to_run_config
+    from silc_ros.simulator import preprint_pulse_width_us
+
+    iterations, seed = 12, 5
+    base = PrinterConfig(rows=GRID[0], cols=GRID[1])
+    vertex = persistent_vertex(base.kernel, GRID, 1.0, 2.75)
+    config = run_to_run_config(0.25, seed, base, vertex.offset)
+    offset = "[" + ",".join(repr(float(v)) for v in vertex.offset.ravel()) + "]"
+    bag = tmp_path / "r2r"
+    cmd = cell_cmd("--algorithm", "no_silc", "--q", "1", "--s", "1e-4", "--r", "1e-2", "--run-to-run",
+                   "--noise-mode", "interval", "--layers", str(iterations), "--seed", str(seed),
+                   "--grid", f"{GRID[0]}x{GRID[1]}", "--bag", str(bag), "--no-report",
+                   "--printer-param", "interval_halfwidth:=0.25", "--printer-param", "repetitive_error:=0.0",
+                   "--printer-param", "spreading_per_nm:=0.0", "--printer-param", f"kernel_offset:={offset}",
+                   # the pre-print measures the printer's true gain; the controller node is told it
+                   "--controller-param", f"first_pulse_width_us:={preprint_pulse_width_us(config)!r}")
+    proc = subprocess.run(cmd, cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    record = read_cell_bag(bag)
+    assert record.duplicates == 0 and record.layers == iterations
+    assert record.printer_config["kernel_offset_nm_per_um"] == vertex.offset.tolist()
+    assert record.printer_config["run_to_run"] is True
+    sim = simulate(no_silc_design(1.0, 1e-4, 1e-2), config, iterations, keep_maps=True)
+    from_bag = record.metrics()
+    for name in ("layer_error", "roughness_nm"):
+        np.testing.assert_allclose([getattr(m, name) for m in from_bag], sim.series(name), rtol=1e-5, err_msg=name)
+    for layer in range(1, iterations + 1):
+        np.testing.assert_allclose(record.maps[layer], sim.pulse_widths_us[layer - 1], rtol=1e-6)
