@@ -14,7 +14,7 @@ def test_echo_list_hz(procs, ros_env):
     # run the three tools side by side
     echo = procs.start(cli_cmd("echo", "/test/array", "--once", "--timeout", "20"), ros_env)
     diag = procs.start(cli_cmd("echo", "/test/diag", "--count", "2", "--timeout", "20"), ros_env)
-    listing = procs.start(cli_cmd("list", "-t", "--wait", "4"), ros_env)
+    listing = procs.start(cli_cmd("list", "-t", "--wait", "8"), ros_env)   # discovery is slow on a loaded box
     hz = procs.start(cli_cmd("hz", "/test/chatter", "--count", "25", "--timeout", "30"), ros_env)
 
     rc, out, err = procs.stop(echo, signal.SIGCONT, timeout=30)
