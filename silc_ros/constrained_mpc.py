@@ -83,6 +83,25 @@ Warm start: after layer ``l`` the horizon ``[z_1..z_N]`` and the scaled dual
 (``∇J(P) = 0``): the solver returns it with 0 iterations and residual 0, so
 with inactive bounds the law is the unconstrained fast solver exactly.
 
+Spatial error weight (eq. W0-W6 of ``docs/constrained.md``)
+-----------------------------------------------------------
+With a per-pixel map ``W(x, y) >= 0`` every predicted error of cost (8) is
+weighted as ``‖W^{1/2} e‖²`` (the effort terms are not). This is not diagonal
+in frequency. Regrouped by the input sum each error depends on
+(:func:`horizon_error_terms`),
+
+    J_W(f) = ½ Σ_j ω_j ‖W^{1/2}(y_j - m_j)‖² + ½ fᵀ E f - bᵀ f,   y_j = H0 Σ_{n<=j} f_n,   (W1)
+
+and :class:`WeightedHorizonSolver` splits the predictions out, ``y = A f``
+(penalty ``κ ω_j``), beside ``z = f`` (penalty ``ρ``): the f-block is an
+``N x N`` solve per frequency with ``(E + ρI + κ(X - E))^{-1}`` factorised
+once per design (W2), the z-block the clip (W3), the y-block the elementwise
+shrink ``y = (W m + κ a)/(W + κ)`` (W4). It stops on the natural residual
+(W6) of ``J_W`` (gradient (W5) by FFT), screened with the exact gradient at
+``f^{k+1}``. ``W = None`` or all ones keeps the unweighted solver above, bit
+for bit. :func:`silc_ros.patterns.film_error_weights` builds ``W`` = 1 on the
+film and a ``margin_weight`` off it.
+
 Units: the weights act on errors in the design unit of
 :meth:`silc_ros.presets.ControllerDesign.build_law` (today µm, the plant
 entering as ``H0 / 1000``): the law is built on the scaled transfer and
@@ -107,12 +126,13 @@ import numpy as np
 from .calibration import PulseCalibration
 from .kernels import SpectralGrid
 from .presets import ControllerDesign
-from .silc_mpc import MpcWeights, horizon_matrices, silc_mpc_plan
+from .silc_mpc import MpcWeights, horizon_gains, horizon_matrices, silc_mpc_plan
 
 ALGORITHM = "silc_mpc_constrained"
 DEFAULT_TOLERANCE = 1e-4
 DEFAULT_MAX_ITERATIONS = 200
 DEFAULT_RELAXATION = 1.8
+DEFAULT_ERROR_PENALTY = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,6 +203,26 @@ def input_bounds_um(shape: tuple[int, int], input_limits_um: tuple[float, float]
     return np.minimum(f_min, upper), upper
 
 
+def natural_residual(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: float, lower: np.ndarray,
+                     upper: np.ndarray) -> float:
+    """Relative natural (projected-gradient) residual (K1/W3) of a feasible horizon, given ``∇J`` there."""
+    gap = horizon_um - np.clip(horizon_um - gradient / lipschitz, lower, upper)
+    return float(_norm(gap) / max(_norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
+
+
+def _screen_passes(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: float, lower: np.ndarray,
+                   upper: np.ndarray, threshold: float) -> bool:
+    """The screen (K2/W6 with a gradient at ``f^{k+1}``): projected-gradient gap at most ``threshold``."""
+    return _norm(horizon_um - np.clip(horizon_um - gradient / lipschitz, lower, upper)) <= threshold
+
+
+def _check_admm_settings(relaxation: float, tolerance: float, max_iterations: int) -> None:
+    if not (0.0 < relaxation < 2.0):
+        raise ValueError(f"ADMM relaxation must lie in (0, 2), got {relaxation}")
+    if not (tolerance > 0) or max_iterations < 1:
+        raise ValueError("tolerance must be positive and max_iterations at least 1")
+
+
 class HorizonBoxSolver:
     """ADMM solver of ``min ½ (f - P)ᵀ X (f - P)`` s.t. ``lower ≤ f ≤ upper`` (eq. A1-A3, K1).
 
@@ -206,10 +246,7 @@ class HorizonBoxSolver:
     def __init__(self, hessians: np.ndarray, grid: SpectralGrid, penalty: float | None = None,
                  relaxation: float = DEFAULT_RELAXATION, tolerance: float = DEFAULT_TOLERANCE,
                  max_iterations: int = DEFAULT_MAX_ITERATIONS) -> None:
-        if not (0.0 < relaxation < 2.0):
-            raise ValueError(f"ADMM relaxation must lie in (0, 2), got {relaxation}")
-        if not (tolerance > 0) or max_iterations < 1:
-            raise ValueError("tolerance must be positive and max_iterations at least 1")
+        _check_admm_settings(relaxation, tolerance, max_iterations)
         self.grid = grid
         self.horizon = hessians.shape[-1]
         eigenvalues = np.linalg.eigvalsh(hessians)
@@ -248,9 +285,7 @@ class HorizonBoxSolver:
     def kkt_residual(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray, lower: np.ndarray,
                      upper: np.ndarray) -> float:
         """Relative natural residual (K1) of a feasible horizon."""
-        step = horizon_um - self.gradient(horizon_um, plan_spectrum) / self.lipschitz
-        gap = horizon_um - np.clip(step, lower, upper)
-        return float(_norm(gap) / max(_norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
+        return natural_residual(horizon_um, self.gradient(horizon_um, plan_spectrum), self.lipschitz, lower, upper)
 
     def solve(self, plan_spectrum: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               start_um: np.ndarray | None = None, dual: np.ndarray | None = None) -> HorizonSolution:
@@ -288,14 +323,219 @@ class HorizonBoxSolver:
             z = np.clip(relaxed + u, lower, upper)
             u += relaxed - z
             # screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), used in place of ∇J(z)
-            gradient = rho * (target - f)
-            screen = _norm(z - np.clip(z - gradient / self.lipschitz, lower, upper))
-            if screen <= tol * max(_norm(z), floor):
+            if _screen_passes(z, rho * (target - f), self.lipschitz, lower, upper, tol * max(_norm(z), floor)):
                 residual = self.kkt_residual(z, plan_spectrum, lower, upper)
                 if residual <= tol:
                     break
         else:
             residual = self.kkt_residual(z, plan_spectrum, lower, upper)
+        return HorizonSolution(z, u, iterations, residual, residual <= tol)
+
+
+def horizon_error_terms(weights: MpcWeights) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cost (8) regrouped as one error term per horizon layer (eq. W1), from the gains of eq. (9)-(12).
+
+    Every predicted error of cost (8) is ``c - H Σ_{n<=j} f_n`` for some ``j``
+    (eq. 5: ``Δe_{l+1}``, ``e_{l+1}`` with ``j = 1``; eq. 13: ``e_{l+j}``; the
+    terminal ``e_{l+N}``). Grouped by ``j``,
+    ``Σ_k w_k |c_k - y_j|² = ω_j |y_j - m_j|² + const`` with
+    ``ω_j m_j = a_j d + b_j e_l + c_j r`` (``d = Δe_l + H0 f_l``).
+
+    Returns
+    -------
+    omega, gain_d, gain_e, gain_r : ndarray
+        ``ω_j``, ``a_j``, ``b_j``, ``c_j`` for ``j = 1..N``: the differences
+        of :func:`~silc_ros.silc_mpc.horizon_gains` over ``j`` (tail, total,
+        reference), plus ``q_Δe + q_1`` on ``ω_1`` and ``a_1``, so that
+        ``Σ_{j>=max(i,k)} ω_j`` is the error weight of ``X_ik`` exactly.
+    """
+    q = np.asarray(weights.q)
+    tail, total, reference = (np.append(g, 0.0) for g in horizon_gains(weights))
+    omega = tail[:-1] - tail[1:]
+    omega[0] += q[0] + q[1]
+    gain_d = np.zeros(weights.horizon)
+    gain_d[0] = q[0] + q[1]
+    return omega, gain_d, total[:-1] - total[1:], reference[:-1] - reference[1:]
+
+
+def check_error_weight_map(error_weight_map: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A spatial error weight ``W(x, y)``: finite, ``>= 0``, not all zero (and of ``shape`` if given)."""
+    weight = np.asarray(error_weight_map, dtype=float)
+    if weight.ndim != 2 or (shape is not None and weight.shape != tuple(shape)):
+        raise ValueError(f"error weight map has shape {weight.shape}, the grid is {shape}")
+    if not np.all(np.isfinite(weight)) or np.any(weight < 0) or not weight.max() > 0:
+        raise ValueError("error weight map must be finite, nonnegative and positive somewhere")
+    return weight
+
+
+@dataclass(frozen=True, eq=False)
+class WeightedLayerData:
+    """One layer's data for :class:`WeightedHorizonSolver` (design units).
+
+    Attributes
+    ----------
+    targets : ndarray
+        ``m_j`` of eq. (W1) as spatial maps, one per active horizon layer, shape ``(n_active, M, N_cols)``.
+    linear_spectrum : ndarray
+        ``b`` of eq. (W1): ``r_1 F_l`` in row 1, zeros below, shape ``(N,) + half spectrum``.
+    """
+
+    targets: np.ndarray
+    linear_spectrum: np.ndarray
+
+
+class WeightedHorizonSolver:
+    """ADMM for cost (8) with a spatial error weight ``W`` under the box (eq. W1-W6).
+
+    Minimises, in the code's convention (half the printed cost (8)),
+
+        J_W(f) = ½ Σ_j ω_j ‖W^{1/2} (H Σ_{n<=j} f_n - m_j)‖² + ½ fᵀ E f - bᵀ f      (W1)
+
+    subject to ``lower ≤ f ≤ upper``; ``E`` is the input part of the Hessian
+    (``s``, ``r``), ``ω_j, m_j`` come from :func:`horizon_error_terms`. The
+    predicted errors are split off as ``y_j = H Σ_{n<=j} f_n`` (see
+    ``docs/constrained.md``); the f-block is an ``N x N`` solve per frequency
+    with ``(E + ρI + κ (X - E))^{-1}`` factorised once per design, the z-block
+    is the clip and the y-block the elementwise shrink
+    ``y = (W m + κ a) / (W + κ)``.
+
+    Parameters
+    ----------
+    transfer : ndarray
+        ``H0(u, v)`` (half spectrum) in the units the weights see.
+    weights : MpcWeights
+        ``q, s, r, P_N`` of seed A eq. (8).
+    error_weight_map : ndarray
+        ``W(x, y) >= 0`` on the grid.
+    grid : SpectralGrid
+        Spatial grid.
+    penalty : float, optional
+        Box penalty ``ρ``; default ``sqrt(λ_min λ_max)`` of the Hessian of (W1) bounds (see the docs).
+    error_penalty : float, optional
+        Dimensionless ``κ`` of the error split (its penalty is ``κ ω_j``); default :data:`DEFAULT_ERROR_PENALTY`.
+    relaxation, tolerance, max_iterations :
+        As :class:`HorizonBoxSolver`; the stopping rule is (W6).
+    """
+
+    def __init__(self, transfer: np.ndarray, weights: MpcWeights, error_weight_map: np.ndarray, grid: SpectralGrid,
+                 penalty: float | None = None, error_penalty: float | None = None,
+                 relaxation: float = DEFAULT_RELAXATION, tolerance: float = DEFAULT_TOLERANCE,
+                 max_iterations: int = DEFAULT_MAX_ITERATIONS) -> None:
+        _check_admm_settings(relaxation, tolerance, max_iterations)
+        self.grid = grid
+        self.weight = check_error_weight_map(error_weight_map, grid.shape)
+        self.horizon = n = weights.horizon
+        transfer = np.asarray(transfer, dtype=complex)
+        power = np.abs(transfer) ** 2
+        effort = horizon_matrices(np.zeros(1), weights)[0]                 # E: s and r terms only
+        error_part = horizon_matrices(power, weights) - effort             # X - E = |H|² Σ_{j>=max(i,k)} ω_j
+        w_min, w_max = float(self.weight.min()), float(self.weight.max())
+        self.lipschitz = float(np.linalg.eigvalsh(effort + w_max * error_part).max())
+        smallest = float(np.linalg.eigvalsh(effort + w_min * error_part).min())
+        if smallest <= 0:
+            raise ValueError("weighted cost is not strongly convex: where W = 0 every layer needs s_j or r_j weight")
+        self.penalty = float(np.sqrt(smallest * self.lipschitz)) if penalty is None else float(penalty)
+        self.error_penalty = DEFAULT_ERROR_PENALTY if error_penalty is None else float(error_penalty)
+        if not (self.penalty > 0 and self.error_penalty > 0):
+            raise ValueError(f"ADMM penalties must be positive, got {penalty}, {error_penalty}")
+        self.relaxation, self.tolerance, self.max_iterations = float(relaxation), float(tolerance), int(max_iterations)
+        omega, self._gain_d, self._gain_e, self._gain_r = horizon_error_terms(weights)
+        self.active = np.flatnonzero(omega > 0)
+        self.omega = omega[self.active]
+        self._transfer, self._conj = transfer, np.conj(transfer)
+        self._effort_diagonal = np.diag(effort).copy()[:, None, None]
+        self._effort_off = np.diag(effort, 1).copy()[:, None, None]          # E is tridiagonal (r couples j, j+1)
+        self._r_first = float(weights.r[0])
+        matrix = effort + self.penalty * np.eye(n) + self.error_penalty * error_part
+        self._f_inverse = np.ascontiguousarray(np.moveaxis(np.linalg.inv(matrix), (-2, -1), (0, 1))).astype(complex)
+        self._shrink = 1.0 / (self.weight + self.error_penalty)
+
+    def layer_data(self, input_spectrum: np.ndarray, total_error_spectrum: np.ndarray,
+                   layer_error_spectrum: np.ndarray, reference_spectrum: np.ndarray) -> WeightedLayerData:
+        """``m_j`` and ``b`` of (W1) from ``F_l, E_l, ΔE_l, R`` (errors already in design units)."""
+        disturbance = layer_error_spectrum + self._transfer * input_spectrum          # d = Δe_l + H0 f_l (eq. 5)
+        j = self.active
+        sums = (self._gain_d[j, None, None] * disturbance + self._gain_e[j, None, None] * total_error_spectrum
+                + self._gain_r[j, None, None] * reference_spectrum)
+        targets = self.grid.inverse(sums) / self.omega[:, None, None]
+        linear = np.zeros((self.horizon,) + input_spectrum.shape, dtype=complex)
+        linear[0] = self._r_first * input_spectrum
+        return WeightedLayerData(targets, linear)
+
+    # cumulative sums instead of matrix products: no BLAS (its idle threads spin on the shared cores)
+    def _predict(self, spectra: np.ndarray) -> np.ndarray:
+        """``y_a = H Σ_{n<=j_a} F_n`` as spatial maps (the predicted cumulative heights)."""
+        return self.grid.inverse(self._transfer * np.cumsum(spectra, axis=0)[self.active])
+
+    def _adjoint(self, maps_spectra: np.ndarray) -> np.ndarray:
+        """``Σ_a ω_a A_aᴴ Q_a``: row ``i`` is ``H* Σ_{a: j_a >= i} ω_a Q_a``."""
+        weighted = np.zeros((self.horizon,) + maps_spectra.shape[1:], dtype=complex)
+        weighted[self.active] = self.omega[:, None, None] * maps_spectra
+        return self._conj * np.cumsum(weighted[::-1], axis=0)[::-1]
+
+    def _gradient_spectrum(self, spectra: np.ndarray, predicted: np.ndarray, data: WeightedLayerData) -> np.ndarray:
+        """Spectrum of ``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ W (A_j f - m_j)`` (W5)."""
+        error = self.grid.forward(self.weight * (predicted - data.targets))
+        return self._apply_effort(spectra) - data.linear_spectrum + self._adjoint(error)
+
+    def _apply_effort(self, spectra: np.ndarray) -> np.ndarray:
+        """``E F`` for the tridiagonal input Hessian ``E``."""
+        out = self._effort_diagonal * spectra
+        out[:-1] += self._effort_off * spectra[1:]
+        out[1:] += self._effort_off * spectra[:-1]
+        return out
+
+    def gradient(self, horizon_um: np.ndarray, data: WeightedLayerData) -> np.ndarray:
+        """``∇J_W(f)`` (W5) as spatial maps, shape ``(N, M, N_cols)``."""
+        spectra = self.grid.forward(horizon_um)
+        return self.grid.inverse(self._gradient_spectrum(spectra, self._predict(spectra), data))
+
+    def kkt_residual(self, horizon_um: np.ndarray, data: WeightedLayerData, lower: np.ndarray,
+                     upper: np.ndarray) -> float:
+        """Relative natural residual (W6) of a feasible horizon."""
+        return natural_residual(horizon_um, self.gradient(horizon_um, data), self.lipschitz, lower, upper)
+
+    def solve(self, data: WeightedLayerData, lower: np.ndarray, upper: np.ndarray, start_um: np.ndarray,
+              dual: np.ndarray | None = None) -> HorizonSolution:
+        """Minimise (W1) over the box from ``start_um`` (and the box dual ``dual``).
+
+        The split variables start consistent with the start: ``y = A z``,
+        ``v = W (y - m) / κ`` (the y-block's optimality), so a warm start only
+        needs ``z`` and ``u``, as for :class:`HorizonBoxSolver`.
+        """
+        shape = (self.horizon,) + tuple(self.grid.shape)
+        rho, kappa, alpha, tol = self.penalty, self.error_penalty, self.relaxation, self.tolerance
+        weight, targets, n, active = self.weight, data.targets, self.horizon, self.active
+        z = np.clip(np.asarray(start_um, dtype=float).reshape(shape), lower, upper)
+        u = np.zeros(shape) if dual is None else np.array(dual, dtype=float).reshape(shape)
+        y = self._predict(self.grid.forward(z))
+        v = weight * (y - targets) / kappa
+        floor = 1e-12 * np.sqrt(z.size)
+        weighted_targets = weight * targets
+        residual = np.inf
+        iterations = 0
+        for iterations in range(1, self.max_iterations + 1):
+            # (W2) f-block, per frequency
+            both = self.grid.forward(np.concatenate([z - u, y - v]))              # one FFT call
+            rhs = rho * both[:n] + kappa * self._adjoint(both[n:]) + data.linear_spectrum
+            spectra = HorizonBoxSolver._multiply(self._f_inverse, rhs)
+            both = self.grid.inverse(np.concatenate([spectra, self._transfer * np.cumsum(spectra, axis=0)[active]]))
+            f, predicted = both[:n], both[n:]
+            # (W3) z-block: clip; (W4) y-block: elementwise shrink; scaled duals
+            relaxed = z + alpha * (f - z)
+            z = np.clip(relaxed + u, lower, upper)
+            u += relaxed - z
+            relaxed_y = y + alpha * (predicted - y)
+            y = (weighted_targets + kappa * (relaxed_y + v)) * self._shrink
+            v += relaxed_y - y
+            # screen: (W6) with the exact ∇J_W(f^{k+1}) in place of ∇J_W(z^{k+1})
+            gradient = self.grid.inverse(self._gradient_spectrum(spectra, predicted, data))
+            if _screen_passes(z, gradient, self.lipschitz, lower, upper, tol * max(_norm(z), floor)):
+                residual = self.kkt_residual(z, data, lower, upper)
+                if residual <= tol:
+                    break
+        else:
+            residual = self.kkt_residual(z, data, lower, upper)
         return HorizonSolution(z, u, iterations, residual, residual <= tol)
 
 
@@ -322,9 +562,21 @@ class ConstrainedSilcMpcLaw:
     upper_bound_um : ndarray, optional
         Per-pixel upper bound (0 in keep-out regions).
     tolerance, max_iterations, penalty, relaxation :
-        ADMM settings, see :class:`HorizonBoxSolver`.
+        ADMM settings, see :class:`HorizonBoxSolver` (and :class:`WeightedHorizonSolver`).
     warm_start : bool
         Start each layer from the shifted previous horizon and dual.
+    error_weight_map : ndarray, optional
+        Spatial error weight ``W(x, y) >= 0`` (eq. W1) on every predicted
+        error of cost (8); ``None`` or all ones is today's cost, solved by
+        :class:`HorizonBoxSolver` bit for bit. Otherwise
+        :class:`WeightedHorizonSolver` solves the weighted problem.
+    error_penalty : float, optional
+        ``κ`` of :class:`WeightedHorizonSolver` (weighted path only).
+    bound_horizon : bool
+        ``True``: the bounds are constraints of the horizon problem. ``False``:
+        the horizon is the unconstrained minimiser of the same (weighted)
+        cost and only ``f_{l+1}`` is clipped to the bounds (the baseline
+        "clip the optimum of the same cost").
     """
 
     name = ALGORITHM
@@ -333,9 +585,18 @@ class ConstrainedSilcMpcLaw:
                  input_limits_um: tuple[float, float] | None = None, upper_bound_um: np.ndarray | None = None,
                  tolerance: float = DEFAULT_TOLERANCE, max_iterations: int = DEFAULT_MAX_ITERATIONS,
                  penalty: float | None = None, relaxation: float = DEFAULT_RELAXATION,
-                 warm_start: bool = True) -> None:
+                 warm_start: bool = True, error_weight_map: np.ndarray | None = None,
+                 error_penalty: float | None = None, bound_horizon: bool = True) -> None:
         transfer = np.asarray(transfer)
         self.weights = weights
+        self.transfer = transfer
+        if error_weight_map is not None:
+            error_weight_map = check_error_weight_map(error_weight_map)
+            if np.all(error_weight_map == 1.0):
+                error_weight_map = None                 # W ≡ 1 is cost (8) itself: the unweighted solver
+        self.error_weight_map = error_weight_map
+        self.error_penalty = error_penalty
+        self.bound_horizon = bool(bound_horizon)
         self.input_limits_um = tuple(float(v) for v in (
             PulseCalibration().input_limits_um if input_limits_um is None else input_limits_um))
         self.upper_bound_um = None if upper_bound_um is None else np.asarray(upper_bound_um, dtype=float)
@@ -351,6 +612,7 @@ class ConstrainedSilcMpcLaw:
                                  "max_iterations": max_iterations}
         HorizonBoxSolver(self._hessians, SpectralGrid((1, 1)), **self._solver_settings)  # validate settings early
         self._solver: HorizonBoxSolver | None = None
+        self._weighted: WeightedHorizonSolver | None = None
         self._bounds: tuple[np.ndarray, np.ndarray] | None = None
         self.reset()
 
@@ -359,6 +621,10 @@ class ConstrainedSilcMpcLaw:
         return {**self.weights.as_dict(), "input_limits_um": list(self.input_limits_um),
                 "upper_bound_map": self.upper_bound_um is not None, "error_unit_nm": self.error_unit_nm,
                 "warm_start": self.warm_start,
+                # only what differs from cost (8) with the bounds in the horizon (older records stay comparable)
+                **({} if self.error_weight_map is None else {"error_weight_map": True}),
+                **({} if self.bound_horizon else {"bound_horizon": False}),
+                **({} if self.error_penalty is None else {"error_penalty": self.error_penalty}),
                 **{k: v for k, v in self._solver_settings.items() if v is not None}}
 
     def reset(self) -> None:
@@ -406,7 +672,15 @@ class ConstrainedSilcMpcLaw:
                 raise ValueError(f"law spectra {self.input_filter.shape} do not match the grid {grid.shape}")
             self._solver = HorizonBoxSolver(self._hessians, grid, **self._solver_settings)
             self._bounds = input_bounds_um(grid.shape, self.input_limits_um, self.upper_bound_um)
+            self._weighted = None if self.error_weight_map is None else WeightedHorizonSolver(
+                self.transfer, self.weights, self.error_weight_map, grid, error_penalty=self.error_penalty,
+                **self._solver_settings)
         return self._solver
+
+    def weighted_solver(self, grid: SpectralGrid) -> WeightedHorizonSolver | None:
+        """The weighted-cost ADMM solver of ``grid`` (``None`` on the unweighted path)."""
+        self.solver(grid)
+        return self._weighted
 
     def bounds(self, grid: SpectralGrid) -> tuple[np.ndarray, np.ndarray]:
         """Per-pixel ``(lower, upper)`` (µm) on ``grid``."""
@@ -423,16 +697,27 @@ class ConstrainedSilcMpcLaw:
 
     def plan(self, grid: SpectralGrid, input_spectrum: np.ndarray, total_error_spectrum: np.ndarray,
              layer_error_spectrum: np.ndarray, reference_spectrum: np.ndarray) -> HorizonSolution:
-        """Constrained horizon for this layer's data (updates the warm start and diagnostics)."""
+        """Constrained horizon for this layer's data (updates the warm start and diagnostics).
+
+        With ``bound_horizon=False`` the horizon is unconstrained (not clipped).
+        """
         solver = self.solver(grid)
-        lower, upper = self._bounds
+        lower, upper = self._bounds if self.bound_horizon else (-np.inf, np.inf)
         plan = self.unconstrained_plan(input_spectrum, total_error_spectrum, layer_error_spectrum,
                                        reference_spectrum)
         start = dual = None
         if self.warm_start and self._previous is not None:
             start = np.concatenate([self._previous.horizon_um[1:], self._previous.horizon_um[-1:]])
             dual = np.concatenate([self._previous.dual[1:], self._previous.dual[-1:]])
-        solution = solver.solve(plan, lower, upper, start, dual)
+        if self._weighted is None:
+            solution = solver.solve(plan, lower, upper, start, dual)
+        else:
+            scale = 1.0 / self.error_unit_nm
+            data = self._weighted.layer_data(input_spectrum, scale * total_error_spectrum,
+                                             scale * layer_error_spectrum, scale * reference_spectrum)
+            # cold start: the unweighted optimum, clipped (A2)
+            start = np.clip(grid.inverse(plan), lower, upper) if start is None else start
+            solution = self._weighted.solve(data, lower, upper, start, dual)
         self._previous = solution
         self.last_iterations, self.last_residual = solution.iterations, solution.residual
         self.iteration_history.append(solution.iterations)
@@ -442,8 +727,9 @@ class ConstrainedSilcMpcLaw:
     def next_input(self, grid: SpectralGrid, input_spectrum: np.ndarray, total_error_spectrum: np.ndarray,
                    layer_error_spectrum: np.ndarray, reference_spectrum: np.ndarray) -> np.ndarray:
         """``f_{l+1}`` (µm): the first map of the constrained horizon (receding horizon)."""
-        return self.plan(grid, input_spectrum, total_error_spectrum, layer_error_spectrum,
-                         reference_spectrum).horizon_um[0].copy()
+        first = self.plan(grid, input_spectrum, total_error_spectrum, layer_error_spectrum,
+                          reference_spectrum).horizon_um[0]
+        return first.copy() if self.bound_horizon else np.clip(first, *self._bounds)
 
 
 def constrained_silc_mpc_law(transfer: np.ndarray, weights: MpcWeights, **options) -> ConstrainedSilcMpcLaw:
@@ -457,8 +743,9 @@ class ConstrainedDesign(ControllerDesign):
 
     ``ControllerDesign("silc_mpc_constrained", weights)`` uses the defaults
     (bounds of ``PulseCalibration()``); this subclass carries the printer's
-    limits, a per-pixel upper-bound map (keep-out regions) and ADMM settings
-    through :func:`~silc_ros.simulator.simulate` and ``build_law``.
+    limits, a per-pixel upper-bound map (keep-out regions), a spatial error
+    weight map (eq. W1) and ADMM settings through
+    :func:`~silc_ros.simulator.simulate` and ``build_law``.
     """
 
     algorithm: str = ALGORITHM
@@ -467,6 +754,7 @@ class ConstrainedDesign(ControllerDesign):
     input_limits_um: tuple[float, float] | None = None
     upper_bound_um: np.ndarray | None = None
     solver_options: dict = field(default_factory=dict)
+    error_weight_map: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm != ALGORITHM or not isinstance(self.weights, MpcWeights):
@@ -475,20 +763,53 @@ class ConstrainedDesign(ControllerDesign):
 
     def build_normalised_law(self, transfer: np.ndarray) -> ConstrainedSilcMpcLaw:
         return ConstrainedSilcMpcLaw(transfer, self.weights, input_limits_um=self.input_limits_um,
-                                     upper_bound_um=self.upper_bound_um, **self.solver_options)
+                                     upper_bound_um=self.upper_bound_um, error_weight_map=self.error_weight_map,
+                                     **self.solver_options)
 
     def as_dict(self) -> dict:
+        weight = self.error_weight_map
         return {**super().as_dict(), "input_limits_um": self.input_limits_um,
-                "upper_bound_map": self.upper_bound_um is not None, **self.solver_options}
+                "upper_bound_map": self.upper_bound_um is not None, **self.solver_options,
+                **({} if weight is None else {"error_weight_range": [float(weight.min()), float(weight.max())]})}
 
 
 def constrained_design(weights: MpcWeights, calibration: PulseCalibration | None = None,
-                       upper_bound_um: np.ndarray | None = None, label: str = "", **solver_options
-                       ) -> ConstrainedDesign:
-    """Design whose bounds come from ``calibration`` (default ``PulseCalibration()``) and an optional map."""
+                       upper_bound_um: np.ndarray | None = None, label: str = "",
+                       error_weight_map: np.ndarray | None = None, margin_weight: float | None = None,
+                       reference=None, **solver_options) -> ConstrainedDesign:
+    """Constrained SILC-MPC design: bounds from ``calibration`` and a map, optional spatial error weight.
+
+    Parameters
+    ----------
+    weights : MpcWeights
+        ``q, s, r, P_N`` of seed A eq. (8).
+    calibration : PulseCalibration, optional
+        Source of ``(f_min, f_max)`` (default ``PulseCalibration()``).
+    upper_bound_um : ndarray, optional
+        Per-pixel upper bound (0 in keep-out regions).
+    label : str
+        Name in tables.
+    error_weight_map : ndarray, optional
+        Explicit ``W(x, y) >= 0`` of eq. (W1).
+    margin_weight : float, optional
+        Build ``W`` from ``reference`` instead: 1 on the film, ``margin_weight``
+        (in [0, 1]) off it (margin and keep-out); see
+        :func:`silc_ros.patterns.film_error_weights`. ``None`` = uniform (cost (8)).
+    reference : Reference, optional
+        Needed with ``margin_weight``.
+    **solver_options
+        ``tolerance``, ``max_iterations``, ``penalty``, ``relaxation``,
+        ``warm_start``, ``error_penalty``, ``bound_horizon`` of :class:`ConstrainedSilcMpcLaw`.
+    """
+    if margin_weight is not None:
+        if error_weight_map is not None or reference is None:
+            raise ValueError("margin_weight builds the weight map from a reference: give reference, not a map")
+        from .patterns import film_error_weights
+        error_weight_map = film_error_weights(reference, margin_weight)
     limits = (calibration or PulseCalibration()).input_limits_um
     return ConstrainedDesign(weights=weights, label=label or f"constrained SILC-MPC N={weights.horizon}",
-                             input_limits_um=limits, upper_bound_um=upper_bound_um, solver_options=solver_options)
+                             input_limits_um=limits, upper_bound_um=upper_bound_um, solver_options=solver_options,
+                             error_weight_map=error_weight_map)
 
 
 class ClippedSilcMpcLaw:

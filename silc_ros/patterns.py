@@ -314,6 +314,32 @@ def pattern_reference(name: str, shape: tuple[int, int], increment_nm: float = D
     return builders[name](shape, increment_nm=increment_nm, **options)
 
 
+def film_error_weights(reference: Reference, margin_weight: float, film_weight: float = 1.0) -> np.ndarray:
+    """Spatial error weight ``W(x, y)`` of the weighted constrained SILC-MPC (``docs/constrained.md``, eq. W1).
+
+    Parameters
+    ----------
+    reference : Reference
+        Its ``film_mask`` says where the film is.
+    margin_weight : float
+        Weight of the predicted height errors off the film (zero-target margin
+        and keep-out regions), in [0, 1]: 1 is cost (8) itself (every pixel
+        alike), 0 ignores over-print into the margin. Keep-out pixels are
+        off-film; their input is pinned to 0 by the bounds, not by ``W``.
+    film_weight : float
+        Weight on the film (default 1).
+
+    Returns
+    -------
+    ndarray
+        ``film_weight`` on the film, ``margin_weight`` elsewhere (dimensionless).
+    """
+    if not (0.0 <= margin_weight <= 1.0) or not (film_weight > 0 and np.isfinite(film_weight)):
+        raise ValueError(f"margin weight must lie in [0, 1] and the film weight be positive, "
+                         f"got {margin_weight}, {film_weight}")
+    return np.where(reference.film_mask, float(film_weight), float(margin_weight))
+
+
 def erode_periodic(mask: np.ndarray, pixels: int) -> np.ndarray:
     """``mask`` shrunk by ``pixels`` (4-neighbour steps) on the periodic grid."""
     mask = np.asarray(mask, dtype=bool).copy()

@@ -24,11 +24,14 @@ KERNEL = gaussian_kernel(size=3, sigma_x_px=0.8, sigma_y_px=0.7, total_nm_per_um
 TIGHT = {"tolerance": 1e-11, "max_iterations": 50000}
 
 
-def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_error, increment):
+def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_error, increment,
+                       error_weight_map=None):
     """Cost (8) as ``‖A f - b‖²`` over the stacked horizon, built term by term from the predictions.
 
     Eq. (5): ``Δe_{l+1} = d - H f_1``, ``e_{l+1} = e_l + d - H f_1`` with ``d = Δe_l + H f_l``;
     eq. (13): ``e_{l+j} = e_l + j r - H Σ_{k<=j} f_k``; effort terms ``s_j |f_j|²``, ``r_j |f_j - f_{j-1}|²``.
+    With ``error_weight_map`` ``W`` every error term is ``q ‖W^{1/2} e‖²``: its rows are scaled by ``sqrt(W)``
+    pixel by pixel (the effort rows are not).
     """
     n, size = weights.horizon, plant.shape[0]
     eye = np.eye(size)
@@ -36,28 +39,31 @@ def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_
     d = d0 + plant @ f0
     rows, rhs = [], []
 
-    def term(weight, blocks, target):
+    pixel = np.ones(size) if error_weight_map is None else np.ravel(error_weight_map)
+
+    def term(weight, blocks, target, rows_weight=1.0):
         a = np.zeros((size, size * n))
         for j, block in blocks:
             a[:, j * size:(j + 1) * size] += block
-        rows.append(np.sqrt(weight) * a)
-        rhs.append(np.sqrt(weight) * target)
+        scale = np.sqrt(weight * rows_weight)
+        rows.append(np.reshape(scale, (-1, 1)) * a)
+        rhs.append(scale * target)
 
     q = weights.q
-    term(q[0], [(0, plant)], d)                      # Δe_{l+1} = d - H f_1
-    term(q[1], [(0, plant)], e0 + d)                 # e_{l+1}
+    term(q[0], [(0, plant)], d, pixel)                      # Δe_{l+1} = d - H f_1
+    term(q[1], [(0, plant)], e0 + d, pixel)                 # e_{l+1}
     for j in range(2, n + 1):
-        term(q[j], [(k, plant) for k in range(j)], e0 + j * ref)
-    term(weights.terminal, [(k, plant) for k in range(n)], e0 + n * ref)
+        term(q[j], [(k, plant) for k in range(j)], e0 + j * ref, pixel)
+    term(weights.terminal, [(k, plant) for k in range(n)], e0 + n * ref, pixel)
     for j in range(n):
         term(weights.s[j], [(j, eye)], np.zeros(size))
         term(weights.r[j], [(j, eye)] + ([(j - 1, -eye)] if j else []), f0 if j == 0 else np.zeros(size))
     return np.vstack(rows), np.concatenate(rhs)
 
 
-def dense_constrained_solve(weights, data, lower, upper):
-    """Bound-constrained minimiser of cost (8) by scipy's BVLS (exact active set)."""
-    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data)
+def dense_constrained_solve(weights, data, lower, upper, error_weight_map=None):
+    """Bound-constrained minimiser of cost (8) (row-weighted by ``W`` if given) by scipy's BVLS (exact active set)."""
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data, error_weight_map=error_weight_map)
     n = weights.horizon
     lo, hi = np.tile(np.ravel(lower), n), np.tile(np.ravel(upper), n)
     fixed = lo == hi                                           # keep-out pixels: eliminate them
@@ -170,6 +176,17 @@ def test_inactive_bounds_give_the_unconstrained_fast_solver(horizon):
                                atol=1e-12)
 
 
+def assert_two_layers_within_bounds(law, grid, seed, scale, iterations):
+    """Two solves (the second warm-started) return finite inputs inside the law's bounds, with diagnostics."""
+    lower, upper = law.bounds(grid)
+    for layer in range(2):                                     # also from a warm start
+        solution = law.plan(grid, *spectra(grid, random_data(seed + layer, scale)))
+        assert np.all(np.isfinite(solution.horizon_um))
+        assert np.all(solution.horizon_um >= lower) and np.all(solution.horizon_um <= upper)
+        assert law.last_iterations == solution.iterations <= iterations
+        assert law.last_residual == solution.residual >= 0
+
+
 @settings(max_examples=40, deadline=None)
 @given(q=st.lists(st.floats(0.0, 2.0), min_size=3, max_size=3), s=st.floats(0.001, 0.5), r=st.floats(0.0, 0.5),
        terminal=st.floats(0.0, 3.0), seed=st.integers(0, 10_000), scale=st.floats(0.01, 20.0),
@@ -182,12 +199,7 @@ def test_returned_input_always_satisfies_the_bounds(q, s, r, terminal, seed, sca
     law = law_on(weights, input_limits_um=(f_min, f_max), upper_bound_um=bound, max_iterations=iterations)
     lower, upper = law.bounds(grid)
     assert np.all(lower >= 0) and np.all(lower <= upper) and np.all(upper <= f_max)
-    for layer in range(2):                                     # also from a warm start
-        solution = law.plan(grid, *spectra(grid, random_data(seed + layer, scale)))
-        assert np.all(np.isfinite(solution.horizon_um))
-        assert np.all(solution.horizon_um >= lower) and np.all(solution.horizon_um <= upper)
-        assert law.last_iterations == solution.iterations <= iterations
-        assert law.last_residual == solution.residual >= 0
+    assert_two_layers_within_bounds(law, grid, seed, scale, iterations)
 
 
 def test_warm_start_reduces_iterations():
@@ -322,3 +334,207 @@ def test_clipped_baseline_is_the_fast_law_projected_onto_the_same_bounds():
     expected = np.clip(fast.next_input(grid, *data), 0.0, bound)
     np.testing.assert_allclose(clipped.next_input(grid, *data), expected, atol=1e-12)
     assert np.all(clipped.next_input(grid, *data)[keep_out] == 0.0)
+
+
+# ---- spatial error weight W(x, y) (eq. W1-W6 of docs/constrained.md) ----
+
+def weight_map(seed: int) -> np.ndarray:
+    """1 on the pad of :func:`random_data`, margin weights 0, 0.1 or 0.5 (zeros included) off it."""
+    rng = np.random.default_rng(seed + 100)
+    return np.where(random_data(seed)[3] > 0, 1.0, rng.choice([0.0, 0.1, 0.5], SHAPE))
+
+
+def dense_weighted_minimiser(weights, data, error_weight_map):
+    """Unconstrained minimiser of the row-weighted lifted cost (numpy lstsq)."""
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data, error_weight_map=error_weight_map)
+    return np.linalg.lstsq(a, b, rcond=None)[0].reshape((weights.horizon,) + SHAPE)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_weighted_matches_dense_bound_constrained_weighted_least_squares(horizon):
+    weights = weights_of(horizon)
+    grid = SpectralGrid(SHAPE)
+    for seed in range(3):
+        data, error_weight = random_data(seed), weight_map(seed)
+        law = law_on(weights, input_limits_um=(0.0, 2.0), error_weight_map=error_weight, **TIGHT)
+        solution = law.plan(grid, *spectra(grid, data))
+        lower, upper = law.bounds(grid)
+        expected = dense_constrained_solve(weights, data, lower, upper, error_weight)
+        active = np.isclose(expected, 0.0) | np.isclose(expected, 2.0)
+        assert active.any() and not active.all()
+        assert solution.converged and solution.residual <= 1e-11 and solution.iterations > 0
+        np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+        # and the weight matters: the unweighted optimum is a different point
+        assert np.abs(expected - dense_constrained_solve(weights, data, lower, upper)).max() > 1e-3
+
+
+def test_weighted_matches_dense_with_keep_out_map_and_lower_bound():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    data, error_weight = random_data(7), weight_map(7)
+    keep_out = np.zeros(SHAPE, bool)
+    keep_out[0, :] = keep_out[:, 0] = True
+    law = law_on(weights, input_limits_um=(0.1, 2.0), upper_bound_um=np.where(keep_out, 0.0, 1.5),
+                 error_weight_map=error_weight, **TIGHT)
+    solution = law.plan(grid, *spectra(grid, data))
+    lower, upper = law.bounds(grid)
+    expected = dense_constrained_solve(weights, data, lower, upper, error_weight)
+    np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+    assert np.all(solution.horizon_um[:, keep_out] == 0.0)
+
+
+def test_weighted_gradient_is_the_lifted_row_weighted_gradient():
+    weights = weights_of(3)
+    grid = SpectralGrid(SHAPE)
+    data, error_weight = random_data(5), weight_map(5)
+    law = law_on(weights, error_weight_map=error_weight)
+    solver = law.weighted_solver(grid)
+    layer = solver.layer_data(*spectra(grid, data))
+    f = np.random.default_rng(1).uniform(0, 2, (3,) + SHAPE)
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data, error_weight_map=error_weight)
+    expected = (a.T @ (a @ f.ravel() - b)).reshape(f.shape)
+    np.testing.assert_allclose(solver.gradient(f, layer), expected, atol=1e-10)
+    lower, upper = law.bounds(grid)
+    optimum = law.plan(grid, *spectra(grid, data)).horizon_um
+    assert solver.kkt_residual(optimum, layer, lower, upper) <= law.parameters["tolerance"]
+    assert solver.kkt_residual(np.clip(f, lower, upper), layer, lower, upper) > 1e-3
+
+
+def test_unit_weight_map_is_the_existing_law_bit_for_bit():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    plain, unit = law_on(weights), law_on(weights, error_weight_map=np.ones(SHAPE))
+    assert unit.weighted_solver(grid) is None and unit.parameters == plain.parameters
+    for seed in (11, 12, 13):                                # warm-started layers
+        specs = spectra(grid, random_data(seed))
+        np.testing.assert_array_equal(unit.next_input(grid, *specs), plain.next_input(grid, *specs))
+    assert unit.iteration_history == plain.iteration_history
+
+
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_weighted_solver_with_unit_weight_solves_cost_8(horizon):
+    """The weighted split (W1-W6) with W ≡ 1, forced, reaches the existing solver's optimum: the regrouped
+    error terms of :func:`horizon_error_terms` are cost (8)."""
+    from silc_ros.constrained_mpc import WeightedHorizonSolver
+
+    weights = weights_of(horizon)
+    grid = SpectralGrid(SHAPE)
+    transfer = kernel_transfer(KERNEL, SHAPE)
+    data = spectra(grid, random_data(4))
+    law = law_on(weights, input_limits_um=(0.0, 2.0), **TIGHT)
+    expected = law.plan(grid, *data).horizon_um
+    lower, upper = law.bounds(grid)
+    solver = WeightedHorizonSolver(transfer, weights, np.ones(SHAPE), grid, **TIGHT)
+    solution = solver.solve(solver.layer_data(*data), lower, upper, np.clip(grid.inverse(
+        law.unconstrained_plan(*data)), lower, upper))
+    np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+    free = solver.solve(solver.layer_data(*data), -np.inf, np.inf, np.zeros((horizon,) + SHAPE))
+    np.testing.assert_allclose(free.horizon_um, grid.inverse(silc_mpc_plan(transfer, weights, *data)), atol=1e-6)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_weighted_with_inactive_bounds_is_the_dense_unconstrained_weighted_minimiser(horizon):
+    weights = weights_of(horizon)
+    grid = SpectralGrid(SHAPE)
+    rng = np.random.default_rng(horizon)
+    data = (1.0 + 0.05 * rng.normal(size=SHAPE), 0.05 * rng.normal(size=SHAPE), 0.05 * rng.normal(size=SHAPE),
+            np.ones(SHAPE))
+    error_weight = rng.uniform(0.0, 1.0, SHAPE)
+    expected = dense_weighted_minimiser(weights, data, error_weight)
+    assert expected.min() > 0.1 and expected.max() < 1.9              # the bounds [0, 2] are inactive
+    for bounded in (True, False):
+        law = law_on(weights, input_limits_um=(0.0, 2.0), error_weight_map=error_weight, bound_horizon=bounded,
+                     **TIGHT)
+        solution = law.plan(grid, *spectra(grid, data))
+        np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+
+
+def test_unbounded_horizon_clips_only_the_applied_input():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    data, error_weight = random_data(2), weight_map(2)
+    law = law_on(weights, input_limits_um=(0.0, 2.0), error_weight_map=error_weight, bound_horizon=False, **TIGHT)
+    specs = spectra(grid, data)
+    applied = law.next_input(grid, *specs)
+    free = dense_weighted_minimiser(weights, data, error_weight)
+    assert free.min() < 0 and free.max() > 2                            # the optimum leaves the box
+    np.testing.assert_allclose(applied, np.clip(free[0], 0.0, 2.0), atol=1e-6)
+    assert law.parameters["bound_horizon"] is False and law.parameters["error_weight_map"] is True
+    # unweighted and unbounded: the clipped fast law
+    plain = law_on(weights, input_limits_um=(0.0, 2.0), bound_horizon=False)
+    transfer = kernel_transfer(KERNEL, SHAPE)
+    np.testing.assert_allclose(plain.next_input(grid, *specs),
+                               np.clip(silc_mpc_law(transfer, weights).next_input(grid, *specs), 0.0, 2.0), atol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(q=st.lists(st.floats(0.0, 2.0), min_size=3, max_size=3), s=st.floats(0.001, 0.5), r=st.floats(0.0, 0.5),
+       terminal=st.floats(0.0, 3.0), seed=st.integers(0, 10_000), scale=st.floats(0.01, 20.0),
+       f_max=st.floats(0.2, 5.0), f_min=st.floats(-1.0, 0.15), iterations=st.integers(1, 40),
+       margin=st.floats(0.0, 1.0), penalty=st.one_of(st.none(), st.floats(0.01, 10.0)))
+def test_weighted_returned_input_always_satisfies_the_bounds(q, s, r, terminal, seed, scale, f_max, f_min, iterations,
+                                                             margin, penalty):
+    weights = MpcWeights(q=q, s=(s, s), r=(r, r), terminal=terminal)
+    grid = SpectralGrid(SHAPE)
+    rng = np.random.default_rng(seed)
+    bound = np.where(rng.random(SHAPE) < 0.2, 0.0, rng.uniform(0.0, 2 * f_max, SHAPE))
+    error_weight = np.where(rng.random(SHAPE) < 0.5, 1.0, margin * rng.random(SHAPE))
+    law = law_on(weights, input_limits_um=(f_min, f_max), upper_bound_um=bound, max_iterations=iterations,
+                 error_weight_map=error_weight, error_penalty=penalty)
+    assert_two_layers_within_bounds(law, grid, seed, scale, iterations)
+
+
+def test_weighted_warm_start_state_round_trip_is_bit_identical():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    first, second = (spectra(grid, random_data(seed)) for seed in (11, 12))
+    law = law_on(weights, error_weight_map=weight_map(11))
+    law.plan(grid, *first)
+    other = law_on(weights, error_weight_map=weight_map(11))
+    other.restore_warm_start(law.warm_start_state())
+    expected = law.next_input(grid, *second)
+    np.testing.assert_array_equal(other.next_input(grid, *second), expected)
+    assert other.last_iterations == law.last_iterations > 0
+
+
+def test_margin_weight_design_through_simulate_keeps_out_and_reports_diagnostics():
+    from silc_ros.patterns import film_error_weights, square_pad, with_keep_out
+
+    config = PrinterConfig(rows=20, cols=20, seed=2)
+    keep_out = np.zeros(config.shape, bool)
+    keep_out[:, :3] = True
+    reference = with_keep_out(square_pad(config.shape, margin_px=5), keep_out)
+    weight = film_error_weights(reference, 0.2)
+    assert set(np.unique(weight)) == {0.2, 1.0} and np.all(weight[reference.film_mask] == 1.0)
+    assert np.all(weight[keep_out] == 0.2)
+    f_max = config.calibration.input_limits_um[1]
+    design = constrained_design(PRESETS["test4"].weights, config.calibration, margin_weight=0.2, reference=reference,
+                                upper_bound_um=reference.input_upper_bound_um(f_max))
+    np.testing.assert_array_equal(design.error_weight_map, weight)
+    assert design.as_dict()["error_weight_range"] == [0.2, 1.0]
+    result = simulate(design, config, layers=4, reference=reference, keep_maps=True)
+    assert all(s["solver_iterations"] > 0 for s in result.solver[1:])
+    for pulse in result.pulse_widths_us[1:]:
+        assert np.all(pulse[keep_out] == 0.0) and pulse.max() <= config.calibration.max_pulse_us
+    unweighted = simulate(constrained_design(PRESETS["test4"].weights, config.calibration,
+                                             upper_bound_um=reference.input_upper_bound_um(f_max)),
+                          config, layers=4, reference=reference, keep_maps=True)
+    assert np.abs(result.pulse_widths_us[-1] - unweighted.pulse_widths_us[-1]).max() > 1.0   # µs: W acts
+
+
+def test_error_weight_validation():
+    from silc_ros.patterns import film_error_weights, square_pad
+
+    with pytest.raises(ValueError):
+        law_on(weights_of(1), error_weight_map=-np.ones(SHAPE))
+    with pytest.raises(ValueError):
+        law_on(weights_of(1), error_weight_map=np.zeros(SHAPE))
+    with pytest.raises(ValueError):
+        law_on(weights_of(1), error_weight_map=np.full((2, 2), 0.5)).next_input(SpectralGrid(SHAPE), *[np.zeros((6, 5))] * 4)
+    with pytest.raises(ValueError):                    # W = 0 somewhere and no input weight: not strongly convex
+        law_on(MpcWeights(q=(1, 1), s=(0,), r=(0,)), error_weight_map=weight_map(0)).next_input(
+            SpectralGrid(SHAPE), *[np.zeros((6, 5))] * 4)
+    with pytest.raises(ValueError):
+        film_error_weights(square_pad(SHAPE, margin_px=1), 1.5)
+    with pytest.raises(ValueError):
+        constrained_design(weights_of(1), margin_weight=0.5)          # needs a reference
