@@ -162,3 +162,20 @@ def test_keep_out_pixels_get_no_droplets():
                                             reference, config)):
             result = simulate(design, config, 4, reference=reference, keep_maps=True)
             assert all(np.all(p[keep_out] == 0) for p in result.pulse_widths_us[1:])
+
+
+def test_silc_sim_margin_weight_runs_the_weighted_constrained_law(tmp_path):
+    law = ["--controller", "silc_mpc_constrained", "--q", "0.6", "0.6", "0.6", "--s", "0.02", "0.02",
+           "--r", "0.007", "0.007", "--terminal", "1", "--pattern", "pad", "--grid", "24x24", "--layers", "3"]
+    out = run_cli(*law, "--margin-weight", "0.3", "--json", str(tmp_path / "w.json"), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "margin weight 0.3" in out.stdout and "KKT residual" in out.stdout
+    weighted = json.loads((tmp_path / "w.json").read_text())
+    assert all(row["solver_iterations"] > 0 for row in weighted["layers"][1:])
+    np.save(tmp_path / "w.npy", np.full((24, 24), 0.5))
+    assert run_cli(*law, "--error-weights", str(tmp_path / "w.npy"), cwd=tmp_path).returncode == 0
+    for bad in (["--margin-weight", "1.5"], ["--margin-weight", "0.3", "--error-weights", "w.npy"]):
+        out = run_cli(*law, *bad, cwd=tmp_path)
+        assert out.returncode == 2 and "error:" in out.stderr
+    out = run_cli("--test", "4", "--margin-weight", "0.3", "--grid", "12x12", "--layers", "2", cwd=tmp_path)
+    assert out.returncode == 2 and "silc_mpc_constrained" in out.stderr

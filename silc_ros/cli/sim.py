@@ -5,12 +5,15 @@ Examples
     silc-sim --test 4                          # SILC-MPC, seed A Table 1 test 4, 25 layers
     silc-sim --controller ho_silc --q 0.2 0.98 --s 0.03 --r 0.01 --layers 40
     silc-sim --compare 1,2,3,4,5,6 --seeds 0-9 --plot out/compare.png --json out/compare.json
+    silc-sim --controller silc_mpc_constrained --q 0.58 0.58 0.58 --s 0.021 0.021 --r 0.007 0.007 \
+             --terminal 1 --pattern pad --margin-weight 0.5     # weight margin errors half as much as film
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +22,7 @@ from ..controller import UpdateInfo
 from ..metrics import LayerMetrics
 from ..plant import NOISE_MODES, PrinterConfig
 from ..plots import plot_fig4
-from ..constrained_mpc import ClippedDesign, constrained_design
+from ..constrained_mpc import ClippedDesign, ConstrainedDesign, constrained_design
 from ..patterns import PATTERNS, load_heightmap, pattern_reference, with_keep_out, read_gray_image
 from ..presets import ALGORITHMS, ControllerDesign, preset
 from ..references import DEFAULT_INCREMENT_NM, Reference
@@ -79,6 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help=".npy/.png mask (nonzero = nothing may be printed); needs silc_mpc or silc_mpc_constrained")
     job.add_argument("--increment", type=float, default=DEFAULT_INCREMENT_NM,
                      help="desired increment per layer at full scale, nm (default 150)")
+    weight = job.add_mutually_exclusive_group()
+    weight.add_argument("--margin-weight", type=float, metavar="M",
+                        help="silc_mpc_constrained only: weight in [0, 1] of the predicted height errors OFF the "
+                             "film (the pattern's zero-target margin and keep-out pixels) relative to the film (1) "
+                             "in the cost (8). 1 = every pixel alike (today's cost, the default); smaller lets the "
+                             "optimiser over-print into the margin to keep the film edge full: lower film roughness, "
+                             "more material outside the film (higher total error). No effect on a flat film")
+    weight.add_argument("--error-weights", type=Path, metavar="FILE",
+                        help="silc_mpc_constrained only: explicit spatial error weight W(x, y) >= 0, dimensionless, "
+                             "one value per pixel (.npy; or grayscale .png, white = 1); multiplies every predicted "
+                             "error of the cost (8) pixel by pixel")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
     plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
@@ -142,6 +156,27 @@ def with_keep_out_bounds(design: ControllerDesign, reference: Reference, config:
     raise ValueError("keep-out regions need --controller silc_mpc or silc_mpc_constrained (or --test 4-6)")
 
 
+def with_error_weights(design: ControllerDesign, reference: Reference, config: PrinterConfig,
+                       margin_weight: float | None = None, weight_map_path: Path | None = None) -> ControllerDesign:
+    """Give a constrained design the spatial error weight of ``--margin-weight`` or ``--error-weights``."""
+    if margin_weight is None and weight_map_path is None:
+        return design
+    if design.algorithm != "silc_mpc_constrained":
+        raise ValueError("--margin-weight / --error-weights need --controller silc_mpc_constrained")
+    if weight_map_path is not None:
+        image, full_scale = read_gray_image(weight_map_path)
+        weight_map = image if weight_map_path.suffix.lower() == ".npy" else image / full_scale
+        if weight_map.shape != reference.shape:
+            raise ValueError(f"error weight map {weight_map.shape} does not match the grid {reference.shape}")
+    else:
+        from ..patterns import film_error_weights
+        weight_map = film_error_weights(reference, margin_weight)
+    label = design.label + (f" margin weight {margin_weight:g}" if margin_weight is not None else " weighted")
+    if isinstance(design, ConstrainedDesign):
+        return replace(design, error_weight_map=weight_map, label=label)
+    return constrained_design(design.weights, config.calibration, label=label, error_weight_map=weight_map)
+
+
 def progress_line(label: str, m: LayerMetrics, info: UpdateInfo | None = None) -> str:
     line = (f"[{label}] layer {m.layer:3d}  layer_error {m.layer_error:.4f}  total_error {m.total_error:.5f}  "
             f"roughness {m.roughness_nm:7.2f} nm  model_uncertainty {m.model_uncertainty:.4f}  "
@@ -192,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
                              noise_mode=args.noise_mode, repetitive_error=args.repetitive_error,
                              spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
         reference = reference_from_args(args, args.grid)
-        designs = [with_keep_out_bounds(d, reference, base) for d in designs]
+        designs = [with_error_weights(with_keep_out_bounds(d, reference, base), reference, base,
+                                      args.margin_weight, args.error_weights) for d in designs]
     except (ValueError, OSError) as error:
         parser.error(str(error))
     runs: dict[str, list[SimulationResult]] = {}
