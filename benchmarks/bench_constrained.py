@@ -1,7 +1,9 @@
 """Per-layer update time of constrained SILC-MPC with binding bounds, beside the unconstrained law.
 
 Target (issue 6): at 100x100 with N_mpc = 5 and binding constraints, median
-≤ 30 ms per layer update, with the ADMM iteration count.
+≤ 30 ms per layer update, with the ADMM iteration count. The weighted law
+(spatial error weight, 1 on the pad and ``--margin-weight`` off it; eq. W1-W6
+of ``docs/constrained.md``) runs the same jobs.
 
 Each row is a closed-loop job on the default printer printing a square pad
 with a zero margin (the unconstrained plan wants f < 0 around the pad, so the
@@ -10,7 +12,7 @@ The time is the controller's own ``update_ms`` (FFT of the scan, the law,
 calibration, saturation), layers 2..L of several seeds; the unconstrained
 law (``silc_mpc``, clipped by the controller) runs the same jobs.
 
-Run: ``.venv/bin/python benchmarks/bench_constrained.py [--quick] [--size 100] [--layers 25]``
+Run: ``.venv/bin/python benchmarks/bench_constrained.py [--quick] [--size 100] [--layers 25] [--margin-weight 0.2]``
 """
 from __future__ import annotations
 
@@ -60,6 +62,9 @@ def main(argv=None):
     parser.add_argument("--layers", type=int, default=25)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--quick", action="store_true", help="one seed, 8 layers")
+    parser.add_argument("--margin-weight", type=float, default=0.2,
+                        help="off-film error weight of the weighted rows (default 0.2, the choice of "
+                             "benchmarks/compare_constrained.py)")
     args = parser.parse_args(argv)
     seeds, layers = (1, 8) if args.quick else (args.seeds, args.layers)
     shape = (args.size, args.size)
@@ -67,8 +72,10 @@ def main(argv=None):
     rows = []
     for test in ("test4", "test6"):
         weights = preset(test).weights
+        weighted = constrained_design(weights, margin_weight=args.margin_weight, reference=reference)
         for label, design in ((f"silc_mpc {test} (clipped)", preset(test)),
-                              (f"silc_mpc_constrained {test}", constrained_design(weights))):
+                              (f"silc_mpc_constrained {test}", constrained_design(weights)),
+                              (f"constrained {test} m={args.margin_weight:g}", weighted)):
             samples = [[], [], [], [], []]
             for seed in range(seeds):
                 config = PrinterConfig(rows=shape[0], cols=shape[1], seed=seed)
@@ -84,13 +91,14 @@ def main(argv=None):
         res = f"{max(residuals):.1e}" if residuals else "-"
         print(f"| {label:34s} | {horizon} | {statistics.median(times):.2f} | {np.percentile(times, 90):.2f} "
               f"| {statistics.median(cpu_times):.2f} | {its} | {res} | {100 * np.mean(active):.1f}% |")
-    label, _, times, cpu_times, iterations, _, _ = rows[-1]
-    median_n5 = statistics.median(times)
-    ratio = median_n5 / statistics.median(rows[-2][2])
-    verdict = "meets" if median_n5 <= TARGET_MS else "MISSES"
-    print(f"\nconstrained N=5: {median_n5:.2f} ms wall median ({statistics.median(cpu_times):.2f} ms CPU; "
-          f"{ratio:.1f}x the unconstrained law), {verdict} the {TARGET_MS:.0f} ms target; "
-          f"≈ {median_n5 / max(statistics.median(iterations), 1):.2f} ms per ADMM iteration")
+    unconstrained_n5 = statistics.median(rows[-3][2])
+    print()
+    for label, _, times, cpu_times, iterations, _, _ in rows[-2:]:
+        median_n5 = statistics.median(times)
+        verdict = "meets" if median_n5 <= TARGET_MS else "MISSES"
+        print(f"{label} (N=5): {median_n5:.2f} ms wall median ({statistics.median(cpu_times):.2f} ms CPU; "
+              f"{median_n5 / unconstrained_n5:.1f}x the unconstrained law), {verdict} the {TARGET_MS:.0f} ms target; "
+              f"≈ {median_n5 / max(statistics.median(iterations), 1):.2f} ms per ADMM iteration")
 
 
 if __name__ == "__main__":
