@@ -2,14 +2,17 @@
 
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_rmc.py``. Prints one table row per
 (map size, grid): the median wall time over repeats of one complete map (kernel FFT, distinct
-moduli, every design), and once the broadcast reference at 201x201 for comparison.
+moduli, every design), and once the broadcast reference at 201x201 for comparison. Then the
+exact worst spatially invariant vertex (``silc_ros.worst_vertex``, eq. W1-W2) of one design
+per grid and kernel size, beside the ``2^K`` vertices a brute-force search would evaluate.
 """
 from __future__ import annotations
 
 from timing import median_seconds
 
 from silc_ros.kernels import gaussian_kernel
-from silc_ros.rmc import IntervalKernel, log_weight_grid, rmc_map, rmc_map_broadcast
+from silc_ros.rmc import IntervalKernel, log_weight_grid, no_silc_rmc, rmc_map, rmc_map_broadcast
+from silc_ros.worst_vertex import worst_vertex
 
 
 def main() -> None:
@@ -24,6 +27,16 @@ def main() -> None:
     weights = log_weight_grid(201)
     seconds = median_seconds(lambda: rmc_map_broadcast(interval, (100, 100), weights, weights), 3)
     print(f"| rmc_map_broadcast (reference) | 201x201 | 100x100 | {seconds:.4f} |")
+    print()
+    print("| worst_vertex (seed B far design, 3σ) | kernel | grid | median seconds | vertices of a brute force |")
+    print("|---|---|---|---|---|")
+    for size in (3, 5):
+        interval = IntervalKernel.from_sigma(gaussian_kernel(size), 1.0, 3)
+        for grid in ((100, 100), (256, 256)):
+            analysis = no_silc_rmc(interval, 1.0, 1e-4, 1e-2, grid)
+            seconds = median_seconds(
+                lambda: worst_vertex(analysis.closed_loop, analysis.error_filter, interval, grid), 5)
+            print(f"| worst_vertex | {size}x{size} | {grid[0]}x{grid[1]} | {seconds:.4f} | 2^{size * size} |")
 
 
 if __name__ == "__main__":

@@ -28,8 +28,8 @@ and taking the largest ``|T(k)|`` gives the exact maximum over the whole
 interval set at bin ``k`` (attained at a vertex, as in seed B Prop. 1). The
 largest over bins is the exact worst-case spectral radius over all BCCB
 members, and its maximising vertex is a kernel of the set:
-``h_v = h_o + δ``. Cost: ``O(bins · K²)``, about 0.1 s at 100×100 with a 5×5
-kernel, instead of ``2^K`` vertices.
+``h_v = h_o + δ``. Cost: ``O(bins · K²)`` instead of ``2^K`` vertices (about 0.05 s
+at 100×100 with a 5×5 kernel, ``benchmarks/bench_rmc.py``).
 
 Units as in :mod:`silc_ros.rmc`: filters as the controller applies them
 (``L_e`` in µm per nm), kernels and radii in nm/µm.
