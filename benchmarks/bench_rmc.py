@@ -3,7 +3,7 @@
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_rmc.py``. Prints one table row per
 (map size, grid): the median wall time over repeats of one complete map (kernel FFT, distinct
 moduli, every design), and once the broadcast reference at 201x201 for comparison. Then the
-exact worst spatially invariant vertex (``silc_ros.worst_vertex``, eq. W1-W2) of one design
+exact worst spatially invariant vertex (``silc_ros.worst_vertex``, eq. V1-V2) of one design
 per grid and kernel size, beside the ``2^K`` vertices a brute-force search would evaluate.
 """
 from __future__ import annotations

@@ -34,7 +34,7 @@ Two plants (``plant=``):
   design (seed B's far design by default), so every printed kernel stays in
   ``h0 ± aσ``. One printer, the same ``h_v``, for every design. On it the
   unsaturated loop's error grows iff ``ρ(T_v) = max_k |T_o - L_e ΔH_v| > 1``
-  (eq. W1), by ``ρ(T_v)`` per iteration; the table gives ``ρ(T_v)`` beside the
+  (eq. V1), by ``ρ(T_v)`` per iteration; the table gives ``ρ(T_v)`` beside the
   measured growth. This is the plant seed B's Theorem 1 guards against: a real
   printer's kernel differs from the identified ``h0`` in a repeatable way.
 """
@@ -52,7 +52,7 @@ from .presets import no_silc_design
 from .rmc import (DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, design_rmc,
                   iid_interval_mean_square_gain)
 from .references import DEFAULT_INCREMENT_NM
-from .simulator import simulate
+from .simulator import SimulationResult, simulate
 from .worst_vertex import WorstVertex, iteration_map_moduli, worst_vertex
 
 #: Seed B Fig. 4b style design set for the default kernel and σ (q = 1): (label, s, r). At 1σ
@@ -102,13 +102,13 @@ def run_to_run_config(halfwidth_nm_per_um: float, seed: int = 0, base: PrinterCo
 
 def persistent_vertex(kernel: np.ndarray, shape: tuple[int, int], sigma: float, level: float, q: float = 1.0,
                       target: tuple[float, float] = FAR_DESIGN) -> WorstVertex:
-    """The worst vertex of ``h0 ± level·σ`` for the NO-SILC design ``(q, *target)`` (eq. W1-W2)."""
+    """The worst vertex of ``h0 ± level·σ`` for the NO-SILC design ``(q, *target)`` (eq. V1-V2)."""
     interval = IntervalKernel.from_sigma(kernel, sigma, level)
     analysis = design_rmc(no_silc_design(q, *target), interval, shape)
     return worst_vertex(analysis.closed_loop, analysis.error_filter, interval, shape)
 
 
-def mode_amplitudes(result, reference_increment_nm: float, bin_index: tuple[int, int]) -> np.ndarray:
+def mode_amplitudes(result: SimulationResult, reference_increment_nm: float, bin_index: tuple[int, int]) -> np.ndarray:
     """``|E_j(k)|`` per iteration at one half-spectrum bin, from the kept scans of a run-to-run simulation.
 
     ``e_j = Δg_d - (s_j - s_0)`` is the layer error the controller sees (every
@@ -144,7 +144,7 @@ class RunToRunRow:
     bccb_radius: float
     verdicts: dict                 # {level a: Theorem 1 verdict at h0 ± aσ}
     mean_square_gain: float
-    persistent_radius: float       # ρ(T) on the persistent part of the plant (eq. W1; ‖T_o‖∞ for "iid")
+    persistent_radius: float       # ρ(T) on the persistent part of the plant (eq. V1; ‖T_o‖∞ for "iid")
     worst_bin: tuple[int, int]     # half-spectrum bin where |T| is largest
     errors: np.ndarray             # (seeds, iterations) normalised error norms
     mode_errors: np.ndarray        # (seeds, iterations) |E_j| at worst_bin

@@ -8,9 +8,9 @@ droplet and every iteration (a persistent, BCCB plant ``H = H_o + ΔH``, the
 With a first-order law ``F_{j+1} = L_f F_j + L_e E_j`` (seed B eq. 4) the
 iteration map ``T = L_f - L_e H`` is BCCB, so (seed B Sec. II-C, property 2)
 
-    ‖T‖₂ = ρ(T) = max_k |T_o(k) - L_e(k) ΔH(k)|,     T_o = L_f - L_e H_o,     (W1)
+    ‖T‖₂ = ρ(T) = max_k |T_o(k) - L_e(k) ΔH(k)|,     T_o = L_f - L_e H_o,     (V1)
 
-and the loop converges monotonically iff (W1) < 1, diverges iff > 1.
+and the loop converges monotonically iff (V1) < 1, diverges iff > 1.
 
 For a fixed bin ``k``, ``ΔH(k) = Σ_ab δ_ab e^{-iθ_ab(k)}`` with ``θ_ab(k) =
 u a + v b`` (tap offset ``(a, b)``, ``(u, v)`` the bin's angular frequencies)
@@ -20,10 +20,10 @@ largest modulus over a convex set is its support function maximised over
 directions, ``max |T| = max_φ max_δ Re(e^{-iφ} T)``, and for a direction ``φ``
 the inner maximum is the vertex
 
-    δ_ab(φ) = h_r(a, b) · sign Re(e^{-iφ} w_ab(k)).                            (W2)
+    δ_ab(φ) = h_r(a, b) · sign Re(e^{-iφ} w_ab(k)).                            (V2)
 
-(W2) is constant on the arcs between the ``2K`` breakpoints
-``φ = arg w_ab ± π/2`` (``K`` taps), so evaluating (W2) at each arc's midpoint
+(V2) is constant on the arcs between the ``2K`` breakpoints
+``φ = arg w_ab ± π/2`` (``K`` taps), so evaluating (V2) at each arc's midpoint
 and taking the largest ``|T(k)|`` gives the exact maximum over the whole
 interval set at bin ``k`` (attained at a vertex, as in seed B Prop. 1). The
 largest over bins is the exact worst-case spectral radius over all BCCB
@@ -47,7 +47,7 @@ from .rmc import IntervalKernel
 
 @dataclass(frozen=True, eq=False)
 class WorstVertex:
-    """The vertex of the interval set that maximises the iteration map's spectral radius (W1).
+    """The vertex of the interval set that maximises the iteration map's spectral radius (V1).
 
     Attributes
     ----------
@@ -103,7 +103,7 @@ def worst_bin_moduli(closed_loop: np.ndarray, error_filter: np.ndarray, radius: 
     Returns
     -------
     moduli : ndarray
-        ``max |T(k)|`` per half-spectrum bin (W2).
+        ``max |T(k)|`` per half-spectrum bin (V2).
     signs : ndarray
         ``(K,) + half spectrum`` signs in {-1, 0, +1} of the maximising vertex at each bin.
     """
@@ -128,7 +128,7 @@ def worst_bin_moduli(closed_loop: np.ndarray, error_filter: np.ndarray, radius: 
 
 def worst_vertex(closed_loop: np.ndarray, error_filter: np.ndarray, interval: IntervalKernel,
                  shape: tuple[int, int]) -> WorstVertex:
-    """The exact worst spatially invariant member of ``interval`` for the law ``(T_o, L_e)`` (W1, W2)."""
+    """The exact worst spatially invariant member of ``interval`` for the law ``(T_o, L_e)`` (V1, V2)."""
     moduli, signs = worst_bin_moduli(closed_loop, error_filter, interval.radius, shape)
     index = np.unravel_index(int(np.argmax(moduli)), moduli.shape)
     offset = signs[(slice(None),) + index].reshape(interval.radius.shape) * interval.radius
@@ -146,5 +146,5 @@ def iteration_map_moduli(closed_loop: np.ndarray, error_filter: np.ndarray, kern
 
 def spectral_radius(closed_loop: np.ndarray, error_filter: np.ndarray, kernel_offset: np.ndarray,
                     shape: tuple[int, int]) -> float:
-    """``ρ(T) = max_k |T(k)|`` (W1): the per-iteration growth (> 1) or decay factor of the slowest mode."""
+    """``ρ(T) = max_k |T(k)|`` (V1): the per-iteration growth (> 1) or decay factor of the slowest mode."""
     return float(np.max(iteration_map_moduli(closed_loop, error_filter, kernel_offset, shape)))
