@@ -5,7 +5,9 @@ Holds the learning state of seed A Fig. 1 (``f_l``, the last scan and so
 
 1. from the scan ``s_l`` and the previous scan, ``Δe_l = Δg_d - (s_l - s_{l-1})``
    and ``e_l = g_d(l) - s_l`` (seed A eq. 3), formed in the frequency domain
-   from one FFT of the scan (the previous scan's spectrum is kept);
+   from one FFT of the scan (the previous scan's spectrum is kept); with a
+   layer-dependent reference (``reference.layer_dependent``) ``Δg_d(l)``,
+   ``g_d(l)`` and the next increment ``R = Δg_d(l+1)`` are taken every layer;
 2. ``F_{l+1} = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R`` and one inverse FFT;
 3. pulse width ``t_p = calibration⁻¹(f_{l+1})``, saturated to the printer
    limits (seed B eq. 8) and rounded to float32 as it goes on the wire; the
@@ -110,9 +112,15 @@ class LayerController:
         self._buffer[0] = scan
         self._buffer[1] = self.input_um
         scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
-        reference = self._reference_spectrum
-        total_error = (1 if self.run_to_run else layer) * reference - scan_spectrum
-        layer_error = reference - (scan_spectrum - self._previous_scan_spectrum)
+        if self.reference.layer_dependent and not self.run_to_run:
+            desired = self.grid.forward(np.stack([self.reference.increment_at(layer),
+                                                  self.reference.total_nm(layer),
+                                                  self.reference.increment_at(layer + 1)]))
+            increment, total_error, reference = desired[0], desired[1] - scan_spectrum, desired[2]
+        else:
+            reference = increment = self._reference_spectrum
+            total_error = (1 if self.run_to_run else layer) * reference - scan_spectrum
+        layer_error = increment - (scan_spectrum - self._previous_scan_spectrum)
         next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
         wanted = self.calibration.pulse_width_us(next_input)
         pulse = self._to_wire(wanted)

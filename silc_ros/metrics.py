@@ -8,6 +8,9 @@ reference ``Δg_d``, ``g_d(l) = l Δg_d``:
 - ``roughness_nm`` = standard deviation over the film of the total height
   ``s_l`` (Fig. 4c); for a patterned reference, of ``s_l - g_d(l)``, i.e.
   the height with the desired pattern taken out (the same on a flat film)
+- layer-dependent references (:class:`~silc_ros.patterns.ScheduledReference`)
+  use ``Δg_d(l)`` and ``g_d(l) = Σ_{k<=l} Δg_d(k)``; the layer error is then
+  relative to ``‖Δg_d(l)‖`` (to the layer-1 increment once nothing grows)
 - ``model_uncertainty`` = mean over droplets of ‖h(g_{l-1}) - h0‖_F/‖h0‖_F,
   reported by the printer                                                (Fig. 4d)
 - ``update_ms``    = wall time of the controller update after layer ``l``.
@@ -43,9 +46,15 @@ def layer_errors(reference: Reference, layer: int, previous_scan_nm: np.ndarray,
                  ) -> tuple[np.ndarray, np.ndarray]:
     """``(Δe_l, e_l)`` in nm from two consecutive scans (seed A eq. 3)."""
     scan = np.asarray(scan_nm, dtype=float)
-    layer_error = reference.increment_nm - (scan - np.asarray(previous_scan_nm, dtype=float))
+    layer_error = reference.increment_at(layer) - (scan - np.asarray(previous_scan_nm, dtype=float))
     total_error = reference.total_nm(layer) - scan
     return layer_error, total_error
+
+
+def _increment_norm(reference: Reference, layer: int) -> float:
+    """``‖Δg_d(l)‖``, or the layer-1 increment's norm once nothing is left to grow (stopped references)."""
+    norm = float(np.linalg.norm(reference.increment_at(layer)))
+    return norm if norm > 0 else float(np.linalg.norm(reference.increment_nm))
 
 
 def compute_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np.ndarray, scan_nm: np.ndarray,
@@ -64,7 +73,7 @@ def compute_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np
     film = reference.film_mask
     return LayerMetrics(
         layer=int(layer),
-        layer_error=float(np.linalg.norm(layer_error) / np.linalg.norm(reference.increment_nm)),
+        layer_error=float(np.linalg.norm(layer_error) / _increment_norm(reference, desired_layer)),
         total_error=float(np.linalg.norm(total_error) / np.linalg.norm(reference.total_nm(desired_layer))),
         roughness_nm=float(np.std(total_error[film])),
         model_uncertainty=float(model_uncertainty),

@@ -29,15 +29,13 @@ the constrained law (``silc_ros.constrained_mpc.constrained_design(...,
 upper_bound_um=...)``), which pins ``f = 0`` (no droplet) there. Laws without
 bounds ignore keep-out regions except through the zero increment.
 
-Layer-dependent references and the controller. ``LayerController`` reads
-``reference.increment_nm`` once and forms ``e_l = l · Δg_d - s_l`` and
-``Δe_l = Δg_d - (s_l - s_{l-1})``: it assumes a constant increment. A
-:class:`ScheduledReference` reports the full (layer-1) increment as
-``increment_nm``, so under today's controller the stopped bands keep being
-tracked as if they still grew (the metrics, which use ``total_nm(layer)``,
-show the resulting over-print honestly). Tracking it properly needs the
-controller to take ``Δg_d(l+1) = increment_at(l + 1)`` and
-``g_d(l) = total_nm(l)`` every layer (a core change, not made here).
+Layer-dependent references and the controller. A :class:`ScheduledReference`
+has a layer-dependent increment ``increment_at(l)`` and desired height
+``total_nm(l)``. ``LayerController`` uses them every layer:
+``Δe_l = Δg_d(l) - (s_l - s_{l-1})``, ``e_l = g_d(l) - s_l`` and
+``R = Δg_d(l+1)`` for the next update. SILC-MPC's horizon then assumes that
+``Δg_d(l+1)`` repeats over the ``N`` predicted layers. ``increment_nm`` is the
+layer-1 increment. Constant references take the original path unchanged.
 """
 from __future__ import annotations
 
@@ -127,6 +125,10 @@ class ScheduledReference(PatternReference):
     def increment_at(self, layer: int) -> np.ndarray:
         """Desired increment of layer ``layer`` (≥ 1): ``Δg_d`` where ``layer <= stop_layer``, else 0."""
         return np.where(layer <= self.stop_layer, self.increment_nm, 0.0)
+
+    @property
+    def layer_dependent(self) -> bool:
+        return bool(np.any(np.isfinite(self.stop_layer) & (self.increment_nm > 0)))
 
 
 def with_keep_out(reference: Reference, keep_out_mask: np.ndarray, name: str | None = None) -> PatternReference:

@@ -41,6 +41,15 @@ class Reference:
         """Desired total height ``g_d(l) = l · Δg_d`` after ``layer`` layers."""
         return layer * self.increment_nm
 
+    def increment_at(self, layer: int) -> np.ndarray:
+        """Desired increment of layer ``layer`` (≥ 1): ``Δg_d``, the same every layer."""
+        return self.increment_nm
+
+    @property
+    def layer_dependent(self) -> bool:
+        """Whether ``increment_at`` changes with the layer (then ``total_nm(l) ≠ l · Δg_d``)."""
+        return False
+
 
 def flat_film(shape: tuple[int, int], increment_nm: float = DEFAULT_INCREMENT_NM) -> Reference:
     """Uniform film over the whole (periodic) grid, ``increment_nm`` per layer."""

@@ -51,7 +51,7 @@ def design_law(design: ControllerDesign, config: PrinterConfig):
 def build_controller(design: ControllerDesign, config: PrinterConfig, reference: Reference,
                      first_pulse_width_us: float | None = None, law=None) -> LayerController:
     """Controller for ``design`` (its ``law`` if already designed); layer 1 defaults to the pre-print."""
-    first = preprint_pulse_width_us(config, reference.increment_nm) if first_pulse_width_us is None \
+    first = preprint_pulse_width_us(config, reference.increment_at(1)) if first_pulse_width_us is None \
         else first_pulse_width_us
     return LayerController(design_law(design, config) if law is None else law, reference, config.calibration,
                            first, run_to_run=config.run_to_run)

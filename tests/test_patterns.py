@@ -50,11 +50,41 @@ def test_stopping_staircase_stops_growing_after_its_layers():
     np.testing.assert_allclose(ref.total_nm(5)[0], np.repeat([20.0, 40.0, 50.0, 50.0], 2))
     np.testing.assert_allclose(ref.total_nm(100)[0], np.repeat([20.0, 40.0, 60.0, 80.0], 2))
     np.testing.assert_allclose(ref.increment_at(3)[0], np.repeat([0.0, 10.0, 10.0, 10.0], 2))
-    np.testing.assert_allclose(ref.increment_nm, 10.0)               # what the constant-increment controller sees
-    # metrics use total_nm(layer): a film that kept growing shows the over-print
-    layer = 8
-    metrics = compute_layer_metrics(ref, layer, ref.total_nm(layer - 1), ref.total_nm(layer))
-    assert metrics.total_error == 0.0
+    np.testing.assert_allclose(ref.increment_nm, 10.0)               # the layer-1 increment
+    assert ref.layer_dependent and not flat_film((2, 8)).layer_dependent
+    # metrics use increment_at(l) and total_nm(l): a film printed exactly as scheduled has no error
+    for layer in (3, 8, 9):     # 9: every band has stopped
+        metrics = compute_layer_metrics(ref, layer, ref.total_nm(layer - 1), ref.total_nm(layer))
+        assert metrics.total_error == 0.0 and metrics.layer_error == 0.0
+    # ... and one that kept growing shows the over-print
+    metrics = compute_layer_metrics(ref, 9, ref.total_nm(8), ref.total_nm(8) + 10.0)
+    assert metrics.total_error > 0.1 and np.isfinite(metrics.layer_error) and metrics.layer_error > 0.5
+
+
+def test_controller_tracks_a_stopping_staircase():
+    from silc_ros.plant import PrinterConfig
+    from silc_ros.presets import preset
+    from silc_ros.simulator import simulate
+
+    ref = stopping_staircase((24, 32), steps=2, layers_per_step=4)     # band 0 stops after 4 layers, band 1 after 8
+    config = PrinterConfig(rows=24, cols=32, seed=1)
+    run = simulate(preset("test4"), config, 12, reference=ref, keep_maps=True)
+    interior = np.zeros(ref.shape, bool)
+    interior[:, 4:12] = True                                           # band 0, 4 px from either neighbour
+    first_pulse = run.pulse_widths_us[0][interior].mean()
+    # once nothing more is wanted the band gets (almost) no droplets, and it stops growing
+    assert all(run.pulse_widths_us[layer][interior].mean() < 0.1 * first_pulse for layer in range(6, 12))
+    growth = run.scans_nm[-1][interior].mean() - run.scans_nm[3][interior].mean()
+    assert growth < 0.25 * 8 * ref.increment_nm.max()
+    assert abs(run.scans_nm[-1][interior].mean() - ref.total_nm(12)[interior].mean()) < 0.2 * ref.total_nm(12).max()
+    assert all(np.isfinite(m.layer_error) for m in run.metrics)
+    # a schedule that never stops is the constant reference, bit for bit
+    never = ScheduledReference(ref.increment_nm, ref.film_mask, name="never stops", stop_layer=None)
+    constant = simulate(preset("test4"), config, 3, reference=flat_film(ref.shape), keep_maps=True)
+    scheduled = simulate(preset("test4"), config, 3, reference=never, keep_maps=True)
+    assert not never.layer_dependent
+    for a, b in zip(constant.pulse_widths_us, scheduled.pulse_widths_us):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_keep_out_zeroes_increment_and_film_and_gives_an_input_bound():
