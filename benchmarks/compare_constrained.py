@@ -15,7 +15,7 @@ model error) for 25 layers and several seeds:
   weighted cost, ``f_{l+1}`` clipped (the fair "clip the optimum" baseline).
 
 ``m = 1`` is (b) and (a) bit for bit (``W ≡ 1`` takes the unweighted path),
-so it is not run again; on flat and staircase the film is the whole grid, so
+so it is not run again; on flat and the staircases the film is the whole grid, so
 (c) = (b) and (d) = (a) there for every ``m``.
 
 Choice of the default margin weight (one for all patterns): the ``m`` whose
@@ -43,7 +43,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from silc_ros.constrained_mpc import ClippedDesign, constrained_design  # noqa: E402
-from silc_ros.patterns import pattern_errors, ring, square_pad, staircase, with_keep_out  # noqa: E402
+from silc_ros.patterns import (pattern_errors, ring, square_pad, staircase, stopping_staircase,  # noqa: E402
+                               with_keep_out)
 from silc_ros.plant import PrinterConfig  # noqa: E402
 from silc_ros.presets import preset  # noqa: E402
 from silc_ros.references import flat_film  # noqa: E402
@@ -66,6 +67,7 @@ PATTERN_BUILDERS = {
     "pad": square_pad,
     "ring": ring,
     "staircase": lambda shape: staircase(shape, steps=4),
+    "stopping_staircase": lambda shape: stopping_staircase(shape, steps=4, layers_per_step=5),
     "pad_keep_out": pad_with_keep_out,
 }
 
@@ -88,6 +90,8 @@ def designs(reference, calibration, margin_weights=(), unconstrained_weighted=Tr
     laws = {CLIPPED: ClippedDesign(weights=weights, label="silc_mpc clipped", input_limits_um=limits,
                                    upper_bound_um=bound),
             CONSTRAINED: constrained_design(weights, calibration, upper_bound_um=bound)}
+    if reference.film_mask.all():
+        margin_weights = ()   # no margin: W ≡ 1, (c) = (b) and (d) = (a) for every m
     for m in margin_weights:
         for bounded in (True, False) if unconstrained_weighted else (True,):
             laws[weighted_label(m, bounded)] = constrained_design(
@@ -177,7 +181,7 @@ def choose_margin_weight(rows, patterns, margin_weights):
     table = {(r["pattern"], r["law"]): r for r in rows}
     scores = {}
     for m in margin_weights:
-        ratios = [table[(p, weighted_label(m))][f][0] / table[(p, CLIPPED)][f][0]
+        ratios = [table.get((p, weighted_label(m)), table[(p, CONSTRAINED)])[f][0] / table[(p, CLIPPED)][f][0]
                   for p in patterns for f in HEADLINE]
         scores[m] = max(ratios)
     best = min(scores, key=scores.get)
@@ -284,7 +288,7 @@ def parse_weights(text):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--patterns", default="pad,ring,pad_keep_out,staircase,flat")
+    parser.add_argument("--patterns", default="pad,ring,pad_keep_out,staircase,stopping_staircase,flat")
     parser.add_argument("--seeds", default="0-4", help="range like 0-4")
     parser.add_argument("--layers", type=int, default=25)
     parser.add_argument("--size", type=int, default=100)
