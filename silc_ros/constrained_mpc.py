@@ -100,7 +100,10 @@ shrink ``y = (W m + κ a)/(W + κ)`` (W4). It stops on the natural residual
 (W6) of ``J_W`` (gradient (W5) by FFT), screened with the exact gradient at
 ``f^{k+1}``. ``W = None`` or all ones keeps the unweighted solver above, bit
 for bit. :func:`silc_ros.patterns.film_error_weights` builds ``W`` = 1 on the
-film and a ``margin_weight`` off it.
+film and a ``margin_weight`` off it. A roughness weight ``λ_ρ`` adds the film
+variance of every predicted error, ``Q = diag(W) + λ_ρ C_film``
+(:mod:`silc_ros.error_norm`, eq. R1-R2); the y-block is then a
+Sherman–Morrison solve, everything else is unchanged.
 
 Units: the weights act on errors in the design unit of
 :meth:`silc_ros.presets.ControllerDesign.build_law` (today µm, the plant
@@ -125,6 +128,7 @@ import numpy as np
 
 from .calibration import PulseCalibration
 from .kernels import SpectralGrid
+from .error_norm import ErrorNorm, check_error_weight_map, check_roughness_weight
 from .presets import ControllerDesign
 from .silc_mpc import MpcWeights, horizon_gains, horizon_matrices, silc_mpc_plan
 
@@ -358,16 +362,6 @@ def horizon_error_terms(weights: MpcWeights) -> tuple[np.ndarray, np.ndarray, np
     return omega, gain_d, total[:-1] - total[1:], reference[:-1] - reference[1:]
 
 
-def check_error_weight_map(error_weight_map: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
-    """A spatial error weight ``W(x, y)``: finite, ``>= 0``, not all zero (and of ``shape`` if given)."""
-    weight = np.asarray(error_weight_map, dtype=float)
-    if weight.ndim != 2 or (shape is not None and weight.shape != tuple(shape)):
-        raise ValueError(f"error weight map has shape {weight.shape}, the grid is {shape}")
-    if not np.all(np.isfinite(weight)) or np.any(weight < 0) or not weight.max() > 0:
-        raise ValueError("error weight map must be finite, nonnegative and positive somewhere")
-    return weight
-
-
 @dataclass(frozen=True, eq=False)
 class WeightedLayerData:
     """One layer's data for :class:`WeightedHorizonSolver` (design units).
@@ -396,8 +390,9 @@ class WeightedHorizonSolver:
     predicted errors are split off as ``y_j = H Σ_{n<=j} f_n`` (see
     ``docs/constrained.md``); the f-block is an ``N x N`` solve per frequency
     with ``(E + ρI + κ (X - E))^{-1}`` factorised once per design, the z-block
-    is the clip and the y-block the elementwise shrink
-    ``y = (W m + κ a) / (W + κ)``.
+    is the clip and the y-block the shrink ``y = (Q + κI)^{-1} (Q m + κ a)``,
+    elementwise for ``Q = diag(W)`` and by Sherman–Morrison with a roughness
+    weight (eq. R2).
 
     Parameters
     ----------
@@ -409,6 +404,11 @@ class WeightedHorizonSolver:
         ``W(x, y) >= 0`` on the grid.
     grid : SpectralGrid
         Spatial grid.
+    roughness_weight : float
+        ``λ_ρ >= 0`` of eq. (R1): every predicted error is measured in
+        ``‖e‖²_Q = ‖W^{1/2} e‖² + λ_ρ n_film var_film(e)`` (:mod:`silc_ros.error_norm`).
+    film_mask : ndarray, optional
+        Boolean film map; needed when ``λ_ρ > 0``.
     penalty : float, optional
         Box penalty ``ρ``; default ``sqrt(λ_min λ_max)`` of the Hessian of (W1) bounds (see the docs).
     error_penalty : float, optional
@@ -418,18 +418,20 @@ class WeightedHorizonSolver:
     """
 
     def __init__(self, transfer: np.ndarray, weights: MpcWeights, error_weight_map: np.ndarray, grid: SpectralGrid,
+                 roughness_weight: float = 0.0, film_mask: np.ndarray | None = None,
                  penalty: float | None = None, error_penalty: float | None = None,
                  relaxation: float = DEFAULT_RELAXATION, tolerance: float = DEFAULT_TOLERANCE,
                  max_iterations: int = DEFAULT_MAX_ITERATIONS) -> None:
         _check_admm_settings(relaxation, tolerance, max_iterations)
         self.grid = grid
         self.weight = check_error_weight_map(error_weight_map, grid.shape)
+        self.norm = ErrorNorm(self.weight, *check_roughness_weight(roughness_weight, film_mask, grid.shape))
         self.horizon = n = weights.horizon
         transfer = np.asarray(transfer, dtype=complex)
         power = np.abs(transfer) ** 2
         effort = horizon_matrices(np.zeros(1), weights)[0]                 # E: s and r terms only
         error_part = horizon_matrices(power, weights) - effort             # X - E = |H|² Σ_{j>=max(i,k)} ω_j
-        w_min, w_max = float(self.weight.min()), float(self.weight.max())
+        w_min, w_max = self.norm.eigenvalue_bounds                         # W_min I ⪯ Q ⪯ (W_max + λ_ρ) I
         self.lipschitz = float(np.linalg.eigvalsh(effort + w_max * error_part).max())
         smallest = float(np.linalg.eigvalsh(effort + w_min * error_part).min())
         if smallest <= 0:
@@ -448,7 +450,6 @@ class WeightedHorizonSolver:
         self._r_first = float(weights.r[0])
         matrix = effort + self.penalty * np.eye(n) + self.error_penalty * error_part
         self._f_inverse = np.ascontiguousarray(np.moveaxis(np.linalg.inv(matrix), (-2, -1), (0, 1))).astype(complex)
-        self._shrink = 1.0 / (self.weight + self.error_penalty)
 
     def layer_data(self, input_spectrum: np.ndarray, total_error_spectrum: np.ndarray,
                    layer_error_spectrum: np.ndarray, reference_spectrum: np.ndarray) -> WeightedLayerData:
@@ -474,8 +475,8 @@ class WeightedHorizonSolver:
         return self._conj * np.cumsum(weighted[::-1], axis=0)[::-1]
 
     def _gradient_spectrum(self, spectra: np.ndarray, predicted: np.ndarray, data: WeightedLayerData) -> np.ndarray:
-        """Spectrum of ``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ W (A_j f - m_j)`` (W5)."""
-        error = self.grid.forward(self.weight * (predicted - data.targets))
+        """Spectrum of ``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ Q (A_j f - m_j)`` (W5)."""
+        error = self.grid.forward(self.norm.apply(predicted - data.targets))
         return self._apply_effort(spectra) - data.linear_spectrum + self._adjoint(error)
 
     def _apply_effort(self, spectra: np.ndarray) -> np.ndarray:
@@ -500,18 +501,18 @@ class WeightedHorizonSolver:
         """Minimise (W1) over the box from ``start_um`` (and the box dual ``dual``).
 
         The split variables start consistent with the start: ``y = A z``,
-        ``v = W (y - m) / κ`` (the y-block's optimality), so a warm start only
+        ``v = Q (y - m) / κ`` (the y-block's optimality), so a warm start only
         needs ``z`` and ``u``, as for :class:`HorizonBoxSolver`.
         """
         shape = (self.horizon,) + tuple(self.grid.shape)
         rho, kappa, alpha, tol = self.penalty, self.error_penalty, self.relaxation, self.tolerance
-        weight, targets, n, active = self.weight, data.targets, self.horizon, self.active
+        norm, targets, n, active = self.norm, data.targets, self.horizon, self.active
         z = np.clip(np.asarray(start_um, dtype=float).reshape(shape), lower, upper)
         u = np.zeros(shape) if dual is None else np.array(dual, dtype=float).reshape(shape)
         y = self._predict(self.grid.forward(z))
-        v = weight * (y - targets) / kappa
+        v = norm.apply(y - targets) / kappa
         floor = 1e-12 * np.sqrt(z.size)
-        weighted_targets = weight * targets
+        weighted_targets = norm.apply(targets)
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):
@@ -521,12 +522,12 @@ class WeightedHorizonSolver:
             spectra = HorizonBoxSolver._multiply(self._f_inverse, rhs)
             both = self.grid.inverse(np.concatenate([spectra, self._transfer * np.cumsum(spectra, axis=0)[active]]))
             f, predicted = both[:n], both[n:]
-            # (W3) z-block: clip; (W4) y-block: elementwise shrink; scaled duals
+            # (W3) z-block: clip; (W4) y-block: shrink (R2); scaled duals
             relaxed = z + alpha * (f - z)
             z = np.clip(relaxed + u, lower, upper)
             u += relaxed - z
             relaxed_y = y + alpha * (predicted - y)
-            y = (weighted_targets + kappa * (relaxed_y + v)) * self._shrink
+            y = norm.shifted_solve(weighted_targets + kappa * (relaxed_y + v), kappa)
             v += relaxed_y - y
             # screen: (W6) with the exact ∇J_W(f^{k+1}) in place of ∇J_W(z^{k+1})
             gradient = self.grid.inverse(self._gradient_spectrum(spectra, predicted, data))
@@ -572,6 +573,13 @@ class ConstrainedSilcMpcLaw:
         :class:`WeightedHorizonSolver` solves the weighted problem.
     error_penalty : float, optional
         ``κ`` of :class:`WeightedHorizonSolver` (weighted path only).
+    roughness_weight : float
+        ``λ_ρ >= 0`` of eq. (R1), dimensionless: adds ``λ_ρ`` times the film
+        variance (``n_film`` × squared film roughness) of every predicted
+        error to cost (8). ``0`` (default) adds nothing; ``> 0`` takes the
+        weighted solver (with ``W ≡ 1`` if no map is given).
+    film_mask : ndarray, optional
+        Boolean film map of the pattern; needed when ``roughness_weight > 0``.
     bound_horizon : bool
         ``True``: the bounds are constraints of the horizon problem. ``False``:
         the horizon is the unconstrained minimiser of the same (weighted)
@@ -586,7 +594,8 @@ class ConstrainedSilcMpcLaw:
                  tolerance: float = DEFAULT_TOLERANCE, max_iterations: int = DEFAULT_MAX_ITERATIONS,
                  penalty: float | None = None, relaxation: float = DEFAULT_RELAXATION,
                  warm_start: bool = True, error_weight_map: np.ndarray | None = None,
-                 error_penalty: float | None = None, bound_horizon: bool = True) -> None:
+                 error_penalty: float | None = None, bound_horizon: bool = True,
+                 roughness_weight: float = 0.0, film_mask: np.ndarray | None = None) -> None:
         transfer = np.asarray(transfer)
         self.weights = weights
         self.transfer = transfer
@@ -594,6 +603,9 @@ class ConstrainedSilcMpcLaw:
             error_weight_map = check_error_weight_map(error_weight_map)
             if np.all(error_weight_map == 1.0):
                 error_weight_map = None                 # W ≡ 1 is cost (8) itself: the unweighted solver
+        self.roughness_weight, self.film_mask = check_roughness_weight(roughness_weight, film_mask)
+        if self.roughness_weight > 0 and error_weight_map is None:
+            error_weight_map = np.ones(self.film_mask.shape)
         self.error_weight_map = error_weight_map
         self.error_penalty = error_penalty
         self.bound_horizon = bool(bound_horizon)
@@ -623,6 +635,7 @@ class ConstrainedSilcMpcLaw:
                 "warm_start": self.warm_start,
                 # only what differs from cost (8) with the bounds in the horizon (older records stay comparable)
                 **({} if self.error_weight_map is None else {"error_weight_map": True}),
+                **({} if self.roughness_weight == 0 else {"roughness_weight": self.roughness_weight}),
                 **({} if self.bound_horizon else {"bound_horizon": False}),
                 **({} if self.error_penalty is None else {"error_penalty": self.error_penalty}),
                 **{k: v for k, v in self._solver_settings.items() if v is not None}}
@@ -673,8 +686,8 @@ class ConstrainedSilcMpcLaw:
             self._solver = HorizonBoxSolver(self._hessians, grid, **self._solver_settings)
             self._bounds = input_bounds_um(grid.shape, self.input_limits_um, self.upper_bound_um)
             self._weighted = None if self.error_weight_map is None else WeightedHorizonSolver(
-                self.transfer, self.weights, self.error_weight_map, grid, error_penalty=self.error_penalty,
-                **self._solver_settings)
+                self.transfer, self.weights, self.error_weight_map, grid, roughness_weight=self.roughness_weight,
+                film_mask=self.film_mask, error_penalty=self.error_penalty, **self._solver_settings)
         return self._solver
 
     def weighted_solver(self, grid: SpectralGrid) -> WeightedHorizonSolver | None:
@@ -744,7 +757,8 @@ class ConstrainedDesign(ControllerDesign):
     ``ControllerDesign("silc_mpc_constrained", weights)`` uses the defaults
     (bounds of ``PulseCalibration()``); this subclass carries the printer's
     limits, a per-pixel upper-bound map (keep-out regions), a spatial error
-    weight map (eq. W1) and ADMM settings through
+    weight map (eq. W1), a roughness weight with its film mask (eq. R1) and
+    ADMM settings through
     :func:`~silc_ros.simulator.simulate` and ``build_law``.
     """
 
@@ -755,28 +769,33 @@ class ConstrainedDesign(ControllerDesign):
     upper_bound_um: np.ndarray | None = None
     solver_options: dict = field(default_factory=dict)
     error_weight_map: np.ndarray | None = None
+    roughness_weight: float = 0.0
+    film_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm != ALGORITHM or not isinstance(self.weights, MpcWeights):
             raise ValueError(f"ConstrainedDesign is the {ALGORITHM!r} algorithm with MpcWeights")
         super().__post_init__()
+        check_roughness_weight(self.roughness_weight, self.film_mask)
 
     def build_normalised_law(self, transfer: np.ndarray) -> ConstrainedSilcMpcLaw:
         return ConstrainedSilcMpcLaw(transfer, self.weights, input_limits_um=self.input_limits_um,
                                      upper_bound_um=self.upper_bound_um, error_weight_map=self.error_weight_map,
+                                     roughness_weight=self.roughness_weight, film_mask=self.film_mask,
                                      **self.solver_options)
 
     def as_dict(self) -> dict:
         weight = self.error_weight_map
         return {**super().as_dict(), "input_limits_um": self.input_limits_um,
                 "upper_bound_map": self.upper_bound_um is not None, **self.solver_options,
-                **({} if weight is None else {"error_weight_range": [float(weight.min()), float(weight.max())]})}
+                **({} if weight is None else {"error_weight_range": [float(weight.min()), float(weight.max())]}),
+                **({} if not self.roughness_weight else {"roughness_weight": float(self.roughness_weight)})}
 
 
 def constrained_design(weights: MpcWeights, calibration: PulseCalibration | None = None,
                        upper_bound_um: np.ndarray | None = None, label: str = "",
                        error_weight_map: np.ndarray | None = None, margin_weight: float | None = None,
-                       reference=None, **solver_options) -> ConstrainedDesign:
+                       reference=None, roughness_weight: float = 0.0, **solver_options) -> ConstrainedDesign:
     """Constrained SILC-MPC design: bounds from ``calibration`` and a map, optional spatial error weight.
 
     Parameters
@@ -796,7 +815,10 @@ def constrained_design(weights: MpcWeights, calibration: PulseCalibration | None
         (in [0, 1]) off it (margin and keep-out); see
         :func:`silc_ros.patterns.film_error_weights`. ``None`` = uniform (cost (8)).
     reference : Reference, optional
-        Needed with ``margin_weight``.
+        Needed with ``margin_weight`` and ``roughness_weight`` (its film mask).
+    roughness_weight : float
+        ``λ_ρ >= 0`` of eq. (R1): the film variance of every predicted error
+        joins cost (8) with this weight (the film is ``reference.film_mask``).
     **solver_options
         ``tolerance``, ``max_iterations``, ``penalty``, ``relaxation``,
         ``warm_start``, ``error_penalty``, ``bound_horizon`` of :class:`ConstrainedSilcMpcLaw`.
@@ -806,10 +828,16 @@ def constrained_design(weights: MpcWeights, calibration: PulseCalibration | None
             raise ValueError("margin_weight builds the weight map from a reference: give reference, not a map")
         from .patterns import film_error_weights
         error_weight_map = film_error_weights(reference, margin_weight)
+    film_mask = None
+    if roughness_weight:
+        if reference is None:
+            raise ValueError("roughness_weight weighs the film's roughness: give the reference (its film mask)")
+        film_mask = np.asarray(reference.film_mask, dtype=bool)
     limits = (calibration or PulseCalibration()).input_limits_um
     return ConstrainedDesign(weights=weights, label=label or f"constrained SILC-MPC N={weights.horizon}",
                              input_limits_um=limits, upper_bound_um=upper_bound_um, solver_options=solver_options,
-                             error_weight_map=error_weight_map)
+                             error_weight_map=error_weight_map, roughness_weight=float(roughness_weight),
+                             film_mask=film_mask)
 
 
 class ClippedSilcMpcLaw:

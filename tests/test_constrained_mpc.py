@@ -25,13 +25,15 @@ TIGHT = {"tolerance": 1e-11, "max_iterations": 50000}
 
 
 def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_error, increment,
-                       error_weight_map=None):
+                       error_weight_map=None, roughness=None):
     """Cost (8) as ``‖A f - b‖²`` over the stacked horizon, built term by term from the predictions.
 
     Eq. (5): ``Δe_{l+1} = d - H f_1``, ``e_{l+1} = e_l + d - H f_1`` with ``d = Δe_l + H f_l``;
     eq. (13): ``e_{l+j} = e_l + j r - H Σ_{k<=j} f_k``; effort terms ``s_j |f_j|²``, ``r_j |f_j - f_{j-1}|²``.
     With ``error_weight_map`` ``W`` every error term is ``q ‖W^{1/2} e‖²``: its rows are scaled by ``sqrt(W)``
-    pixel by pixel (the effort rows are not).
+    pixel by pixel (the effort rows are not). With ``roughness = (λ_ρ, film_mask)`` every error term also gets
+    the rows ``sqrt(q λ_ρ) C_film (·)``, ``C_film`` the film-mean-removing projector: ``‖C e‖² = n var_film(e)``
+    (eq. R1 of docs/constrained.md, written out as a dense matrix).
     """
     n, size = weights.horizon, plant.shape[0]
     eye = np.eye(size)
@@ -40,14 +42,21 @@ def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_
     rows, rhs = [], []
 
     pixel = np.ones(size) if error_weight_map is None else np.ravel(error_weight_map)
+    centring = None
+    if roughness is not None:
+        film = np.ravel(roughness[1]).astype(float)
+        centring = np.sqrt(roughness[0]) * (np.diag(film) - np.outer(film, film) / film.sum())
 
-    def term(weight, blocks, target, rows_weight=1.0):
+    def term(weight, blocks, target, rows_weight=None):
         a = np.zeros((size, size * n))
         for j, block in blocks:
             a[:, j * size:(j + 1) * size] += block
-        scale = np.sqrt(weight * rows_weight)
+        scale = np.sqrt(weight * (1.0 if rows_weight is None else rows_weight))
         rows.append(np.reshape(scale, (-1, 1)) * a)
         rhs.append(scale * target)
+        if rows_weight is not None and centring is not None:           # an error term: its roughness rows
+            rows.append(np.sqrt(weight) * centring @ a)
+            rhs.append(np.sqrt(weight) * centring @ target)
 
     q = weights.q
     term(q[0], [(0, plant)], d, pixel)                      # Δe_{l+1} = d - H f_1
@@ -61,9 +70,11 @@ def cost_least_squares(plant, weights: MpcWeights, input_um, total_error, layer_
     return np.vstack(rows), np.concatenate(rhs)
 
 
-def dense_constrained_solve(weights, data, lower, upper, error_weight_map=None):
-    """Bound-constrained minimiser of cost (8) (row-weighted by ``W`` if given) by scipy's BVLS (exact active set)."""
-    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data, error_weight_map=error_weight_map)
+def dense_constrained_solve(weights, data, lower, upper, error_weight_map=None, roughness=None):
+    """Bound-constrained minimiser of cost (8) (row-weighted by ``W``, with roughness rows, if given) by scipy's
+    BVLS (exact active set)."""
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data, error_weight_map=error_weight_map,
+                              roughness=roughness)
     n = weights.horizon
     lo, hi = np.tile(np.ravel(lower), n), np.tile(np.ravel(upper), n)
     fixed = lo == hi                                           # keep-out pixels: eliminate them
@@ -538,3 +549,119 @@ def test_error_weight_validation():
         film_error_weights(square_pad(SHAPE, margin_px=1), 1.5)
     with pytest.raises(ValueError):
         constrained_design(weights_of(1), margin_weight=0.5)          # needs a reference
+
+
+# ---- roughness weight λ_ρ: Q = diag(W) + λ_ρ C_film (eq. R1-R2 of docs/constrained.md) ----
+
+def film_of(seed: int) -> np.ndarray:
+    """The pad of :func:`random_data` as the film."""
+    return random_data(seed)[3] > 0
+
+
+def dense_norm(error_norm) -> np.ndarray:
+    """``Q`` as a dense matrix, from its definition (R1)."""
+    film = np.ravel(error_norm.film_mask).astype(float) if error_norm.film_mask is not None else None
+    q = np.diag(np.ravel(error_norm.weight))
+    if film is not None:
+        q += error_norm.roughness_weight * (np.diag(film) - np.outer(film, film) / film.sum())
+    return q
+
+
+@pytest.mark.parametrize("roughness_weight", [0.0, 0.3, 4.0])
+def test_error_norm_apply_and_shifted_solve_are_the_dense_operator(roughness_weight):
+    from silc_ros.error_norm import ErrorNorm
+
+    rng = np.random.default_rng(3)
+    norm = ErrorNorm(weight_map(3), roughness_weight, film_of(3) if roughness_weight else None)
+    q = dense_norm(norm)
+    maps = rng.normal(size=(2,) + SHAPE)
+    for k in range(2):
+        np.testing.assert_allclose(norm.apply(maps)[k].ravel(), q @ maps[k].ravel(), atol=1e-12)
+        np.testing.assert_allclose(norm.shifted_solve(maps, 0.7)[k].ravel(),
+                                   np.linalg.solve(q + 0.7 * np.eye(q.shape[0]), maps[k].ravel()), atol=1e-12)
+    low, high = norm.eigenvalue_bounds
+    eigenvalues = np.linalg.eigvalsh(q)
+    assert low - 1e-12 <= eigenvalues.min() and eigenvalues.max() <= high + 1e-12
+    # the roughness term is n_film times the film variance of e (what pattern_errors reports, squared)
+    e = maps[0]
+    extra = e.ravel() @ (q - np.diag(np.ravel(norm.weight))) @ e.ravel()
+    expected = roughness_weight * film_of(3).sum() * np.var(e[film_of(3)]) if roughness_weight else 0.0
+    assert extra == pytest.approx(expected, rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_roughness_weight_matches_dense_bound_constrained_least_squares(horizon):
+    weights = weights_of(horizon)
+    grid = SpectralGrid(SHAPE)
+    for seed, with_map in ((0, False), (1, True), (2, True)):
+        data, film = random_data(seed), film_of(seed)
+        error_weight = weight_map(seed) if with_map else None
+        law = law_on(weights, input_limits_um=(0.0, 2.0), error_weight_map=error_weight, roughness_weight=2.0,
+                     film_mask=film, **TIGHT)
+        assert law.weighted_solver(grid) is not None and law.parameters["roughness_weight"] == 2.0
+        solution = law.plan(grid, *spectra(grid, data))
+        lower, upper = law.bounds(grid)
+        expected = dense_constrained_solve(weights, data, lower, upper, error_weight, roughness=(2.0, film))
+        active = np.isclose(expected, 0.0) | np.isclose(expected, 2.0)
+        assert active.any() and not active.all()
+        assert solution.converged and solution.residual <= 1e-11
+        np.testing.assert_allclose(solution.horizon_um, expected, atol=1e-6, rtol=0)
+        # the roughness term matters: without it the optimum is another point
+        assert np.abs(expected - dense_constrained_solve(weights, data, lower, upper, error_weight)).max() > 1e-3
+
+
+def test_roughness_weight_gradient_is_the_lifted_gradient():
+    weights = weights_of(2)
+    grid = SpectralGrid(SHAPE)
+    data, film = random_data(6), film_of(6)
+    law = law_on(weights, error_weight_map=weight_map(6), roughness_weight=0.8, film_mask=film)
+    solver = law.weighted_solver(grid)
+    layer = solver.layer_data(*spectra(grid, data))
+    f = np.random.default_rng(2).uniform(0, 2, (2,) + SHAPE)
+    a, b = cost_least_squares(lifted_plant(KERNEL, SHAPE), weights, *data, error_weight_map=weight_map(6),
+                              roughness=(0.8, film))
+    np.testing.assert_allclose(solver.gradient(f, layer), (a.T @ (a @ f.ravel() - b)).reshape(f.shape), atol=1e-10)
+
+
+def test_roughness_weight_validation():
+    from silc_ros.patterns import square_pad
+
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="roughness weight"):
+            law_on(weights_of(1), roughness_weight=bad, film_mask=film_of(0))
+    with pytest.raises(ValueError, match="film mask"):
+        law_on(weights_of(1), roughness_weight=1.0)
+    with pytest.raises(ValueError, match="film mask"):
+        law_on(weights_of(1), roughness_weight=1.0, film_mask=film_of(0).astype(float))
+    with pytest.raises(ValueError, match="at least 2"):
+        law_on(weights_of(1), roughness_weight=1.0, film_mask=np.eye(*SHAPE, dtype=bool) & False)
+    with pytest.raises(ValueError):                    # the mask must be the grid's
+        law_on(weights_of(1), roughness_weight=1.0, film_mask=np.ones((3, 3), bool)).next_input(
+            SpectralGrid(SHAPE), *[np.zeros((6, 5))] * 4)
+    with pytest.raises(ValueError, match="reference"):
+        constrained_design(weights_of(1), roughness_weight=1.0)
+    design = constrained_design(weights_of(1), roughness_weight=0.0, reference=square_pad(SHAPE, margin_px=1))
+    assert design.film_mask is None and "roughness_weight" not in design.as_dict()
+
+
+def test_roughness_weight_flattens_the_film_of_a_printed_pad():
+    """Closed loop on the LPV printer: the roughness term lowers the film roughness of a pad (its purpose) and
+    costs total error (the trade-off of docs/constrained.md); λ_ρ = 0 is the unweighted law bit for bit."""
+    from silc_ros.patterns import pattern_errors, square_pad
+
+    config = PrinterConfig(rows=32, cols=32, seed=1)
+    reference = square_pad(config.shape, margin_px=8)
+    weights = PRESETS["test4"].weights
+
+    def final(design):
+        result = simulate(design, config, layers=8, reference=reference, keep_maps=True)
+        return pattern_errors(reference, 8, result.scans_nm[-1]), result
+
+    plain, plain_run = final(constrained_design(weights, config.calibration))
+    zero, zero_run = final(constrained_design(weights, config.calibration, roughness_weight=0.0, reference=reference))
+    np.testing.assert_array_equal(zero_run.pulse_widths_us[-1], plain_run.pulse_widths_us[-1])
+    rough, rough_run = final(constrained_design(weights, config.calibration, roughness_weight=3.0,
+                                                reference=reference))
+    assert all(s["solver_iterations"] > 0 for s in rough_run.solver[1:])
+    assert rough["roughness_nm"] < 0.8 * plain["roughness_nm"]
+    assert rough["total_error"] > plain["total_error"]
