@@ -179,3 +179,23 @@ def test_silc_sim_margin_weight_runs_the_weighted_constrained_law(tmp_path):
         assert out.returncode == 2 and "error:" in out.stderr
     out = run_cli("--test", "4", "--margin-weight", "0.3", "--grid", "12x12", "--layers", "2", cwd=tmp_path)
     assert out.returncode == 2 and "silc_mpc_constrained" in out.stderr
+
+
+def test_silc_sim_roughness_weight_runs_the_weighted_constrained_law(tmp_path):
+    law = ["--controller", "silc_mpc_constrained", "--q", "0.6", "0.6", "0.6", "--s", "0.02", "0.02",
+           "--r", "0.007", "0.007", "--terminal", "1", "--pattern", "pad", "--grid", "24x24", "--layers", "4"]
+    runs = {}
+    for name, extra in (("plain", []), ("rough", ["--roughness-weight", "3"]),
+                        ("both", ["--roughness-weight", "3", "--margin-weight", "0.5"])):
+        out = run_cli(*law, *extra, "--json", str(tmp_path / f"{name}.json"), cwd=tmp_path)
+        assert out.returncode == 0, out.stderr
+        runs[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    assert "roughness weight 3" in json.dumps(runs["rough"]) and "margin weight 0.5" in json.dumps(runs["both"])
+    final = {name: run["layers"][-1] for name, run in runs.items()}
+    assert final["rough"]["roughness_nm"] < final["plain"]["roughness_nm"]        # the term flattens the film
+    assert final["both"]["roughness_nm"] != final["rough"]["roughness_nm"]        # and the margin weight still acts
+    for bad in (["--roughness-weight", "-1"], ["--roughness-weight", "nan"]):
+        out = run_cli(*law, *bad, cwd=tmp_path)
+        assert out.returncode == 2 and "roughness weight" in out.stderr
+    out = run_cli("--test", "4", "--roughness-weight", "1", "--grid", "12x12", "--layers", "2", cwd=tmp_path)
+    assert out.returncode == 2 and "silc_mpc_constrained" in out.stderr

@@ -7,6 +7,7 @@ Examples
     silc-sim --compare 1,2,3,4,5,6 --seeds 0-9 --plot out/compare.png --json out/compare.json
     silc-sim --controller silc_mpc_constrained --q 0.58 0.58 0.58 --s 0.021 0.021 --r 0.007 0.007 \
              --terminal 1 --pattern pad --margin-weight 0.5     # weight margin errors half as much as film
+    silc-sim --controller silc_mpc_constrained ... --pattern pad --roughness-weight 2   # film variance in the cost
 """
 from __future__ import annotations
 
@@ -93,6 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="silc_mpc_constrained only: explicit spatial error weight W(x, y) >= 0, dimensionless, "
                              "one value per pixel (.npy; or grayscale .png, white = 1); multiplies every predicted "
                              "error of the cost (8) pixel by pixel")
+    job.add_argument("--roughness-weight", type=float, metavar="L", default=0.0,
+                     help="silc_mpc_constrained only: weight L >= 0 (dimensionless) of the film variance of every "
+                          "predicted error, added to the cost (8): L * n_film * (film roughness)^2 (eq. R1 of "
+                          "docs/constrained.md). 0 = none (default); larger gives a flatter film and more "
+                          "material outside it (higher total error). Combines with --margin-weight/--error-weights")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
     plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
@@ -157,12 +163,18 @@ def with_keep_out_bounds(design: ControllerDesign, reference: Reference, config:
 
 
 def with_error_weights(design: ControllerDesign, reference: Reference, config: PrinterConfig,
-                       margin_weight: float | None = None, weight_map_path: Path | None = None) -> ControllerDesign:
-    """Give a constrained design the spatial error weight of ``--margin-weight`` or ``--error-weights``."""
-    if margin_weight is None and weight_map_path is None:
+                       margin_weight: float | None = None, weight_map_path: Path | None = None,
+                       roughness_weight: float = 0.0) -> ControllerDesign:
+    """Give a constrained design the error weights of ``--margin-weight``/``--error-weights``/``--roughness-weight``."""
+    if margin_weight is None and weight_map_path is None and not roughness_weight:
         return design
     if design.algorithm != "silc_mpc_constrained":
-        raise ValueError("--margin-weight / --error-weights need --controller silc_mpc_constrained")
+        raise ValueError("--margin-weight / --error-weights / --roughness-weight need --controller "
+                         "silc_mpc_constrained")
+    if roughness_weight:
+        design = with_roughness_weight(design, reference, config, roughness_weight)
+        if margin_weight is None and weight_map_path is None:
+            return design
     if weight_map_path is not None:
         image, full_scale = read_gray_image(weight_map_path)
         weight_map = image if weight_map_path.suffix.lower() == ".npy" else image / full_scale
@@ -175,6 +187,17 @@ def with_error_weights(design: ControllerDesign, reference: Reference, config: P
     if isinstance(design, ConstrainedDesign):
         return replace(design, error_weight_map=weight_map, label=label)
     return constrained_design(design.weights, config.calibration, label=label, error_weight_map=weight_map)
+
+
+def with_roughness_weight(design: ControllerDesign, reference: Reference, config: PrinterConfig,
+                          roughness_weight: float) -> ConstrainedDesign:
+    """A constrained design with the film-variance weight of ``--roughness-weight`` (film = the pattern's)."""
+    film = np.asarray(reference.film_mask, dtype=bool)
+    label = design.label + f" roughness weight {roughness_weight:g}"
+    if isinstance(design, ConstrainedDesign):
+        return replace(design, roughness_weight=roughness_weight, film_mask=film, label=label)
+    return constrained_design(design.weights, config.calibration, label=label, roughness_weight=roughness_weight,
+                              reference=reference)
 
 
 def progress_line(label: str, m: LayerMetrics, info: UpdateInfo | None = None) -> str:
@@ -228,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
                              spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
         reference = reference_from_args(args, args.grid)
         designs = [with_error_weights(with_keep_out_bounds(d, reference, base), reference, base,
-                                      args.margin_weight, args.error_weights) for d in designs]
+                                      args.margin_weight, args.error_weights, args.roughness_weight)
+                   for d in designs]
     except (ValueError, OSError) as error:
         parser.error(str(error))
     runs: dict[str, list[SimulationResult]] = {}
