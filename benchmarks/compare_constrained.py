@@ -12,7 +12,11 @@ model error) for 25 layers and several seeds:
 - (c) ``constrained m=...``: cost (8) with the spatial error weight ``W`` = 1 on
   the film and ``m`` off it (eq. W1), minimised under the bounds;
 - (d) ``weighted clipped m=...``: the unconstrained minimiser of the same
-  weighted cost, ``f_{l+1}`` clipped (the fair "clip the optimum" baseline).
+  weighted cost, ``f_{l+1}`` clipped (the fair "clip the optimum" baseline);
+- (e) ``constrained rho=...``: cost (8) plus the roughness weight ``λ_ρ`` times the
+  film variance of every predicted error (eq. R1, :mod:`silc_ros.error_norm`),
+  minimised under the bounds; (f) ``roughness clipped rho=...``: its clipped
+  unconstrained optimum (skipped with ``--no-weighted-clipped``).
 
 ``m = 1`` is (b) and (a) bit for bit (``W ≡ 1`` takes the unweighted path),
 so it is not run again; on flat and the staircases the film is the whole grid, so
@@ -81,8 +85,12 @@ def weighted_label(margin_weight, bounded=True):
     return f"{'constrained' if bounded else 'weighted clipped'} m={margin_weight:g}"
 
 
-def designs(reference, calibration, margin_weights=(), unconstrained_weighted=True):
-    """The laws (a)-(d) of the module docstring for one reference."""
+def roughness_label(roughness_weight, bounded=True):
+    return f"{'constrained' if bounded else 'roughness clipped'} rho={roughness_weight:g}"
+
+
+def designs(reference, calibration, margin_weights=(), unconstrained_weighted=True, roughness_weights=()):
+    """The laws (a)-(f) of the module docstring for one reference."""
     weights = preset("test4").weights
     f_max = calibration.input_limits_um[1]
     bound = reference.input_upper_bound_um(f_max) if getattr(reference, "keep_out_mask", None) is not None else None
@@ -97,6 +105,11 @@ def designs(reference, calibration, margin_weights=(), unconstrained_weighted=Tr
             laws[weighted_label(m, bounded)] = constrained_design(
                 weights, calibration, upper_bound_um=bound, label=weighted_label(m, bounded), margin_weight=m,
                 reference=reference, bound_horizon=bounded)
+    for rho in roughness_weights:
+        for bounded in (True, False) if unconstrained_weighted else (True,):
+            laws[roughness_label(rho, bounded)] = constrained_design(
+                weights, calibration, upper_bound_um=bound, label=roughness_label(rho, bounded),
+                roughness_weight=rho, reference=reference, bound_horizon=bounded)
     return laws
 
 
@@ -110,7 +123,7 @@ def run_one(design, config, reference, layers):
             "final_scan": result.scans_nm[-1], "final_pulse": result.pulse_widths_us[-1]}
 
 
-def compare(patterns, seeds, layers, shape, margin_weights=(), unconstrained_weighted=True):
+def compare(patterns, seeds, layers, shape, margin_weights=(), unconstrained_weighted=True, roughness_weights=()):
     results = {}
     for name in patterns:
         reference = PATTERN_BUILDERS[name](shape)
@@ -118,7 +131,7 @@ def compare(patterns, seeds, layers, shape, margin_weights=(), unconstrained_wei
         for seed in seeds:
             config = PrinterConfig(rows=shape[0], cols=shape[1], seed=seed)
             for label, design in designs(reference, config.calibration, margin_weights,
-                                         unconstrained_weighted).items():
+                                         unconstrained_weighted, roughness_weights).items():
                 run = run_one(design, config, reference, layers)
                 results[name]["laws"].setdefault(label, []).append(run)
     return results
@@ -286,6 +299,13 @@ def parse_weights(text):
     return [v for v in values if v != 1.0]           # m = 1 is the unweighted law itself
 
 
+def parse_roughness_weights(text):
+    values = [float(v) for v in text.split(",") if v.strip()]
+    if any(not (np.isfinite(v) and v > 0) for v in values):
+        raise argparse.ArgumentTypeError("roughness weights are finite and > 0")
+    return values
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--patterns", default="pad,ring,pad_keep_out,staircase,stopping_staircase,flat")
@@ -295,14 +315,16 @@ def main(argv=None):
     parser.add_argument("--margin-weights", type=parse_weights, default=parse_weights("0.5,0.3,0.2,0.1,0.05,0"),
                         help="off-film error weights m in [0, 1] of the weighted laws (c), (d); "
                              "1 = cost (8) itself (default 0.5,0.3,0.2,0.1,0.05,0; '' = none)")
-    parser.add_argument("--no-weighted-clipped", action="store_true", help="skip the baseline (d)")
+    parser.add_argument("--roughness-weights", type=parse_roughness_weights, default=[],
+                        help="roughness weights rho > 0 of the laws (e), (f), e.g. 1,2,4 (default none)")
+    parser.add_argument("--no-weighted-clipped", action="store_true", help="skip the baselines (d) and (f)")
     parser.add_argument("--plot", help="PNG of the pad comparison")
     parser.add_argument("--json", help="write the summary rows as JSON")
     args = parser.parse_args(argv)
     patterns = [p for p in args.patterns.split(",") if p]
     start = time.perf_counter()
     results = compare(patterns, parse_seeds(args.seeds), args.layers, (args.size, args.size), args.margin_weights,
-                      not args.no_weighted_clipped)
+                      not args.no_weighted_clipped, args.roughness_weights)
     rows = summarise(results)
     print(markdown_table(rows, args.layers))
     print()
@@ -318,7 +340,9 @@ def main(argv=None):
         print(f"\nbinding patterns: {', '.join(binding)}")
         print("worst ratio to the clipped law over binding patterns and the four figures, per margin weight: "
               + ", ".join(f"m={m:g}: {v:.3f}" for m, v in scores.items()))
-        wins_all = all(verdict[p][weighted_label(chosen)]["all four"] == seeds for p in binding)
+        # on patterns without a margin (W ≡ 1) the weighted law is (b)
+        wins_all = all(verdict[p].get(weighted_label(chosen), verdict[p][CONSTRAINED])["all four"] == seeds
+                       for p in binding)
         print(f"chosen m = {chosen:g} (smallest worst ratio); wins on all four figures in every seed on every "
               f"binding pattern: {'yes' if wins_all else 'NO'}")
     print(f"({time.perf_counter() - start:.0f} s)")
