@@ -424,8 +424,8 @@ class WeightedHorizonSolver:
                  max_iterations: int = DEFAULT_MAX_ITERATIONS) -> None:
         _check_admm_settings(relaxation, tolerance, max_iterations)
         self.grid = grid
-        self.weight = check_error_weight_map(error_weight_map, grid.shape)
-        self.norm = ErrorNorm(self.weight, *check_roughness_weight(roughness_weight, film_mask, grid.shape))
+        self.norm = ErrorNorm(check_error_weight_map(error_weight_map, grid.shape), roughness_weight, film_mask)
+        self.weight = self.norm.weight
         self.horizon = n = weights.horizon
         transfer = np.asarray(transfer, dtype=complex)
         power = np.abs(transfer) ** 2

@@ -26,7 +26,7 @@ operations are the elementwise ``W e`` and ``b / (W + κ)`` of eq. (W4).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -76,6 +76,8 @@ class ErrorNorm:
     weight: np.ndarray
     roughness_weight: float = 0.0
     film_mask: np.ndarray | None = None
+    _film: np.ndarray | None = field(init=False, repr=False, default=None)      # 1_film as floats
+    _film_pixels: int = field(init=False, repr=False, default=0)                 # n_film
 
     def __post_init__(self) -> None:
         weight = check_error_weight_map(self.weight)
@@ -83,9 +85,9 @@ class ErrorNorm:
         object.__setattr__(self, "weight", weight)
         object.__setattr__(self, "roughness_weight", value)
         object.__setattr__(self, "film_mask", mask)
-        film = None if mask is None else mask.astype(float)
-        object.__setattr__(self, "_film", film)
-        object.__setattr__(self, "_film_pixels", 0 if mask is None else int(np.count_nonzero(mask)))
+        if mask is not None:
+            object.__setattr__(self, "_film", mask.astype(float))
+            object.__setattr__(self, "_film_pixels", int(np.count_nonzero(mask)))
 
     @property
     def eigenvalue_bounds(self) -> tuple[float, float]:
