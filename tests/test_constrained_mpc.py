@@ -634,7 +634,7 @@ def test_roughness_weight_validation():
     with pytest.raises(ValueError, match="film mask"):
         law_on(weights_of(1), roughness_weight=1.0, film_mask=film_of(0).astype(float))
     with pytest.raises(ValueError, match="at least 2"):
-        law_on(weights_of(1), roughness_weight=1.0, film_mask=np.eye(*SHAPE, dtype=bool) & False)
+        law_on(weights_of(1), roughness_weight=1.0, film_mask=np.zeros(SHAPE, bool))
     with pytest.raises(ValueError):                    # the mask must be the grid's
         law_on(weights_of(1), roughness_weight=1.0, film_mask=np.ones((3, 3), bool)).next_input(
             SpectralGrid(SHAPE), *[np.zeros((6, 5))] * 4)
