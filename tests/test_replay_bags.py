@@ -94,7 +94,9 @@ def test_recorded_maps_into_fresh_printer_reproduce_scans(procs, ros_domain, ros
         assert sorted(replayed) == list(range(26))
         for layer, array in replayed.items():
             np.testing.assert_array_equal(array, record.scans[layer], err_msg=f"scan {layer}: {STALE}")
-        p.spin_until(lambda: sum(s.name == ri.DIAG_PRINTER_LAYER for s in p.statuses) >= 25, 30, "diagnostics")
+        # every layer's diagnostic, not 25 of them: a layer's status can arrive twice (periodic republish)
+        p.spin_until(lambda: {s.integer("layer") for s in p.statuses if s.name == ri.DIAG_PRINTER_LAYER}
+                     >= set(range(1, 26)), 30, "diagnostics")
         uncertainty = {s.integer("layer"): s.number("model_uncertainty") for s in p.statuses
                        if s.name == ri.DIAG_PRINTER_LAYER}
         assert uncertainty == record.model_uncertainty
