@@ -27,17 +27,17 @@ def main() -> int:
     sys.path.insert(0, str(REPO))
     import numpy as np
 
-    from silc_ros.plant import PrinterConfig
-    from silc_ros.presets import preset
-    from silc_ros.report import read_cell_bag
-    from silc_ros.simulator import simulate
+    from silc_ros.laws.presets import preset
+    from silc_ros.loop.simulator import simulate
+    from silc_ros.model.plant import PrinterConfig
+    from silc_ros.ros.bag_record import read_cell_bag
 
     env = dict(os.environ)
     env.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(100, 200)))
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
     for name, (test, job_id) in JOBS.items():
         bag = HERE / name
-        cmd = [sys.executable, "-m", "silc_ros.cell", "--test", test, "--layers", str(LAYERS), "--seed", str(SEED),
+        cmd = [sys.executable, "-m", "silc_ros.cli.cell", "--test", test, "--layers", str(LAYERS), "--seed", str(SEED),
                "--grid", GRID, "--bag", str(bag), "--force", "--no-report", "--job-id", job_id]
         print("+", " ".join(cmd), flush=True)
         subprocess.run(cmd, cwd=REPO, env=env, check=True)

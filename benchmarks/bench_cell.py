@@ -46,9 +46,9 @@ def _env() -> dict[str, str]:
 
 def core_layer_ms(rows: int, cols: int, layers: int) -> float:
     """In-process time of one layer of the core loop (printer + scan + controller update)."""
-    from silc_ros.plant import PrinterConfig
-    from silc_ros.presets import preset
-    from silc_ros.simulator import simulate
+    from silc_ros.laws.presets import preset
+    from silc_ros.loop.simulator import simulate
+    from silc_ros.model.plant import PrinterConfig
     simulate(preset("test4"), PrinterConfig(rows=rows, cols=cols), 2)
     begin = time.perf_counter()
     simulate(preset("test4"), PrinterConfig(rows=rows, cols=cols), layers)
@@ -57,16 +57,16 @@ def core_layer_ms(rows: int, cols: int, layers: int) -> float:
 
 def cell_run(tmp: Path, index: int, grid: str, layers: int) -> dict:
     from msg_tools.bag_reader import read_bag
-    from silc_ros.report import read_cell_bag
+    from silc_ros.ros.bag_record import read_cell_bag
     bag = tmp / f"cell{index}"
     begin = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "silc_ros.cell", "--test", "4", "--layers", str(layers), "--seed", "0",
+    subprocess.run([sys.executable, "-m", "silc_ros.cli.cell", "--test", "4", "--layers", str(layers), "--seed", "0",
                     "--grid", grid, "--bag", str(bag), "--force"], env=_env(), cwd=REPO, check=True,
                    stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - begin
     times = {}
     from msg_tools.bag_reader import deserialize
-    from silc_ros import ros_interface as ri
+    from silc_ros.ros import interface as ri
     for message in read_bag(bag, topics=["/topography_scan"]):
         times.setdefault(ri.msg_to_grid(deserialize(message)).layer, message.log_time_ns)
     periods = np.diff([times[k] for k in sorted(times)]) / 1e6

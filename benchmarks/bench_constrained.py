@@ -26,11 +26,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from silc_ros.constrained_mpc import constrained_design  # noqa: E402
-from silc_ros.patterns import square_pad  # noqa: E402
-from silc_ros.plant import EjetPrinter, PrinterConfig  # noqa: E402
-from silc_ros.presets import preset  # noqa: E402
-from silc_ros.simulator import build_controller  # noqa: E402
+from silc_ros.laws.constrained_mpc import constrained_design  # noqa: E402
+from silc_ros.laws.presets import preset  # noqa: E402
+from silc_ros.loop.simulator import build_controller  # noqa: E402
+from silc_ros.model.patterns import square_pad  # noqa: E402
+from silc_ros.model.plant import EjetPrinter, PrinterConfig  # noqa: E402
 
 TARGET_MS = 30.0
 

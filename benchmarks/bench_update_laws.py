@@ -22,12 +22,13 @@ import scipy.fft
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from silc_ros.plant import EjetPrinter, PrinterConfig  # noqa: E402
-from silc_ros.presets import preset  # noqa: E402
-from silc_ros.references import flat_film  # noqa: E402
-from silc_ros.silc_mpc_dense import DenseSilcMpc  # noqa: E402
-from silc_ros.simulator import build_controller  # noqa: E402
 from timing import median_seconds  # noqa: E402
+
+from silc_ros.laws.presets import preset  # noqa: E402
+from silc_ros.laws.silc_mpc_dense import DenseSilcMpc  # noqa: E402
+from silc_ros.loop.simulator import build_controller  # noqa: E402
+from silc_ros.model.plant import EjetPrinter, PrinterConfig  # noqa: E402
+from silc_ros.model.references import flat_film  # noqa: E402
 
 LAWS = (("SILC (test 2)", "test2"), ("SILC-MPC N=2 (test 4)", "test4"), ("SILC-MPC N=5 (test 6)", "test6"))
 
@@ -115,7 +116,8 @@ def main() -> int:
         medians = interleaved_medians(steps, repeats[shape[0]])
         floor = medians["floor"]
         results[("floor", shape)] = floor
-        print(f"{'FFT floor (rfft2+irfft2)':24s} {shape[0]:>4d}x{shape[1]:<4d} {'':>9s} {1e3 * floor:10.4f} {1.0:11.2f}")
+        print(f"{'FFT floor (rfft2+irfft2)':24s} {shape[0]:>4d}x{shape[1]:<4d} {'':>9s} {1e3 * floor:10.4f} "
+              f"{1.0:11.2f}")
         for label, name in LAWS:
             update = results[(name, shape)] = medians[name]
             print(f"{label:24s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setups[name]:9.2f} {1e3 * update:10.4f} "
@@ -125,7 +127,8 @@ def main() -> int:
         print(f"{'dense ' + label:24s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setup:9.1f} {1e3 * update:10.4f}")
     base = (100, 100)
     print()
-    print(f"ratio SILC-MPC N=5 / SILC at 100x100: {results[('test6', base)] / results[('test2', base)]:.2f} (target ≤ 1.5)")
+    ratio = results[('test6', base)] / results[('test2', base)]
+    print(f"ratio SILC-MPC N=5 / SILC at 100x100: {ratio:.2f} (target ≤ 1.5)")
     worst = max(results[(name, base)] for _, name in LAWS)
     print(f"worst law / FFT floor at 100x100:    {worst / results[('floor', base)]:.2f} (target ≤ 3)")
     print(f"worst law at 100x100:                {1e3 * worst:.3f} ms (target ≤ 1 ms; seed A: 1.22 s, 2.59 s, 20.9 s)")

@@ -8,13 +8,13 @@ model error) for 25 layers and several seeds:
   is saturated to the pulse-width limits by the controller (and, on keep-out
   patterns, clipped to 0 there by :class:`ClippedSilcMpcLaw`);
 - (b) ``silc_mpc_constrained``: the same cost minimised over the whole horizon
-  under the same bounds (:mod:`silc_ros.constrained_mpc`);
+  under the same bounds (:mod:`silc_ros.laws.constrained_mpc`);
 - (c) ``constrained m=...``: cost (8) with the spatial error weight ``W`` = 1 on
   the film and ``m`` off it (eq. W1), minimised under the bounds;
 - (d) ``weighted clipped m=...``: the unconstrained minimiser of the same
   weighted cost, ``f_{l+1}`` clipped (the fair "clip the optimum" baseline);
 - (e) ``constrained rho=...``: cost (8) plus the roughness weight ``λ_ρ`` times the
-  film variance of every predicted error (eq. R1, :mod:`silc_ros.error_norm`),
+  film variance of every predicted error (eq. R1, :mod:`silc_ros.laws.error_norm`),
   minimised under the bounds; (f) ``roughness clipped rho=...``: its clipped
   unconstrained optimum (skipped with ``--no-weighted-clipped``).
 
@@ -28,7 +28,7 @@ over the four figures (total error and roughness at the last layer and their
 means over layers, seed means), is smallest: the weight closest to winning on
 both everywhere.
 
-Metrics after each layer ``l`` from the scan ``s_l`` (:func:`silc_ros.patterns.pattern_errors`):
+Metrics after each layer ``l`` from the scan ``s_l`` (:func:`silc_ros.model.patterns.pattern_errors`):
 total error ``‖g_d(l) - s_l‖ / ‖g_d(l)‖`` over the whole grid, roughness = std
 of ``e_l = g_d(l) - s_l`` over the film, and the RMS height outside the film.
 
@@ -46,13 +46,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from silc_ros.constrained_mpc import ClippedDesign, constrained_design  # noqa: E402
-from silc_ros.patterns import (pattern_errors, ring, square_pad, staircase, stopping_staircase,  # noqa: E402
-                               with_keep_out)
-from silc_ros.plant import PrinterConfig  # noqa: E402
-from silc_ros.presets import preset  # noqa: E402
-from silc_ros.references import flat_film  # noqa: E402
-from silc_ros.simulator import simulate  # noqa: E402
+from silc_ros.laws.constrained_mpc import ClippedDesign, constrained_design  # noqa: E402
+from silc_ros.laws.presets import preset  # noqa: E402
+from silc_ros.loop.simulator import simulate  # noqa: E402
+from silc_ros.model.patterns import pattern_errors, ring, square_pad, staircase, stopping_staircase, with_keep_out  # noqa: E402
+from silc_ros.model.plant import PrinterConfig  # noqa: E402
+from silc_ros.model.references import flat_film  # noqa: E402
 
 METRICS = ("total_error", "roughness_nm", "interior_roughness_nm", "outside_rms_nm")
 

@@ -15,7 +15,7 @@ Open-loop reference points (constructive: each is printed and measured):
 the film-mean-removing projector (so the second term is ``n_film`` × squared
 film roughness); solved by ``scipy.optimize.lsq_linear`` (trf, stacked
 operator). ``F/L`` is then printed every layer, open loop, and the final scan
-is measured with :func:`silc_ros.patterns.pattern_errors`: a point that is
+is measured with :func:`silc_ros.model.patterns.pattern_errors`: a point that is
 achievable by construction, whether or not (S1) converged.
 
 - **exact LTI plant** (no spreading, noise or repetitive error): ``H = H0``, and
@@ -49,12 +49,12 @@ import scipy.sparse.linalg
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from silc_ros.constrained_mpc import ClippedDesign, constrained_design  # noqa: E402
-from silc_ros.kernels import SpectralGrid, kernel_offsets, kernel_transfer  # noqa: E402
-from silc_ros.patterns import pattern_errors, pattern_reference  # noqa: E402
-from silc_ros.plant import EjetPrinter, PrinterConfig  # noqa: E402
-from silc_ros.presets import preset  # noqa: E402
-from silc_ros.simulator import simulate  # noqa: E402
+from silc_ros.laws.constrained_mpc import ClippedDesign, constrained_design  # noqa: E402
+from silc_ros.laws.presets import preset  # noqa: E402
+from silc_ros.loop.simulator import simulate  # noqa: E402
+from silc_ros.model.kernels import SpectralGrid, kernel_offsets, kernel_transfer  # noqa: E402
+from silc_ros.model.patterns import pattern_errors, pattern_reference  # noqa: E402
+from silc_ros.model.plant import EjetPrinter, PrinterConfig  # noqa: E402
 
 LTI = {"spreading_per_nm": 0.0, "noise_variance": 0.0, "repetitive_error": 0.0}
 

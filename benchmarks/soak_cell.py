@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for job in range(1, args.jobs + 1):
             bag = work / f"job{job}"
-            cmd = [sys.executable, "-m", "silc_ros.cell", "--test", "4", "--layers", str(args.layers), "--seed",
+            cmd = [sys.executable, "-m", "silc_ros.cli.cell", "--test", "4", "--layers", str(args.layers), "--seed",
                    str(job), "--grid", args.grid, "--bag", str(bag), "--no-report"]
             start = time.monotonic()
             proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,

@@ -9,7 +9,7 @@ seed B = Altin, Wang, Hoelzle, Barton, RMC SILC via the DFT):
 
 - ``f`` (``f_l``): the input of layer ``l``: cube root of droplet volume, in µm
   (seed A eq. 1). The printer is commanded in pulse width (µs); see
-  :mod:`silc_ros.calibration`.
+  :mod:`silc_ros.model.calibration`.
 - ``g`` (``g_l``): topography (height map) after layer ``l``, in nm;
   ``Δg_l = g_l - g_{l-1}`` is the increment printed by layer ``l``.
 - ``g_d``: desired topography, ``Δg_d`` its per-layer increment (150 nm).

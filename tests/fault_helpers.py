@@ -117,12 +117,12 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
 
     Returns counts for the fault table (scans per layer, duplicates, printers that printed).
     """
-    from silc_ros import ros_interface as ri
-    from silc_ros.cell import bag_parts, merged_record
-    from silc_ros.plant import PrinterConfig
-    from silc_ros.presets import preset
-    from silc_ros.simulator import simulate
     from ros_cell_helpers import read_with_rosbags, rosbags_grid
+    from silc_ros.cli.cell import bag_parts, merged_record
+    from silc_ros.laws.presets import preset
+    from silc_ros.loop.simulator import simulate
+    from silc_ros.model.plant import PrinterConfig
+    from silc_ros.ros import interface as ri
 
     log = print_log(bag)
     assert sorted(log[:, 0].tolist()) == list(range(1, layers + 1)), f"print log layers {log[:, 0].tolist()}"

@@ -43,11 +43,11 @@ def node_cmd(module: str, *ros_args: str, namespace: str = "") -> list[str]:
     args = ["--ros-args", "--log-level", "info"]
     if namespace:
         args += ["-r", f"__ns:=/{namespace}"]
-    return [sys.executable, "-m", f"silc_ros.{module}", *args, *ros_args]
+    return [sys.executable, "-m", f"silc_ros.ros.{module}", *args, *ros_args]
 
 
 def cell_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "silc_ros.cell", *args]
+    return [sys.executable, "-m", "silc_ros.cli.cell", *args]
 
 
 class Probe:
@@ -59,7 +59,7 @@ class Probe:
         from std_msgs.msg import Float32MultiArray, String
 
         from msg_tools.dds import apply_loopback_profile
-        from silc_ros import ros_interface as ri
+        from silc_ros.ros import interface as ri
 
         apply_loopback_profile()
         self.ri = ri
@@ -124,7 +124,7 @@ class Probe:
                                     for s in self.statuses), timeout, name)
 
     def command(self, command: str, job_id: str, layers: int, grant: int = 0, seq: int = 0) -> None:
-        self.command_pub.publish(self.ri.JobCommand(command, job_id, layers, grant, seq).to_msg())
+        self.command_pub.publish(self.ri.command_to_msg(self.ri.JobCommand(command, job_id, layers, grant, seq)))
 
     def publish_map(self, array: np.ndarray, job_id: str, layer: int) -> None:
         self.map_pub.publish(self.ri.grid_to_msg(array, job_id, layer))

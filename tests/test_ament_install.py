@@ -1,4 +1,5 @@
-"""After installing into a prefix as colcon does (setup.py install), ament_index_python resolves silc_ros, its share files and its scripts."""
+"""After installing into a prefix as colcon does (setup.py install), ament_index_python resolves
+silc_ros, its share files and its scripts."""
 from __future__ import annotations
 
 import os

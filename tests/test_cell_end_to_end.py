@@ -8,13 +8,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from ros_cell_helpers import REPO, cell_cmd, descendants, read_with_rosbags, rosbags_grid
-from silc_ros.plant import PrinterConfig
-from silc_ros.presets import preset
-from silc_ros.report import read_cell_bag
-from silc_ros.simulator import simulate
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import simulate
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.ros.bag_record import read_cell_bag
 
 LAYERS = 25
 GRID = (24, 24)
@@ -126,9 +125,9 @@ def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
 
 def test_cell_run_to_run_on_a_persistent_vertex_equals_simulate(ros_env, tmp_path):
     """Seed B's experiment in the cell: the printer node gets the vertex as ``kernel_offset``."""
-    from silc_ros.presets import no_silc_design
-    from silc_ros.run_to_run import persistent_vertex, run_to_run_config
-    from silc_ros.simulator import preprint_pulse_width_us
+    from silc_ros.analysis.run_to_run import persistent_vertex, run_to_run_config
+    from silc_ros.laws.presets import no_silc_design
+    from silc_ros.loop.simulator import preprint_pulse_width_us
 
     iterations, seed = 12, 5
     base = PrinterConfig(rows=GRID[0], cols=GRID[1])

@@ -6,10 +6,10 @@ import subprocess
 import numpy as np
 
 from ros_cell_helpers import REPO, cell_cmd
-from silc_ros.plant import PrinterConfig
-from silc_ros.presets import preset
-from silc_ros.report import read_cell_bag
-from silc_ros.simulator import simulate
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import simulate
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.ros.bag_record import read_cell_bag
 
 LAYERS = 8
 CELLS = {"cell1": ("2", 1), "cell2": ("4", 2)}

@@ -4,19 +4,26 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.optimize
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from silc_ros.calibration import PulseCalibration
-from silc_ros.constrained_mpc import (ClippedDesign, ConstrainedDesign, ConstrainedSilcMpcLaw, HorizonBoxSolver,
-                                      constrained_design, input_bounds_um)
-from silc_ros.controller import LayerController
-from silc_ros.kernels import SpectralGrid, gaussian_kernel, kernel_transfer
-from silc_ros.plant import PrinterConfig
-from silc_ros.presets import ALGORITHMS, PRESETS, ControllerDesign
-from silc_ros.references import flat_film
-from silc_ros.silc_mpc import MpcWeights, horizon_matrices, silc_mpc_law, silc_mpc_plan
-from silc_ros.silc_mpc_dense import lifted_plant
-from silc_ros.simulator import simulate
+from silc_ros.laws.constrained_mpc import (
+    ClippedDesign,
+    ConstrainedDesign,
+    ConstrainedSilcMpcLaw,
+    HorizonBoxSolver,
+    constrained_design,
+    input_bounds_um,
+)
+from silc_ros.laws.presets import ALGORITHMS, PRESETS, ControllerDesign
+from silc_ros.laws.silc_mpc import MpcWeights, horizon_matrices, silc_mpc_law, silc_mpc_plan
+from silc_ros.laws.silc_mpc_dense import lifted_plant
+from silc_ros.loop.controller import LayerController
+from silc_ros.loop.simulator import simulate
+from silc_ros.model.calibration import PulseCalibration
+from silc_ros.model.kernels import SpectralGrid, gaussian_kernel, kernel_transfer
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.model.references import flat_film
 
 SHAPE = (6, 8)
 #: Kernel with unit DC gain: the weights see errors and inputs in the same units.
@@ -215,7 +222,7 @@ def test_returned_input_always_satisfies_the_bounds(q, s, r, terminal, seed, sca
 
 def test_warm_start_reduces_iterations():
     config = PrinterConfig(rows=24, cols=24, seed=3)
-    from silc_ros.patterns import square_pad
+    from silc_ros.model.patterns import square_pad
 
     reference = square_pad(config.shape, margin_px=5)
     counts = {}
@@ -223,7 +230,7 @@ def test_warm_start_reduces_iterations():
         design = constrained_design(PRESETS["test6"].weights, tolerance=1e-8, warm_start=warm)
         law = design.build_law(kernel_transfer(config.kernel, config.shape))
         controller = LayerController(law, reference, config.calibration, 1000.0)
-        from silc_ros.plant import EjetPrinter
+        from silc_ros.model.plant import EjetPrinter
 
         printer = EjetPrinter(config)
         pulse = controller.start(printer.scan())
@@ -239,7 +246,7 @@ def test_registered_in_presets_and_normalised_like_the_fast_law():
     assert "silc_mpc_constrained" in ALGORITHMS
     weights = PRESETS["test4"].weights
     transfer = kernel_transfer(gaussian_kernel(), SHAPE)
-    law = ControllerDesign("silc_mpc_constrained", weights).build_law(transfer)
+    law = ConstrainedDesign(weights=weights).build_law(transfer)
     fast = ControllerDesign("silc_mpc", weights).build_law(transfer)
     assert isinstance(law, ConstrainedSilcMpcLaw) and law.name == "silc_mpc_constrained"
     assert law.input_filter.shape == fast.input_filter.shape
@@ -253,7 +260,7 @@ def test_registered_in_presets_and_normalised_like_the_fast_law():
 
 
 def test_design_subclass_carries_bounds_into_simulate_and_keeps_out():
-    from silc_ros.patterns import square_pad, with_keep_out
+    from silc_ros.model.patterns import square_pad, with_keep_out
 
     config = PrinterConfig(rows=20, cols=20, seed=2)
     keep_out = np.zeros(config.shape, bool)
@@ -273,7 +280,7 @@ def test_design_subclass_carries_bounds_into_simulate_and_keeps_out():
 def test_flat_film_where_nothing_binds_follows_the_fast_law():
     config = PrinterConfig(rows=16, cols=16, seed=4)
     fast = simulate(PRESETS["test4"], config, layers=5, keep_maps=True)
-    constrained = simulate(ControllerDesign("silc_mpc_constrained", PRESETS["test4"].weights), config, layers=5,
+    constrained = simulate(ConstrainedDesign(weights=PRESETS["test4"].weights), config, layers=5,
                            keep_maps=True)
     for a, b in zip(fast.pulse_widths_us, constrained.pulse_widths_us):
         np.testing.assert_allclose(a, b, rtol=1e-5)
@@ -299,7 +306,7 @@ def test_bounds_validation():
 
 def test_controller_runs_the_law_and_reports_diagnostics():
     config = PrinterConfig(rows=12, cols=12)
-    law = ControllerDesign("silc_mpc_constrained", PRESETS["test6"].weights).build_law(
+    law = ConstrainedDesign(weights=PRESETS["test6"].weights).build_law(
         kernel_transfer(config.kernel, config.shape))
     controller = LayerController(law, flat_film(config.shape), config.calibration, 1000.0)
     controller.start(np.zeros(config.shape))
@@ -426,7 +433,7 @@ def test_unit_weight_map_is_the_existing_law_bit_for_bit():
 def test_weighted_solver_with_unit_weight_solves_cost_8(horizon):
     """The weighted split (W1-W6) with W ≡ 1, forced, reaches the existing solver's optimum: the regrouped
     error terms of :func:`horizon_error_terms` are cost (8)."""
-    from silc_ros.constrained_mpc import WeightedHorizonSolver
+    from silc_ros.laws.constrained_mpc import WeightedHorizonSolver
 
     weights = weights_of(horizon)
     grid = SpectralGrid(SHAPE)
@@ -509,7 +516,7 @@ def test_weighted_warm_start_state_round_trip_is_bit_identical():
 
 
 def test_margin_weight_design_through_simulate_keeps_out_and_reports_diagnostics():
-    from silc_ros.patterns import film_error_weights, square_pad, with_keep_out
+    from silc_ros.model.patterns import film_error_weights, square_pad, with_keep_out
 
     config = PrinterConfig(rows=20, cols=20, seed=2)
     keep_out = np.zeros(config.shape, bool)
@@ -534,14 +541,15 @@ def test_margin_weight_design_through_simulate_keeps_out_and_reports_diagnostics
 
 
 def test_error_weight_validation():
-    from silc_ros.patterns import film_error_weights, square_pad
+    from silc_ros.model.patterns import film_error_weights, square_pad
 
     with pytest.raises(ValueError):
         law_on(weights_of(1), error_weight_map=-np.ones(SHAPE))
     with pytest.raises(ValueError):
         law_on(weights_of(1), error_weight_map=np.zeros(SHAPE))
     with pytest.raises(ValueError):
-        law_on(weights_of(1), error_weight_map=np.full((2, 2), 0.5)).next_input(SpectralGrid(SHAPE), *[np.zeros((6, 5))] * 4)
+        law_on(weights_of(1), error_weight_map=np.full((2, 2), 0.5)).next_input(SpectralGrid(SHAPE),
+                                                                                *[np.zeros((6, 5))] * 4)
     with pytest.raises(ValueError):                    # W = 0 somewhere and no input weight: not strongly convex
         law_on(MpcWeights(q=(1, 1), s=(0,), r=(0,)), error_weight_map=weight_map(0)).next_input(
             SpectralGrid(SHAPE), *[np.zeros((6, 5))] * 4)
@@ -569,7 +577,7 @@ def dense_norm(error_norm) -> np.ndarray:
 
 @pytest.mark.parametrize("roughness_weight", [0.0, 0.3, 4.0])
 def test_error_norm_apply_and_shifted_solve_are_the_dense_operator(roughness_weight):
-    from silc_ros.error_norm import ErrorNorm
+    from silc_ros.laws.error_norm import ErrorNorm
 
     rng = np.random.default_rng(3)
     norm = ErrorNorm(weight_map(3), roughness_weight, film_of(3) if roughness_weight else None)
@@ -624,7 +632,7 @@ def test_roughness_weight_gradient_is_the_lifted_gradient():
 
 
 def test_roughness_weight_validation():
-    from silc_ros.patterns import square_pad
+    from silc_ros.model.patterns import square_pad
 
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="roughness weight"):
@@ -647,7 +655,7 @@ def test_roughness_weight_validation():
 def test_roughness_weight_flattens_the_film_of_a_printed_pad():
     """Closed loop on the LPV printer: the roughness term lowers the film roughness of a pad (its purpose) and
     costs total error (the trade-off of docs/constrained.md); λ_ρ = 0 is the unweighted law bit for bit."""
-    from silc_ros.patterns import pattern_errors, square_pad
+    from silc_ros.model.patterns import pattern_errors, square_pad
 
     config = PrinterConfig(rows=32, cols=32, seed=1)
     reference = square_pad(config.shape, margin_px=8)

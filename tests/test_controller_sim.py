@@ -6,13 +6,13 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import REPO
-from silc_ros.metrics import compute_layer_metrics
-from silc_ros.plant import EjetPrinter, PrinterConfig
-from silc_ros.presets import PRESETS, preset
-from silc_ros.references import flat_film
-from silc_ros.simulator import build_controller, simulate
+
+from silc_ros.laws.presets import PRESETS, preset
+from silc_ros.loop.simulator import build_controller, simulate
+from silc_ros.model.metrics import compute_layer_metrics
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
+from silc_ros.model.references import flat_film
 
 SMALL = PrinterConfig(rows=32, cols=32)
 
@@ -150,16 +150,16 @@ def test_silc_sim_pattern_with_keep_out_runs_the_constrained_law(tmp_path):
 
 
 def test_keep_out_pixels_get_no_droplets():
-    from silc_ros.cli.sim import with_keep_out_bounds
-    from silc_ros.patterns import square_pad, with_keep_out
+    from silc_ros.laws.design import DesignOptions, build_design
+    from silc_ros.model.patterns import square_pad, with_keep_out
     config = PrinterConfig(rows=24, cols=24)
     keep_out = np.zeros(config.shape, bool)
     keep_out[10:14, 10:14] = True
     reference = with_keep_out(square_pad(config.shape), keep_out)
     for name in ("test4",):
-        for design in (with_keep_out_bounds(preset(name), reference, config),
-                       with_keep_out_bounds(preset(name).__class__("silc_mpc_constrained", preset(name).weights),
-                                            reference, config)):
+        for algorithm in (None, "silc_mpc_constrained"):
+            design = build_design(DesignOptions(preset=name, algorithm=algorithm), calibration=config.calibration,
+                                  reference=reference)
             result = simulate(design, config, 4, reference=reference, keep_maps=True)
             assert all(np.all(p[keep_out] == 0) for p in result.pulse_widths_us[1:])
 

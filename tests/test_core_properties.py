@@ -4,17 +4,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from silc_ros.plant import EjetPrinter, PrinterConfig
-from silc_ros.presets import preset
-from silc_ros.references import flat_film
-from silc_ros.simulator import build_controller
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import build_controller
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
+from silc_ros.model.references import flat_film
 
 CONFIG = PrinterConfig(rows=8, cols=8)
 
 values = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
                    st.floats(min_value=0, max_value=4000, width=32))
 arrays = st.one_of(
-    hnp.arrays(dtype=st.sampled_from([np.float32, np.float64]), shape=st.sampled_from([(8, 8), (8, 7), (64,), (2, 8, 8)]),
+    hnp.arrays(dtype=st.sampled_from([np.float32, np.float64]),
+               shape=st.sampled_from([(8, 8), (8, 7), (64,), (2, 8, 8)]),
                elements=values),
     hnp.arrays(dtype=st.sampled_from([np.int64, np.uint8, np.bool_]), shape=st.sampled_from([(8, 8), (4, 4)])),
     hnp.arrays(dtype=np.complex128, shape=(8, 8)),

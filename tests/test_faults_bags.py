@@ -13,8 +13,8 @@ import pytest
 
 from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, print_log
 from msg_tools.bag_reader import find_mcap_file, has_footer
-from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
 from msg_tools_helpers import cli_cmd
+from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
 
 LAYERS = 10
 

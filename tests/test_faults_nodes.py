@@ -10,10 +10,11 @@ import signal
 import numpy as np
 
 from ros_cell_helpers import SMALL, node_cmd, probe, procs  # noqa: F401
-from silc_ros import ros_interface as ri
-from silc_ros.plant import PrinterConfig
-from silc_ros.presets import ControllerDesign, preset
-from silc_ros.simulator import simulate
+from silc_ros.laws.constrained_mpc import ConstrainedDesign
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import simulate
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.ros import interface as ri
 
 GRID = (24, 24)
 
@@ -21,10 +22,10 @@ GRID = (24, 24)
 def test_constrained_controller_sigkill_restart_is_bit_identical(procs, ros_domain, ros_env, tmp_path):  # noqa: F811
     job, layers, kill_after = "job-ctl-restart", 8, 3
     weights = preset("test4").weights
-    design = ControllerDesign("silc_mpc_constrained", weights, "constrained")
+    design = ConstrainedDesign(weights=weights, label="constrained")
     sim = simulate(design, PrinterConfig(rows=GRID[0], cols=GRID[1], seed=4), layers, keep_maps=True)
     substrate = None
-    from silc_ros.plant import EjetPrinter
+    from silc_ros.model.plant import EjetPrinter
     substrate = EjetPrinter(PrinterConfig(rows=GRID[0], cols=GRID[1], seed=4)).scan()
     floats = lambda v: "[" + ",".join(repr(float(x)) for x in v) + "]"   # noqa: E731
     cmd = node_cmd("controller_node", *SMALL, "-p", "algorithm:=silc_mpc_constrained", "-p", "preset:=''",

@@ -39,7 +39,9 @@ CASES = [   # (node, parameters, words the message must contain)
 def results(tmp_path_factory):
     """Run every case at once (each node exits before touching DDS) and collect (code, stderr)."""
     import os
+
     from conftest import next_domain_id
+
     from msg_tools.dds import apply_loopback_profile
     from ros_cell_helpers import REPO
     env = dict(os.environ)   # as the ros_env fixture (module scope: one domain for all cases)

@@ -3,14 +3,23 @@ import numpy as np
 import pytest
 import scipy.fft
 
-from silc_ros.kernels import gaussian_kernel, kernel_transfer
-from silc_ros.layer_stability import (analyse_design, closed_loop_matrices, eigenvalues, fitted_rate,
-                                      full_spectrum_image, predict_errors, spectral_radius_map, stability_radius,
-                                      steady_state, worst_case_spectral_radius_map)
-from silc_ros.plant import EjetPrinter, PrinterConfig
-from silc_ros.presets import PRESETS, no_silc_design
-from silc_ros.references import flat_film
-from silc_ros.simulator import preprint_pulse_width_us, simulate
+from silc_ros.analysis.layer_stability import (
+    analyse_design,
+    closed_loop_matrices,
+    eigenvalues,
+    fitted_rate,
+    full_spectrum_image,
+    predict_errors,
+    spectral_radius_map,
+    stability_radius,
+    steady_state,
+    worst_case_spectral_radius_map,
+)
+from silc_ros.laws.presets import PRESETS, no_silc_design
+from silc_ros.loop.simulator import preprint_pulse_width_us, simulate
+from silc_ros.model.kernels import gaussian_kernel, kernel_transfer
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
+from silc_ros.model.references import flat_film
 
 SHAPE = (32, 32)
 
@@ -88,7 +97,8 @@ def prediction_for(name, config, layers):
     substrate = EjetPrinter(config).scan().astype(float)
     plant = (1 + config.repetitive_error) * h0
     return law, plant, predict_errors(law, plant, scipy.fft.rfft2(np.full(config.shape, float(first))),
-                                      -scipy.fft.rfft2(substrate), scipy.fft.rfft2(flat_film(config.shape).increment_nm),
+                                      -scipy.fft.rfft2(substrate),
+                                      scipy.fft.rfft2(flat_film(config.shape).increment_nm),
                                       config.shape, layers)
 
 

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ros_cell_helpers import SMALL, node_cmd, probe, procs  # noqa: F401
-from silc_ros import ros_interface as ri
+from silc_ros.ros import interface as ri
 
 SHAPE = (24, 24)
 JOB_P, JOB_C = "job-prop-printer", "job-prop-controller"

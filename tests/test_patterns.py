@@ -8,11 +8,23 @@ import matplotlib.image  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from silc_ros.metrics import compute_layer_metrics  # noqa: E402
-from silc_ros.patterns import (PATTERNS, PatternReference, ScheduledReference, erode_periodic,  # noqa: E402
-                               heightmap_reference, load_heightmap, pattern_errors, pattern_reference, ring,
-                               square_pad, staircase, stopping_staircase, with_keep_out)
-from silc_ros.references import Reference, flat_film  # noqa: E402
+from silc_ros.model.metrics import compute_layer_metrics  # noqa: E402
+from silc_ros.model.patterns import (  # noqa: E402
+    PATTERNS,
+    PatternReference,
+    ScheduledReference,
+    erode_periodic,
+    heightmap_reference,
+    load_heightmap,
+    pattern_errors,
+    pattern_reference,
+    ring,
+    square_pad,
+    staircase,
+    stopping_staircase,
+    with_keep_out,
+)
+from silc_ros.model.references import Reference, flat_film  # noqa: E402
 
 
 def test_square_pad_has_a_zero_margin_and_is_the_film():
@@ -62,9 +74,9 @@ def test_stopping_staircase_stops_growing_after_its_layers():
 
 
 def test_controller_tracks_a_stopping_staircase():
-    from silc_ros.plant import PrinterConfig
-    from silc_ros.presets import preset
-    from silc_ros.simulator import simulate
+    from silc_ros.laws.presets import preset
+    from silc_ros.loop.simulator import simulate
+    from silc_ros.model.plant import PrinterConfig
 
     ref = stopping_staircase((24, 32), steps=2, layers_per_step=4)     # band 0 stops after 4 layers, band 1 after 8
     config = PrinterConfig(rows=24, cols=32, seed=1)

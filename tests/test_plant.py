@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import scipy.fft
 
-from silc_ros.calibration import PulseCalibration
-from silc_ros.kernels import gaussian_kernel, kernel_transfer, validate_kernel
-from silc_ros.plant import EjetPrinter, PrinterConfig
-from silc_ros.simulator import preprint_pulse_width_us
+from silc_ros.loop.simulator import preprint_pulse_width_us
+from silc_ros.model.calibration import PulseCalibration
+from silc_ros.model.kernels import gaussian_kernel, kernel_transfer, validate_kernel
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
 
 QUIET = dict(noise_variance=0.0, repetitive_error=0.0, spreading_per_nm=0.0, scan_noise_nm=0.0,
              substrate_roughness_nm=0.0)

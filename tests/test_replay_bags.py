@@ -8,11 +8,11 @@ import pytest
 
 from msg_tools.bag_reader import read_bag
 from ros_cell_helpers import REPO, node_cmd, probe, procs, read_with_rosbags, rosbags_grid  # noqa: F401
-from silc_ros import ros_interface as ri
-from silc_ros.plant import PrinterConfig
-from silc_ros.presets import preset
-from silc_ros.report import read_cell_bag
-from silc_ros.simulator import simulate
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import simulate
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.ros import interface as ri
+from silc_ros.ros.bag_record import read_cell_bag
 
 BAGS = {"test2": REPO / "bags" / "test2_seed0", "test4": REPO / "bags" / "test4_seed0"}
 FIELDS = ("layer_error", "total_error", "roughness_nm", "model_uncertainty")
@@ -63,7 +63,7 @@ def test_recorded_scans_into_fresh_controller_reproduce_maps(procs, ros_domain, 
         for layer in range(1, 26):
             p.scan_pub.publish(scans[layer])
             if layer < 25:
-                p.spin_until(lambda: any(m.layer == layer + 1 for m in p.maps), 30, f"map {layer + 1}")
+                p.spin_until(lambda n=layer + 1: any(m.layer == n for m in p.maps), 30, f"map {layer + 1}")
         p.spin_until(lambda: any(s.name == ri.DIAG_CONTROLLER_UPDATE and s.integer("layer") == 25
                                  for s in p.statuses), 30, "last update")
         replayed = {}
@@ -89,7 +89,7 @@ def test_recorded_maps_into_fresh_printer_reproduce_scans(procs, ros_domain, ros
         p.retry_until(lambda: p.command("republish", record.job_id, 25, grant=25), lambda: p.scans, "substrate scan")
         for layer in range(1, 26):
             p.map_pub.publish(maps[layer])
-            p.spin_until(lambda: any(s.layer == layer for s in p.scans), 30, f"scan {layer}")
+            p.spin_until(lambda n=layer: any(s.layer == n for s in p.scans), 30, f"scan {layer}")
         replayed = {s.layer: s.array for s in reversed(p.scans)}
         assert sorted(replayed) == list(range(26))
         for layer, array in replayed.items():

@@ -6,14 +6,24 @@ import numpy as np
 import pytest
 import scipy.fft
 
-from silc_ros.kernels import gaussian_kernel, kernel_transfer
-from silc_ros.no_silc import no_silc_filters
-from silc_ros.rmc import (IntervalKernel, design_rmc, half_spectrum_weights, iid_interval_mean_square_gain,
-                          log_weight_grid, no_silc_rmc, radius_matrix_norms, rmc_analysis, rmc_map,
-                          rmc_map_broadcast, spectral_norm_of_map)
-from silc_ros.plant import EjetPrinter, PrinterConfig
-from silc_ros.presets import no_silc_design
-from silc_ros.silc_mpc_dense import lifted_plant
+from silc_ros.analysis.rmc import (
+    IntervalKernel,
+    design_rmc,
+    half_spectrum_weights,
+    iid_interval_mean_square_gain,
+    log_weight_grid,
+    no_silc_rmc,
+    radius_matrix_norms,
+    rmc_analysis,
+    rmc_map,
+    rmc_map_broadcast,
+    spectral_norm_of_map,
+)
+from silc_ros.laws.no_silc import no_silc_filters
+from silc_ros.laws.presets import no_silc_design
+from silc_ros.laws.silc_mpc_dense import lifted_plant
+from silc_ros.model.kernels import gaussian_kernel, kernel_transfer
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
 
 # A 1x3 kernel on a 1x5 periodic grid: the lifted plant is 5x5 with 15 uncertain entries,
 # so all 2^15 vertices of the interval matrix can be enumerated.

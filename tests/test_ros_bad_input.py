@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from ros_cell_helpers import SMALL, node_cmd, probe, procs  # noqa: F401
-from silc_ros import ros_interface as ri
-from silc_ros.plant import EjetPrinter, PrinterConfig
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
+from silc_ros.ros import interface as ri
 
 JOB = "job-bad-input"
 SHAPE = (24, 24)
@@ -112,7 +112,8 @@ def test_controller_ignores_bad_scans(procs, ros_domain, ros_env):  # noqa: F811
                      lambda: p.scan_pub.publish(ri.grid_to_msg(np.zeros((4, 4)), JOB, 0))):
             before = len(p.errors(ri.DIAG_CONTROLLER_INPUT))
             send()
-            p.spin_until(lambda: len(p.errors(ri.DIAG_CONTROLLER_INPUT)) > before, 20, f"controller ERROR {p.statuses}")
+            p.spin_until(lambda n=before: len(p.errors(ri.DIAG_CONTROLLER_INPUT)) > n, 20,
+                         f"controller ERROR {p.statuses}")
         assert not p.maps
         p.scan_pub.publish(ri.grid_to_msg(scan, JOB, 0))
         p.spin_until(lambda: len(p.maps) == 1, 20, "layer-1 map")

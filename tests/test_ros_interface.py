@@ -10,9 +10,9 @@ import pytest
 
 from msg_tools.arrays import multiarray_to_numpy
 from ros_cell_helpers import REPO
-from silc_ros import ros_interface as ri
-from silc_ros.durable_state import load_state, save_state, state_path
-from silc_ros.node_params import ParameterError, ParamSpec, coerce, split_argv
+from silc_ros.cell.durable_state import load_state, save_state, state_path
+from silc_ros.ros import interface as ri
+from silc_ros.ros.params import ParameterError, ParamSpec, coerce, split_argv
 
 
 def test_grid_layout_is_row_major_with_identity():
@@ -45,7 +45,7 @@ def test_job_ids_are_file_safe():
 
 def test_job_command_round_trip_and_rejects():
     cmd = ri.JobCommand("grant", "job-1", 25, 3, 9, 150.0, False)
-    assert ri.parse_command(cmd.to_msg().data) == cmd
+    assert ri.parse_command(ri.command_to_msg(cmd).data) == cmd
     for text in ("not json", "[1]", '{"command": "start"}', '{"command": "__import__(\'os\')", "job_id": "a",'
                  ' "layers": 1}', '{"command": "start", "job_id": "a", "layers": 0}',
                  '{"command": "start", "job_id": "a", "layers": 2, "grant": 3}',
@@ -94,8 +94,8 @@ def test_parameter_coercion():
 
 
 def test_printer_kernel_offset_parameter():
-    from silc_ros import printer_node
-    from silc_ros.node_params import printer_config_from_values
+    from silc_ros.ros import printer_node
+    from silc_ros.ros.params import printer_config_from_values
 
     values = {spec.name: spec.default for spec in printer_node.SPECS}
     assert printer_config_from_values(values).kernel_offset is None
@@ -119,7 +119,7 @@ def test_split_argv_translates_params_file():
                                            ("controller_node", "preset (str, default 'test4')"),
                                            ("supervisor_node", "layer_timeout_s (float, s, default 10.0)")])
 def test_node_help_lists_parameters(module, expect):
-    out = subprocess.run([sys.executable, "-m", f"silc_ros.{module}", "--help"], cwd=REPO, capture_output=True,
+    out = subprocess.run([sys.executable, "-m", f"silc_ros.ros.{module}", "--help"], cwd=REPO, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and expect in out.stdout and "--params-file FILE" in out.stdout
 
@@ -127,9 +127,10 @@ def test_node_help_lists_parameters(module, expect):
 def test_bad_parameter_exits_2_with_message(ros_env, tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text(json.dumps({"controller_node": {"ros__parameters": {"preset": "test9"}}}))
-    out = subprocess.run([sys.executable, "-m", "silc_ros.controller_node", "--params-file", str(params)],
+    out = subprocess.run([sys.executable, "-m", "silc_ros.ros.controller_node", "--params-file", str(params)],
                          cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "parameter error: parameter preset must be one of" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "silc_ros.printer_node", "--ros-args", "-p", "min_pulse_us:=5000.0"],
+    out = subprocess.run([sys.executable, "-m", "silc_ros.ros.printer_node", "--ros-args",
+                          "-p", "min_pulse_us:=5000.0"],
                          cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "pulse-width limits" in out.stderr

@@ -8,10 +8,10 @@ import signal
 import numpy as np
 
 from ros_cell_helpers import SMALL, node_cmd, probe, procs  # noqa: F401
-from silc_ros import ros_interface as ri
-from silc_ros.plant import PrinterConfig
-from silc_ros.presets import preset
-from silc_ros.simulator import simulate
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import simulate
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.ros import interface as ri
 
 JOB, LAYERS, KILL_AFTER = "job-restart", 8, 3
 

@@ -4,13 +4,20 @@ import json
 import numpy as np
 import pytest
 
+from silc_ros.analysis.rmc import IntervalKernel, design_rmc
+from silc_ros.analysis.run_to_run import (
+    format_table,
+    late_growth_factor,
+    persistent_vertex,
+    plot_run_to_run,
+    run_experiment,
+    run_to_run_config,
+    turning_iteration,
+)
 from silc_ros.cli.rmc import main
-from silc_ros.kernels import gaussian_kernel
-from silc_ros.plant import EjetPrinter, PrinterConfig
-from silc_ros.presets import no_silc_design
-from silc_ros.rmc import IntervalKernel, design_rmc
-from silc_ros.run_to_run import (format_table, late_growth_factor, persistent_vertex, plot_run_to_run, run_experiment,
-                                 run_to_run_config, turning_iteration)
+from silc_ros.laws.presets import no_silc_design
+from silc_ros.model.kernels import gaussian_kernel
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
 
 SMALL = PrinterConfig(rows=24, cols=24)
 

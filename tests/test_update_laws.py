@@ -4,11 +4,11 @@ import pytest
 import scipy.fft
 
 from lifted_cost import minimise_mpc_cost
-from silc_ros.ho_silc import ho_silc_filters
-from silc_ros.kernels import gaussian_kernel, kernel_transfer
-from silc_ros.no_silc import no_silc_filters
-from silc_ros.silc_mpc import MpcWeights, horizon_matrices, silc_mpc_law, silc_mpc_plan
-from silc_ros.silc_mpc_dense import DenseSilcMpc, check_dense_size, lifted_plant
+from silc_ros.laws.ho_silc import ho_silc_filters
+from silc_ros.laws.no_silc import no_silc_filters
+from silc_ros.laws.silc_mpc import MpcWeights, horizon_matrices, silc_mpc_law, silc_mpc_plan
+from silc_ros.laws.silc_mpc_dense import DenseSilcMpc, check_dense_size, lifted_plant
+from silc_ros.model.kernels import gaussian_kernel, kernel_transfer
 
 SHAPE = (6, 8)
 

@@ -1,14 +1,19 @@
-"""The exact worst spatially invariant member of the interval plant (silc_ros.worst_vertex)."""
+"""The exact worst spatially invariant member of the interval plant (silc_ros.analysis.worst_vertex)."""
 import itertools
 
 import numpy as np
 import pytest
 
-from silc_ros.kernels import gaussian_kernel, kernel_transfer
-from silc_ros.presets import no_silc_design
-from silc_ros.rmc import IntervalKernel, design_rmc
-from silc_ros.worst_vertex import (bin_phases, iteration_map_moduli, spectral_radius, worst_bin_moduli,
-                                   worst_vertex)
+from silc_ros.analysis.rmc import IntervalKernel, design_rmc
+from silc_ros.analysis.worst_vertex import (
+    bin_phases,
+    iteration_map_moduli,
+    spectral_radius,
+    worst_bin_moduli,
+    worst_vertex,
+)
+from silc_ros.laws.presets import no_silc_design
+from silc_ros.model.kernels import gaussian_kernel, kernel_transfer
 
 
 def _all_vertex_moduli(analysis, interval, shape):

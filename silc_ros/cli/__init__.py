@@ -1,0 +1,1 @@
+"""Command-line front ends: ``silc-sim``, ``silc-rmc``, ``silc-cell``."""

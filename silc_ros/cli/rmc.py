@@ -22,11 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from ..kernels import gaussian_kernel, kernel_transfer
-from ..presets import preset, preset_key
-from ..rmc import (DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, iid_interval_mean_square_gain,
-                   log_weight_grid, no_silc_rmc, plot_rmc_map, radius_matrix_norms, rmc_map)
-from ..worst_vertex import worst_vertex
+from ..analysis.rmc import (
+    DEFAULT_TAP_SIGMA_NM_PER_UM,
+    SIGMA_LEVELS,
+    IntervalKernel,
+    iid_interval_mean_square_gain,
+    log_weight_grid,
+    no_silc_rmc,
+    plot_rmc_map,
+    radius_matrix_norms,
+    rmc_map,
+)
+from ..analysis.worst_vertex import worst_vertex
+from ..laws.presets import preset, preset_key
+from ..model.kernels import gaussian_kernel, kernel_transfer
 
 EPILOG = """\
 units: kernels and bounds in nm of height per µm of input f; r_int, r_max in nm/µm and, in
@@ -163,7 +172,7 @@ def run_single(args) -> int:
 
 
 def _overlay(spec: str) -> dict[str, tuple[float, float]]:
-    from ..run_to_run import DEFAULT_DESIGNS, VERTEX_DESIGNS
+    from ..analysis.run_to_run import DEFAULT_DESIGNS, VERTEX_DESIGNS
 
     if spec == "none":
         return {}
@@ -211,12 +220,12 @@ def run_map(args) -> int:
 
 
 def run_run_to_run(args) -> int:
-    from ..run_to_run import format_table, plot_run_to_run, run_experiment
+    from ..analysis.run_to_run import format_table, plot_run_to_run, run_experiment
 
     seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
     if args.iterations < 2 or not seeds:
         raise ValueError("need --iterations >= 2 and at least one seed")
-    from ..plant import PrinterConfig
+    from ..model.plant import PrinterConfig
 
     try:
         target = tuple(float(v) for v in args.target.split(","))
@@ -245,7 +254,7 @@ def run_run_to_run(args) -> int:
 
 
 def run_layer_stability(args) -> int:
-    from ..layer_stability import analyse_design, plot_spectral_radius_maps, spectral_radius_map
+    from ..analysis.layer_stability import analyse_design, plot_spectral_radius_maps, spectral_radius_map
 
     shape = _shape(args)
     kernel = gaussian_kernel(args.kernel_size)
@@ -261,7 +270,8 @@ def run_layer_stability(args) -> int:
         design = preset(name)
         report = analyse_design(design, kernel, shape, radii, args.circle_points, name)
         reports.append(report)
-        maps[name] = spectral_radius_map(design.build_law(kernel_transfer(kernel, shape)), kernel_transfer(kernel, shape))
+        transfer = kernel_transfer(kernel, shape)
+        maps[name] = spectral_radius_map(design.build_law(transfer), transfer)
         worst = " | ".join(f"{report.rho_worst_case[r]:.5f}" for r in radii)
         print(f"| {name} | {report.rho_nominal:.6f} {report.worst_bin} | {report.dc_rate:.4f} | "
               f"{report.layers_per_decade:.4g} | {worst} | {report.stability_radius:.4g} | "

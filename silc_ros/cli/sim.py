@@ -14,47 +14,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from ..controller import UpdateInfo
-from ..metrics import LayerMetrics
-from ..plant import NOISE_MODES, PrinterConfig
-from ..plots import plot_fig4
-from ..constrained_mpc import ClippedDesign, ConstrainedDesign, constrained_design
-from ..patterns import PATTERNS, load_heightmap, pattern_reference, with_keep_out, read_gray_image
-from ..presets import ALGORITHMS, ControllerDesign, preset
-from ..references import DEFAULT_INCREMENT_NM, Reference
-from ..silc_mpc import MpcWeights
-from ..simulator import SimulationResult, simulate
-
-
-def parse_grid(text: str) -> tuple[int, int]:
-    """``"100x100"`` → ``(100, 100)`` (rows x cols)."""
-    try:
-        rows, cols = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"grid must look like 100x100, got {text!r}") from None
-    if rows < 1 or cols < 1:
-        raise argparse.ArgumentTypeError("grid sides must be positive")
-    return rows, cols
-
-
-def parse_int_list(text: str) -> list[int]:
-    """``"1,2,5-7"`` → ``[1, 2, 5, 6, 7]``."""
-    values: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if "-" in part:
-            lo, hi = part.split("-")
-            values.extend(range(int(lo), int(hi) + 1))
-        elif part:
-            values.append(int(part))
-    if not values:
-        raise argparse.ArgumentTypeError(f"empty list {text!r}")
-    return values
+from ..laws.design import DesignOptions, build_design
+from ..laws.presets import ALGORITHMS
+from ..loop.controller import UpdateInfo
+from ..loop.simulator import SimulationResult, simulate
+from ..model.metrics import LayerMetrics
+from ..model.patterns import PATTERNS, load_heightmap, pattern_reference, read_gray_image, with_keep_out
+from ..model.plant import NOISE_MODES, PrinterConfig
+from ..model.references import DEFAULT_INCREMENT_NM, Reference
+from .options import parse_grid, parse_int_list
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,8 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     law.add_argument("--q", type=float, nargs="+", help="[q_Δe, q_1, ..., q_N] (no_silc: one value q)")
     law.add_argument("--s", type=float, nargs="+", help="input weights [s_1..s_N]")
     law.add_argument("--r", type=float, nargs="+", help="input-change weights [r_1..r_N]")
-    law.add_argument("--terminal", type=float, default=0.0,
-                     help="terminal cost P_N (silc_mpc and silc_mpc_constrained, default 0)")
+    law.add_argument("--terminal", type=float,
+                     help="terminal cost P_N (silc_mpc and silc_mpc_constrained; default: the preset's, 0 with "
+                          "explicit weights)")
     law.add_argument("--compare", type=parse_int_list, metavar="1,2,...",
                      help="run several presets on the same seeds, plot them together, print a table")
     job = parser.add_argument_group("job")
@@ -118,20 +91,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def design_from_args(args: argparse.Namespace) -> ControllerDesign:
-    if args.controller is None:
-        return preset(args.test or 4)
-    if args.test is not None:
+def design_options(args: argparse.Namespace, test: int | None = None) -> DesignOptions:
+    """The law of the command line (``test`` overrides ``--test``, for ``--compare``)."""
+    weight_map = None
+    if args.error_weights is not None:
+        image, full_scale = read_gray_image(args.error_weights)
+        weight_map = image if args.error_weights.suffix.lower() == ".npy" else image / full_scale
+    explicit = args.controller is not None
+    if test is None and explicit and args.test is not None:
         raise ValueError("give either --test or --controller with weights, not both")
-    if not (args.q and args.s and args.r):
+    if explicit and not (args.q and args.s and args.r):
         raise ValueError("--controller needs --q, --s and --r")
-    q = list(args.q)
-    if args.controller == "no_silc":
-        if len(q) != 1:
-            raise ValueError("no_silc takes one error weight: --q q")
-        q = [q[0], 0.0]
-    return ControllerDesign(args.controller, MpcWeights(q=q, s=args.s, r=args.r, terminal=args.terminal),
-                            f"{args.controller} q={args.q} s={args.s} r={args.r} P_N={args.terminal}")
+    return DesignOptions(preset=test if test is not None else (None if explicit else (args.test or 4)),
+                         algorithm=args.controller, q=args.q, s=args.s, r=args.r, terminal=args.terminal,
+                         margin_weight=args.margin_weight, error_weight_map=weight_map,
+                         roughness_weight=args.roughness_weight)
 
 
 def reference_from_args(args: argparse.Namespace, shape: tuple[int, int]) -> Reference:
@@ -146,58 +120,6 @@ def reference_from_args(args: argparse.Namespace, shape: tuple[int, int]) -> Ref
             raise ValueError(f"keep-out mask {mask.shape} does not match the grid {shape}")
         reference = with_keep_out(reference, mask > 0)
     return reference
-
-
-def with_keep_out_bounds(design: ControllerDesign, reference: Reference, config: PrinterConfig) -> ControllerDesign:
-    """Enforce a keep-out region: inside the constrained solve, or by clipping the unconstrained SILC-MPC."""
-    keep_out = getattr(reference, "keep_out_mask", None)
-    if keep_out is None or not keep_out.any():
-        return design
-    upper = reference.input_upper_bound_um(config.calibration.input_limits_um[1])
-    if design.algorithm == "silc_mpc_constrained":
-        return constrained_design(design.weights, config.calibration, upper_bound_um=upper, label=design.label)
-    if design.algorithm == "silc_mpc":
-        return ClippedDesign(weights=design.weights, label=design.label + " (clipped)",
-                             input_limits_um=config.calibration.input_limits_um, upper_bound_um=upper)
-    raise ValueError("keep-out regions need --controller silc_mpc or silc_mpc_constrained (or --test 4-6)")
-
-
-def with_error_weights(design: ControllerDesign, reference: Reference, config: PrinterConfig,
-                       margin_weight: float | None = None, weight_map_path: Path | None = None,
-                       roughness_weight: float = 0.0) -> ControllerDesign:
-    """Give a constrained design the error weights of ``--margin-weight``/``--error-weights``/``--roughness-weight``."""
-    if margin_weight is None and weight_map_path is None and not roughness_weight:
-        return design
-    if design.algorithm != "silc_mpc_constrained":
-        raise ValueError("--margin-weight / --error-weights / --roughness-weight need --controller "
-                         "silc_mpc_constrained")
-    if roughness_weight:
-        design = with_roughness_weight(design, reference, config, roughness_weight)
-        if margin_weight is None and weight_map_path is None:
-            return design
-    if weight_map_path is not None:
-        image, full_scale = read_gray_image(weight_map_path)
-        weight_map = image if weight_map_path.suffix.lower() == ".npy" else image / full_scale
-        if weight_map.shape != reference.shape:
-            raise ValueError(f"error weight map {weight_map.shape} does not match the grid {reference.shape}")
-    else:
-        from ..patterns import film_error_weights
-        weight_map = film_error_weights(reference, margin_weight)
-    label = design.label + (f" margin weight {margin_weight:g}" if margin_weight is not None else " weighted")
-    if isinstance(design, ConstrainedDesign):
-        return replace(design, error_weight_map=weight_map, label=label)
-    return constrained_design(design.weights, config.calibration, label=label, error_weight_map=weight_map)
-
-
-def with_roughness_weight(design: ControllerDesign, reference: Reference, config: PrinterConfig,
-                          roughness_weight: float) -> ConstrainedDesign:
-    """A constrained design with the film-variance weight of ``--roughness-weight`` (film = the pattern's)."""
-    film = np.asarray(reference.film_mask, dtype=bool)
-    label = design.label + f" roughness weight {roughness_weight:g}"
-    if isinstance(design, ConstrainedDesign):
-        return replace(design, roughness_weight=roughness_weight, film_mask=film, label=label)
-    return constrained_design(design.weights, config.calibration, label=label, roughness_weight=roughness_weight,
-                              reference=reference)
 
 
 def progress_line(label: str, m: LayerMetrics, info: UpdateInfo | None = None) -> str:
@@ -244,15 +166,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.layers < 1:
             raise ValueError("--layers must be at least 1")
-        designs = [preset(n) for n in args.compare] if args.compare else [design_from_args(args)]
+        options = [design_options(args, n) for n in args.compare] if args.compare else [design_options(args)]
         seeds = args.seeds or [args.seed]
         base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
                              noise_mode=args.noise_mode, repetitive_error=args.repetitive_error,
                              spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
         reference = reference_from_args(args, args.grid)
-        designs = [with_error_weights(with_keep_out_bounds(d, reference, base), reference, base,
-                                      args.margin_weight, args.error_weights, args.roughness_weight)
-                   for d in designs]
+        designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
     except (ValueError, OSError) as error:
         parser.error(str(error))
     runs: dict[str, list[SimulationResult]] = {}
@@ -275,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps(payload, indent=1))
         print(f"wrote {args.json}")
     if args.plot:
+        from ..report.plots import plot_fig4  # matplotlib only when drawing
         plot_fig4({label: results[0].metrics for label, results in runs.items()}, args.plot,
                   f"seed {seeds[0]}, {args.grid[0]}x{args.grid[1]} grid")
         print(f"wrote {args.plot}")

@@ -1,0 +1,68 @@
+"""Atomic per-job state files (``np.savez``), so the part outlives the processes.
+
+A state file is written to a temporary file in the same directory, flushed and
+``fsync``-ed, then ``os.replace``-d over the old one and the directory is
+``fsync``-ed: a reader (or a node restarted after SIGKILL) sees either the old
+or the new state, never a torn one. Files are read with
+``allow_pickle=False``: only plain numeric and string arrays are stored.
+
+Files: ``<state_dir>/<job_id>.<role>.npz`` with role ``printer`` or ``controller``.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .messages import check_job_id
+
+
+def state_path(state_dir: str | os.PathLike[str], job_id: str, role: str) -> Path:
+    """``<state_dir>/<job_id>.<role>.npz`` (the job id is validated, so it cannot escape the directory)."""
+    return Path(state_dir) / f"{check_job_id(job_id)}.{role}.npz"
+
+
+def save_state(path: str | os.PathLike[str], **arrays: Any) -> Path:
+    """Atomically write ``arrays`` (numbers, strings, numeric arrays) to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+    return path
+
+
+def load_state(path: str | os.PathLike[str]) -> dict[str, np.ndarray] | None:
+    """The arrays of a state file, or ``None`` if there is none (``ValueError`` if it is unreadable)."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except Exception as exc:  # noqa: BLE001 - report any corruption the same way
+        raise ValueError(f"state file {path} is unreadable: {exc}") from None
+
+
+def scalar(state: dict[str, np.ndarray], key: str) -> Any:
+    """A 0-d entry as a Python scalar (``str`` for strings)."""
+    value = state[key]
+    return value.item() if value.ndim == 0 else value

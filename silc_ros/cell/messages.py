@@ -1,0 +1,192 @@
+"""The cell's job messages as plain data: identities, job commands, diagnostic statuses.
+
+No ROS here: these are the decoded forms the job protocol works on (the ROS
+adapters in :mod:`silc_ros.ros.interface` convert messages to and from them).
+
+Identity of every map and scan: the label ``"job=<job_id>;layer=<n>"`` of the
+leading dimension (see :mod:`silc_ros.ros.interface` for the full layout).
+
+Job commands (``std_msgs/String`` holding a JSON object, parsed with
+``json.loads`` only, never evaluated or unpickled)::
+
+    {"command": "start" | "grant" | "republish" | "stop", "job_id": "...", "layers": L,
+     "grant": n, "seq": k, "increment_nm": 150.0, "run_to_run": false}
+"""
+from __future__ import annotations
+
+import json
+import re
+import secrets
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+# -- identity ------------------------------------------------------------------------------------
+JOB_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_IDENTITY = re.compile(r"^job=(?P<job>[^;=]+);layer=(?P<layer>\d{1,9})$")
+ROWS_LABEL, COLS_LABEL = "rows", "cols"
+
+# -- diagnostics status names (DiagnosticStatus.name); hardware_id is the node's full name ------
+DIAG_PRINTER_LAYER = "printer/layer"
+DIAG_PRINTER_INPUT = "printer/input"
+DIAG_PRINTER_JOB = "printer/job"
+DIAG_CONTROLLER_UPDATE = "controller/update"
+DIAG_CONTROLLER_INPUT = "controller/input"
+DIAG_CONTROLLER_JOB = "controller/job"
+DIAG_PRINTER_READY = "printer/ready"
+DIAG_CONTROLLER_READY = "controller/ready"
+DIAG_SUPERVISOR_PROGRESS = "supervisor/progress"
+DIAG_SUPERVISOR_METRICS = "supervisor/metrics"
+DIAG_SUPERVISOR_SUMMARY = "supervisor/summary"
+
+OK, WARN, ERROR = 0, 1, 2
+
+COMMANDS = ("start", "grant", "republish", "stop")
+
+
+def check_job_id(job_id: str) -> str:
+    """Return ``job_id`` or raise ``ValueError`` unless it matches :data:`JOB_ID_PATTERN`."""
+    if not isinstance(job_id, str) or not JOB_ID_PATTERN.match(job_id):
+        raise ValueError(f"job id {job_id!r} must match {JOB_ID_PATTERN.pattern}")
+    return job_id
+
+
+def new_job_id() -> str:
+    """A fresh job id such as ``job-20261213-075500-3fa2``."""
+    return time.strftime("job-%Y%m%d-%H%M%S-") + secrets.token_hex(2)
+
+
+def identity_label(job_id: str, layer: int) -> str:
+    """``"job=<job_id>;layer=<n>"``, the label of the leading dimension."""
+    return f"job={check_job_id(job_id)};layer={int(layer)}"
+
+
+def parse_identity(label: str) -> tuple[str, int]:
+    """``(job_id, layer)`` of an identity label; ``ValueError`` if malformed."""
+    match = _IDENTITY.match(label or "")
+    if not match:
+        raise ValueError(f"identity label {label!r} is not 'job=<id>;layer=<n>'")
+    return check_job_id(match["job"]), int(match["layer"])
+
+
+@dataclass(frozen=True)
+class GridMessage:
+    """A decoded map or scan: identity plus the ``M x N`` float32 array."""
+
+    job_id: str
+    layer: int
+    array: np.ndarray
+
+
+
+# -- job commands --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class JobCommand:
+    """A parsed job command (see the module docstring)."""
+
+    command: str
+    job_id: str
+    layers: int
+    grant: int = 0
+    seq: int = 0
+    increment_nm: float = 150.0
+    run_to_run: bool = False
+
+    def __post_init__(self) -> None:
+        if self.command not in COMMANDS:
+            raise ValueError(f"unknown command {self.command!r}; expected one of {COMMANDS}")
+        check_job_id(self.job_id)
+        for name in ("layers", "grant", "seq"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a nonnegative integer, got {value!r}")
+        if self.layers < 1 or self.grant > self.layers:
+            raise ValueError(f"need 1 <= layers and grant <= layers, got layers={self.layers} grant={self.grant}")
+        if not np.isfinite(self.increment_nm) or self.increment_nm <= 0:
+            raise ValueError(f"increment_nm must be positive, got {self.increment_nm!r}")
+
+    def to_json(self) -> str:
+        """The JSON text of this command (what ``std_msgs/String.data`` carries)."""
+        return json.dumps({
+            "command": self.command, "job_id": self.job_id, "layers": self.layers, "grant": self.grant,
+            "seq": self.seq, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run})
+
+
+def parse_command(text: str) -> JobCommand:
+    """Parse a job command JSON text; ``ValueError`` for anything malformed."""
+    if len(text) > 4096:
+        raise ValueError(f"job command of {len(text)} characters is too long")
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"job command is not JSON: {exc}") from None
+    if not isinstance(obj, dict):
+        raise ValueError("job command must be a JSON object")
+    unknown = set(obj) - {"command", "job_id", "layers", "grant", "seq", "increment_nm", "run_to_run"}
+    if unknown:
+        raise ValueError(f"job command has unknown fields {sorted(unknown)}")
+    try:
+        increment = float(obj.get("increment_nm", 150.0))
+    except (TypeError, ValueError):
+        raise ValueError("increment_nm must be a number") from None
+    run_to_run = obj.get("run_to_run", False)
+    if not isinstance(run_to_run, bool):
+        raise ValueError("run_to_run must be true or false")
+    return JobCommand(command=str(obj.get("command")), job_id=obj.get("job_id"), layers=obj.get("layers"),
+                      grant=obj.get("grant", 0), seq=obj.get("seq", 0), increment_nm=increment,
+                      run_to_run=run_to_run)
+
+
+# -- diagnostics ---------------------------------------------------------------------------------
+def format_value(value: Any) -> str:
+    """A KeyValue string: floats with ``repr`` (round-trips exactly), others with ``str``."""
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    return str(value)
+
+
+@dataclass(frozen=True)
+class Status:
+    """A decoded ``DiagnosticStatus``."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: dict[str, str] = field(default_factory=dict)
+
+    def number(self, key: str, default: float = float("nan")) -> float:
+        try:
+            return float(self.values[key])
+        except (KeyError, ValueError):
+            return default
+
+    def integer(self, key: str, default: int = -1) -> int:
+        try:
+            return int(self.values[key])
+        except (KeyError, ValueError):
+            return default
+
+
+def collect_layer_reports(reports: list[Status], job_id: str, model_uncertainty: dict[int, float],
+                          update_ms: dict[int, float]) -> list[Status]:
+    """File the per-layer printer/controller reports of ``job_id`` (first one per layer wins).
+
+    Returns the other statuses of the job (errors, progress) for the caller.
+    """
+    others = []
+    for status in reports:
+        if status.values.get("job", "") not in (job_id, ""):
+            continue
+        layer = status.integer("layer")
+        if status.name == DIAG_PRINTER_LAYER:
+            model_uncertainty.setdefault(layer, status.number("model_uncertainty"))
+        elif status.name == DIAG_CONTROLLER_UPDATE:
+            update_ms.setdefault(layer, status.number("update_ms"))
+        else:
+            others.append(status)
+    return others

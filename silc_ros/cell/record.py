@@ -1,0 +1,53 @@
+"""The cell data of one job as recorded (scans, maps, per-layer reports), and its metrics.
+
+Filled by :func:`silc_ros.ros.bag_record.read_cell_bag` from a bag; everything is
+recomputed with :func:`silc_ros.model.metrics.compute_layer_metrics`, the one
+definition the simulator and the supervisor (live) use too, so all three agree.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model.metrics import LayerMetrics, compute_layer_metrics
+from ..model.references import flat_film
+from .messages import JobCommand
+
+
+@dataclass
+class CellRecord:
+    """The cell data of one job in a bag (first occurrence of every layer; duplicates dropped)."""
+
+    namespace: str
+    job_id: str = ""
+    layers: int = 0
+    increment_nm: float = JobCommand.increment_nm
+    run_to_run: bool = False
+    scans: dict[int, np.ndarray] = field(default_factory=dict)
+    maps: dict[int, np.ndarray] = field(default_factory=dict)
+    model_uncertainty: dict[int, float] = field(default_factory=dict)
+    update_ms: dict[int, float] = field(default_factory=dict)
+    duplicates: int = 0
+    printer_config: dict = field(default_factory=dict)   # PrinterConfig.as_dict() the printer reported
+
+    @property
+    def seed(self) -> int:
+        """The printer's recorded random seed."""
+        return int(self.printer_config["seed"])
+
+    def metrics(self) -> list[LayerMetrics]:
+        """Per-layer metrics of layers ``1..max`` recorded (consecutive from the substrate)."""
+        if 0 not in self.scans:
+            raise ValueError(f"the bag has no substrate scan (layer 0) of job {self.job_id}")
+        reference = flat_film(self.scans[0].shape, self.increment_nm)
+        out, previous, layer = [], self.scans[0], 1
+        while layer in self.scans:
+            scan = self.scans[layer]
+            out.append(compute_layer_metrics(reference, layer, previous, scan,
+                                          self.model_uncertainty.get(layer, float("nan")),
+                                          self.update_ms.get(layer, float("nan")), run_to_run=self.run_to_run))
+            if not self.run_to_run:
+                previous = scan
+            layer += 1
+        return out

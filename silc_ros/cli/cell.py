@@ -1,0 +1,452 @@
+"""``silc-cell``: one printer-cell job as separate processes, recorded to a bag, with a PNG report.
+
+Starts the recorder (``msg-tools record`` of the cell's topics), ``printer_node``,
+``controller_node`` and ``supervisor_node`` as separate processes (each in its own
+process group), forwards the supervisor's progress lines, waits for it, then stops
+the nodes and the recorder with SIGINT (so the bag is finalised) and writes the
+report from the recorded data. Ctrl-C / SIGTERM are forwarded; on every exit
+path no child process is left behind (process groups are SIGKILLed after a
+grace period). The exit code is the job's outcome (the supervisor's exit code;
+1 when a node or the recorder died for good, 2 for bad arguments, 130 when interrupted).
+
+Faults: a node that dies mid-job (SIGKILL, crash) is restarted with the same
+parameters and durable state, up to ``--max-restarts`` times each; the job goes
+on without printing a layer twice. A non-empty bag directory is refused without
+``--force``.
+
+Layout of a job directory ``DIR`` (``--bag``)::
+
+    DIR/metadata.yaml, DIR/DIR_0.mcap       the recording (a rosbag2 bag)
+    DIR/cell/job.json                       job id, the options that define the job, parts
+    DIR/cell/state/<job>.{printer,controller,supervisor}.npz   durable node state
+    DIR/cell/summary.json                   the supervisor's summary (every layer so far)
+    DIR/resume_<k>/                         the recording of the k-th ``--resume`` (a rosbag2 bag)
+    DIR/report.png
+
+``silc-cell --resume DIR`` reindexes parts whose recorder was killed, restarts the
+nodes on the job's options and durable state and continues after the last
+completed layer, recording to the next ``DIR/resume_<k>``.
+
+DDS stays on loopback (``msg_tools/data/fastdds_loopback.xml``); set
+``SILC_DDS_LOOPBACK=0`` for a multi-host cell.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Sequence
+
+from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
+
+from ..laws.presets import preset_key
+from ..model.plant import NOISE_MODES
+from ..ros import interface as ri
+from .options import parse_float_list, parse_grid
+
+EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
+GRACE_S = 10.0
+
+
+def _node_param(text: str) -> str:
+    name, sep, value = text.partition(":=")
+    if not sep or not name.isidentifier() or not value:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME:=VALUE")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="silc-cell", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run one e-jet printer cell job (printer, controller, supervisor, recorder as separate "
+                    "ROS 2 processes),\nrecord it to an MCAP bag and write the seed A Fig. 4 report.",
+        epilog="examples:\n  silc-cell --test 4 --layers 25 --seed 0 --bag out/cell_test4 --force\n"
+               "  silc-cell --test 2 --grid 48x48 --namespace cell1 --bag out/c1 --report out/c1.png\n"
+               "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n\n"
+               "DDS runs on loopback only; SILC_DDS_LOOPBACK=0 opts out (multi-host cells). "
+               "ROS_DOMAIN_ID is honoured.")
+    p.add_argument("--test", default="4", help="seed A Table 1 preset 1..6 (default 4: SILC-MPC N=2 P_N=1)")
+    p.add_argument("--layers", type=int, default=25, help="layers of the job (default 25)")
+    p.add_argument("--seed", type=int, default=0, help="printer random seed (default 0)")
+    p.add_argument("--bag", help="bag directory to write (default out/cell-<job id>)")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty bag directory")
+    p.add_argument("--namespace", default="", help="ROS namespace of the cell, e.g. cell1 (default: root)")
+    p.add_argument("--report", help="PNG report path (default <bag>/report.png)")
+    p.add_argument("--no-report", action="store_true", help="do not write the PNG report")
+    p.add_argument("--grid", type=parse_grid, default=(100, 100), metavar="ROWSxCOLS", help="grid (default 100x100)")
+    p.add_argument("--algorithm", choices=("no_silc", "ho_silc", "silc_mpc"), help="override the preset's law")
+    p.add_argument("--q", type=parse_float_list, help="error weights q_Δe,q_1,...,q_N (with --s and --r)")
+    p.add_argument("--s", type=parse_float_list, help="input weights s_1..s_N")
+    p.add_argument("--r", type=parse_float_list, help="input-change weights r_1..r_N")
+    p.add_argument("--terminal", type=float, help="terminal weight P_N")
+    p.add_argument("--n-mpc", type=int, help="SILC-MPC horizon (checked against the weights)")
+    p.add_argument("--noise-mode", choices=NOISE_MODES, help="printer kernel noise mode")
+    p.add_argument("--run-to-run", action="store_true", help="seed B run-to-run mode")
+    p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
+                   help="extra printer_node parameter, repeatable, checked by the node (printer_node --help), "
+                        "e.g. interval_halfwidth:=0.25 or kernel_offset:=[...] (25 taps, nm/µm)")
+    p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
+                   help="extra controller_node parameter, repeatable (controller_node --help), "
+                        "e.g. first_pulse_width_us:=700.0")
+    p.add_argument("--job-id", help="job id (default generated)")
+    p.add_argument("--layer-timeout", type=float, default=10.0, help="supervisor wait per layer, s (default 10)")
+    p.add_argument("--max-retries", type=int, default=3, help="re-publication requests per layer (default 3)")
+    p.add_argument("--state-dir", help="durable node state directory (default <bag>/cell/state)")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the interrupted job recorded in DIR (its options come from DIR/cell/job.json; "
+                        "the continuation is recorded to DIR/resume_<k>)")
+    p.add_argument("--max-restarts", type=int, default=3,
+                   help="restarts per node (printer, controller, supervisor) that dies mid-job (default 3)")
+    p.add_argument("--pace", type=float, default=0.0,
+                   help="shortest time between two layers, s (emulated print time; default 0)")
+    p.add_argument("--summary-json", help="write the supervisor's JSON summary here")
+    p.add_argument("--log-level", default="warn", choices=("debug", "info", "warn", "error"),
+                   help="ROS log level of printer and controller (default warn)")
+    return p
+
+
+def _param(name: str, value: object) -> list[str]:
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ",".join(repr(float(v)) for v in value) + "]"
+    else:
+        text = str(value)
+    return ["-p", f"{name}:={text}"]
+
+
+class Cell:
+    """The child processes of one job and their orderly (or forced) shutdown."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.stop_requested = ""
+
+    def start(self, name: str, cmd: list[str], stdout=None) -> subprocess.Popen:
+        proc = subprocess.Popen(cmd, env=self.env, stdout=stdout, stdin=subprocess.DEVNULL,
+                                start_new_session=True, text=stdout is not None)
+        self.procs[name] = proc
+        return proc
+
+    def signal(self, name: str, sig: int) -> None:
+        proc = self.procs.get(name)
+        if proc is not None and proc.poll() is None:
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, names: Sequence[str], timeout: float = GRACE_S) -> None:
+        """SIGINT ``names`` (process groups), wait, SIGKILL whatever is left."""
+        for name in names:
+            self.signal(name, signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        for name in names:
+            proc = self.procs.get(name)
+            if proc is None:
+                continue
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f"silc-cell: {name} did not stop within {timeout:g} s; killing it", file=sys.stderr)
+                self.signal(name, signal.SIGKILL)
+                proc.wait(timeout=5)
+
+    def kill_all(self) -> None:
+        for name in self.procs:
+            self.signal(name, signal.SIGKILL)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+def _forward(stream, prefix: str = "", only: str | None = None,
+             seen: tuple[str, threading.Event] | None = None) -> threading.Thread:
+    def run() -> None:
+        for line in iter(stream.readline, ""):
+            if seen is not None and seen[0] in line:
+                seen[1].set()
+            if only is None or only in line:
+                sys.stdout.write(prefix + line)
+                sys.stdout.flush()
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+#: Job options stored in ``<bag>/cell/job.json`` and reused by ``--resume`` (they define the job).
+JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
+               "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir")
+CELL_DIR, JOB_FILE, RESUME_PREFIX = "cell", "job.json", "resume_"
+NODES = ("printer", "controller", "supervisor")
+
+
+def job_file(bag: Path) -> Path:
+    """``<bag>/cell/job.json``: the job id, the options that define the job, and its parts."""
+    return bag / CELL_DIR / JOB_FILE
+
+
+def bag_parts(bag: Path) -> list[Path]:
+    """The bag directories of a job in recording order: ``bag`` and its ``resume_<k>`` continuations."""
+    resumes = sorted((p for p in bag.glob(f"{RESUME_PREFIX}*") if p.is_dir() and p.name[len(RESUME_PREFIX):].isdigit()),
+                     key=lambda p: int(p.name[len(RESUME_PREFIX):]))
+    return [bag, *resumes]
+
+
+def _write_job_file(bag: Path, args: argparse.Namespace, parts: list[str]) -> None:
+    path = job_file(bag)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items() if k in JOB_OPTIONS}
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"job_id": args.job_id, "options": options, "parts": parts}, indent=2))
+    os.replace(tmp, path)
+
+
+def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Path, list[str]]:
+    """``(args of the job, job bag dir, new part dir, parts)`` for ``--resume DIR`` (json.loads only)."""
+    bag = Path(args.resume)
+    path = job_file(bag)
+    try:
+        job = json.loads(path.read_text())
+        options = dict(job["options"])
+        parts = list(job["parts"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"cannot resume {bag}: {path} is missing or unreadable ({exc})") from None
+    unknown = set(options) - set(JOB_OPTIONS)
+    if unknown:
+        raise ValueError(f"cannot resume {bag}: unknown options {sorted(unknown)} in {path}")
+    if options.get("grid") is not None:
+        options["grid"] = tuple(int(v) for v in options["grid"])
+    for key, value in options.items():
+        setattr(args, key, value)
+    ri.check_job_id(args.job_id)
+    numbers = [int(p.name[len(RESUME_PREFIX):]) for p in bag_parts(bag)[1:]]
+    part = bag / f"{RESUME_PREFIX}{max(numbers, default=0) + 1}"
+    return args, bag, part, parts
+
+
+def _complete_parts(bag: Path) -> None:
+    """Reindex every part of the job whose recorder was killed (no summary/footer)."""
+    from msg_tools.bag_reader import find_mcap_file, has_footer
+    from msg_tools.reindex import reindex
+    for part in bag_parts(bag):
+        try:
+            mcap = find_mcap_file(part)
+        except (FileNotFoundError, OSError):
+            continue
+        if mcap.is_file() and not has_footer(mcap):
+            result = reindex(part)
+            print(f"silc-cell: {part} was incomplete (recorder killed); reindexed: {result.message_count} "
+                  f"messages recovered, original kept as {result.backup_path}", flush=True)
+
+
+def merged_record(bag: Path, namespace: str):
+    """The cell record of a job over all its parts (first occurrence of every layer wins)."""
+    from ..ros.bag_record import read_cell_bag
+    merged = None
+    for part in bag_parts(bag):
+        if not (part / "metadata.yaml").exists():
+            continue
+        record = read_cell_bag(part, namespace=namespace)
+        if merged is None:
+            merged = record
+            continue
+        for name in ("scans", "maps", "model_uncertainty", "update_ms"):
+            target = getattr(merged, name)
+            for layer, value in getattr(record, name).items():
+                if layer in target:
+                    merged.duplicates += name in ("scans", "maps")
+                else:
+                    target[layer] = value
+        merged.duplicates += record.duplicates
+        merged.printer_config = merged.printer_config or record.printer_config
+        merged.job_id, merged.layers = merged.job_id or record.job_id, merged.layers or record.layers
+    if merged is None:
+        raise ValueError(f"no recorded part of {bag} has a metadata.yaml")
+    return merged
+
+
+def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: Path) -> None:
+    from ..model.metrics import LayerMetrics
+    from ..report import write_report
+    try:
+        metrics = merged_record(bag, namespace).metrics()
+        source = "bag"
+        if summary.exists():   # layers lost with a killed recorder: the supervisor measured them live
+            live = [LayerMetrics(**m) for m in json.loads(summary.read_text()).get("metrics", [])]
+            if len(live) > len(metrics):
+                metrics, source = live, "supervisor summary (some layers are missing from the bag)"
+        if not metrics:
+            raise ValueError("no printed layer recorded")
+        png = write_report(metrics, report, title)
+        print(f"silc-cell: report ({len(metrics)} layers, from the {source}): {png}", flush=True)
+    except (ValueError, OSError, KeyError, TypeError) as exc:
+        print(f"silc-cell: no report: {exc}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from ..laws.presets import preset
+    resume_parts: list[str] | None = None
+    try:
+        if args.resume:
+            args, bag, part, resume_parts = _load_resume(args)
+        else:
+            args.job_id = ri.check_job_id(args.job_id) if args.job_id else ri.new_job_id()
+            bag = part = Path(args.bag or f"out/cell-{args.job_id}")
+        design = preset(args.test)
+        job_id = args.job_id
+        if args.layers < 1:
+            raise ValueError("--layers must be at least 1")
+        if any(v is not None for v in (args.q, args.s, args.r)) and None in (args.q, args.s, args.r):
+            raise ValueError("--q, --s and --r go together")
+        if args.max_restarts < 0 or args.pace < 0:
+            raise ValueError("--max-restarts and --pace must be nonnegative")
+    except ValueError as exc:
+        print(f"silc-cell: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    if resume_parts is None:
+        try:
+            prepare_bag_dir(bag, force=args.force)
+        except BagExistsError:
+            print(f"silc-cell: bag directory {bag} exists and is not empty (use --force to overwrite)",
+                  file=sys.stderr)
+            return EXIT_BAD_ARGS
+    else:
+        _complete_parts(bag)
+    report = None if args.no_report else Path(args.report) if args.report else bag / "report.png"
+    summary_json = Path(args.summary_json).resolve() if args.summary_json else \
+        (bag / CELL_DIR / "summary.json").resolve()
+
+    from msg_tools.dds import apply_loopback_profile
+    env = dict(os.environ)
+    apply_loopback_profile(env)
+    package_root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
+    env["PYTHONUNBUFFERED"] = "1"
+
+    # kept with the bag (so --resume finds it); a given --state-dir is stored in the job file
+    state_dir = args.state_dir or str((bag / CELL_DIR / "state").resolve())
+    rows, cols = args.grid
+    ns = ri.topic_path(args.namespace, "")[:-1] or "/"
+    ros_common = ["--ros-args", "-r", f"__ns:={ns}"]
+    grid = _param("rows", rows) + _param("cols", cols) + _param("run_to_run", args.run_to_run)
+    job = _param("state_dir", state_dir)
+    printer = ros_common + ["--log-level", args.log_level] + grid + job + _param("seed", args.seed)
+    if args.noise_mode:
+        printer += _param("noise_mode", args.noise_mode)
+    for item in args.printer_param:
+        printer += ["-p", item]
+    controller = ros_common + ["--log-level", args.log_level] + grid + job + _param("preset", preset_key(args.test))
+    for name, value in (("algorithm", args.algorithm), ("q", args.q), ("s", args.s), ("r", args.r),
+                        ("terminal", args.terminal), ("n_mpc", args.n_mpc)):
+        if value is not None:
+            controller += _param(name, value)
+    for item in args.controller_param:
+        controller += ["-p", item]
+    supervisor = ros_common + _param("layers", args.layers) + _param("job_id", job_id) \
+        + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \
+        + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
+        + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json))
+    topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
+    py = sys.executable
+    commands = {"printer": [py, "-m", "silc_ros.ros.printer_node", *printer],
+                "controller": [py, "-m", "silc_ros.ros.controller_node", *controller],
+                "supervisor": [py, "-m", "silc_ros.ros.supervisor_node", *supervisor]}
+
+    cell = Cell(env)
+    interrupted: list[str] = []
+    restarts = dict.fromkeys(NODES, 0)
+
+    def on_signal(signum: int, _frame: object) -> None:
+        interrupted.append(signal.Signals(signum).name)
+        cell.signal("supervisor", signal.SIGINT)
+
+    def launch(name: str) -> subprocess.Popen:
+        proc = cell.start(name, commands[name])
+        print(f"silc-cell: started {name}_node (pid {proc.pid})", flush=True)
+        return proc
+
+    def respawn(name: str, rc: int) -> bool:
+        """Restart a node that died (killed, crashed) while the job runs; False once out of restarts."""
+        how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exited with code {rc}"
+        if rc == EXIT_BAD_ARGS or restarts[name] >= args.max_restarts or interrupted:
+            return False
+        restarts[name] += 1
+        print(f"silc-cell: {name}_node {how}; restarting it with its durable state "
+              f"(restart {restarts[name]}/{args.max_restarts})", file=sys.stderr, flush=True)
+        launch(name)
+        return True
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    started = time.monotonic()
+    code = 1
+    recording = threading.Event()
+    try:
+        what = f"resuming into {part}" if resume_parts is not None else f"bag {bag}"
+        print(f"silc-cell: job {job_id}: {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
+              f"namespace {ns}, ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}; {what}", flush=True)
+        # the recorder creates its (empty) part directory itself and refuses a non-empty one
+        rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics],
+                         stdout=subprocess.PIPE)
+        _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
+        for name in NODES:
+            launch(name)
+        parts = (resume_parts or []) + [str(part.relative_to(bag)) if part != bag else "."]
+        job_written = False
+        while True:
+            if not job_written and recording.is_set():
+                _write_job_file(bag, args, parts)
+                job_written = True
+            rc = cell.procs["supervisor"].poll()
+            if rc is not None:
+                if rc < 0 and respawn("supervisor", rc):
+                    continue
+                code = rc
+                break
+            for name in ("recorder", "printer", "controller"):
+                rc = cell.procs[name].poll()
+                if rc is not None and not interrupted:
+                    if name != "recorder" and respawn(name, rc):
+                        continue
+                    print(f"silc-cell: {name} exited early with code {rc}; stopping the job", file=sys.stderr)
+                    interrupted.append(f"{name} exit")
+                    cell.signal("supervisor", signal.SIGINT)
+            time.sleep(0.1)
+        if not job_written and recording.is_set():
+            _write_job_file(bag, args, parts)
+        time.sleep(0.2)   # let the last samples reach the recorder
+        cell.stop(["printer", "controller"])
+        cell.stop(["recorder"])
+        if interrupted and interrupted[0].startswith("SIG"):
+            code = EXIT_INTERRUPTED
+        elif interrupted:          # a node died under the supervisor and could not be restarted
+            code = EXIT_FAILED
+        wall = time.monotonic() - started
+        restarted = ", ".join(f"{n} {k}x" for n, k in restarts.items() if k)
+        print(f"silc-cell: job {job_id} {'done' if code == 0 else f'FAILED (exit code {code})'} in {wall:.1f} s"
+              f"{'; restarted ' + restarted if restarted else ''}; bag: {bag}", flush=True)
+        if code != 0 and job_written:
+            print(f"silc-cell: continue it with: silc-cell --resume {bag}", flush=True)
+        if report is not None and (bag / "metadata.yaml").exists():
+            _write_report(bag, report, args.namespace,
+                          f"{design.label if not args.algorithm else args.algorithm} — job {job_id}, seed {args.seed}",
+                          summary_json)
+        return code
+    finally:
+        cell.kill_all()
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

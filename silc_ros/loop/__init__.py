@@ -1,0 +1,1 @@
+"""The closed loop: the between-layer controller state and the headless simulator."""

@@ -1,0 +1,151 @@
+"""Between-layer controller: scans in, pulse-width maps out.
+
+Holds the learning state of seed A Fig. 1 (``f_l``, the last scan and so
+``e_l``, ``Δe_l``) and applies a :class:`~silc_ros.laws.spectral_law.SpectralLaw`:
+
+1. from the scan ``s_l`` and the previous scan, ``Δe_l = Δg_d - (s_l - s_{l-1})``
+   and ``e_l = g_d(l) - s_l`` (seed A eq. 3), formed in the frequency domain
+   from one FFT of the scan (the previous scan's spectrum is kept); with a
+   layer-dependent reference (``reference.layer_dependent``) ``Δg_d(l)``,
+   ``g_d(l)`` and the next increment ``R = Δg_d(l+1)`` are taken every layer;
+2. ``F_{l+1} = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R`` and one inverse FFT;
+3. pulse width ``t_p = calibration⁻¹(f_{l+1})``, saturated to the printer
+   limits (seed B eq. 8) and rounded to float32 as it goes on the wire; the
+   input the printer will really apply, ``f = calibration(t_p)``, becomes
+   ``f_{l+1}`` for the next update.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..laws.protocols import StatefulLaw, UpdateLaw
+from ..model.calibration import PulseCalibration
+from ..model.kernels import SpectralGrid
+from ..model.references import Reference
+
+
+@dataclass(frozen=True)
+class UpdateInfo:
+    """What one controller update reports."""
+
+    layer: int
+    update_ms: float
+    saturated_fraction: float
+    solver_iterations: int | None = None
+    solver_residual: float | None = None
+
+
+class LayerController:
+    """Layer-to-layer learning controller over one update law.
+
+    Parameters
+    ----------
+    law : UpdateLaw
+        Learning filters on the nominal plant (:class:`~silc_ros.laws.protocols.UpdateLaw`).
+    reference : Reference
+        Desired increment per layer and film region.
+    calibration : PulseCalibration
+        Pulse width ↔ input map and printer limits.
+    first_pulse_width_us : float or ndarray
+        Pulse widths of layer 1 (before anything was learned).
+    run_to_run : bool
+        Seed B's run-to-run mode: every iteration is printed on the same fresh
+        substrate, so the "previous scan" stays the substrate scan and the layer
+        error is the whole error of the iteration.
+    """
+
+    def __init__(self, law: UpdateLaw, reference: Reference, calibration: PulseCalibration,
+                 first_pulse_width_us: float | np.ndarray, run_to_run: bool = False) -> None:
+        self.law = law
+        self.run_to_run = bool(run_to_run)
+        self.reference = reference
+        self.calibration = calibration
+        self.grid = SpectralGrid(reference.shape)
+        expected = (reference.shape[0], reference.shape[1] // 2 + 1)
+        if law.input_filter.shape != expected:
+            raise ValueError(f"law filters {law.input_filter.shape} do not match the grid {reference.shape}")
+        self._reference_spectrum = self.grid.forward(reference.increment_nm)
+        first = np.broadcast_to(np.asarray(first_pulse_width_us, dtype=float), reference.shape)
+        self._first_pulse = self._to_wire(first)
+        self._buffer = np.empty((2,) + reference.shape)  # scan and input, transformed in one call
+        self.layer = 0
+        self.input_um: np.ndarray | None = None
+        self.previous_scan_nm: np.ndarray | None = None
+        self._previous_scan_spectrum: np.ndarray | None = None
+
+    @property
+    def first_pulse_width_us(self) -> np.ndarray:
+        """The layer-1 pulse-width map (float32, µs)."""
+        return self._first_pulse.copy()
+
+    def _to_wire(self, pulse_width_us: np.ndarray) -> np.ndarray:
+        return self.calibration.saturate_us(pulse_width_us).astype(np.float32)
+
+    def start(self, substrate_scan_nm: np.ndarray) -> np.ndarray:
+        """Begin a job from the substrate scan; returns the pulse-width map of layer 1 (float32, µs)."""
+        self._check_scan(substrate_scan_nm)
+        self.layer = 0
+        self.previous_scan_nm = np.asarray(substrate_scan_nm, dtype=np.float32).copy()
+        self._previous_scan_spectrum = self.grid.forward(self.previous_scan_nm.astype(float))
+        self.input_um = self.calibration.input_um(self._first_pulse)
+        return self._first_pulse.copy()
+
+    def _check_scan(self, scan_nm: np.ndarray) -> None:
+        scan = np.asarray(scan_nm)
+        if scan.shape != self.reference.shape:
+            raise ValueError(f"scan has shape {scan.shape}, the controller grid is {self.reference.shape}")
+        if not np.all(np.isfinite(scan)):
+            raise ValueError("scan has NaN/Inf values")
+
+    def update(self, scan_nm: np.ndarray) -> tuple[np.ndarray, UpdateInfo]:
+        """Learn from the scan of the layer just printed; return the next pulse-width map (float32, µs)."""
+        if self.input_um is None:
+            raise RuntimeError("controller not started: call start(substrate_scan) first")
+        self._check_scan(scan_nm)
+        begin = time.perf_counter()
+        layer = self.layer + 1
+        scan = np.asarray(scan_nm, dtype=np.float32)
+        self._buffer[0] = scan
+        self._buffer[1] = self.input_um
+        scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
+        if self.reference.layer_dependent and not self.run_to_run:
+            desired = self.grid.forward(np.stack([self.reference.increment_at(layer),
+                                                  self.reference.total_nm(layer),
+                                                  self.reference.increment_at(layer + 1)]))
+            increment, total_error, reference = desired[0], desired[1] - scan_spectrum, desired[2]
+        else:
+            reference = increment = self._reference_spectrum
+            total_error = (1 if self.run_to_run else layer) * reference - scan_spectrum
+        layer_error = increment - (scan_spectrum - self._previous_scan_spectrum)
+        next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
+        wanted = self.calibration.pulse_width_us(next_input)
+        pulse = self._to_wire(wanted)
+        clipped = np.count_nonzero((next_input < 0) | (wanted > self.calibration.max_pulse_us)
+                                   | (wanted < self.calibration.min_pulse_us))
+        saturated = clipped / next_input.size
+        self.input_um = self.calibration.input_um(pulse)
+        if not self.run_to_run:
+            self.previous_scan_nm = scan.copy()
+            self._previous_scan_spectrum = scan_spectrum
+        self.layer = layer
+        elapsed_ms = 1e3 * (time.perf_counter() - begin)
+        # iterative laws (constrained SILC-MPC) report their last solve; linear laws have none
+        if isinstance(self.law, StatefulLaw):
+            return pulse, UpdateInfo(layer, elapsed_ms, saturated, self.law.last_iterations, self.law.last_residual)
+        return pulse, UpdateInfo(layer, elapsed_ms, saturated)
+
+    def state(self) -> dict:
+        """Checkpointable learning state (everything needed to continue bit for bit)."""
+        return {"layer": self.layer, "input_um": None if self.input_um is None else self.input_um.copy(),
+                "previous_scan_nm": None if self.previous_scan_nm is None else self.previous_scan_nm.copy()}
+
+    def restore(self, layer: int, input_um: np.ndarray, previous_scan_nm: np.ndarray) -> None:
+        """Continue from a checkpoint taken with :meth:`state`."""
+        self._check_scan(previous_scan_nm)
+        self.layer = int(layer)
+        self.input_um = np.asarray(input_um, dtype=float).copy()
+        self.previous_scan_nm = np.asarray(previous_scan_nm, dtype=np.float32).copy()
+        self._previous_scan_spectrum = self.grid.forward(self.previous_scan_nm.astype(float))

@@ -1,0 +1,1 @@
+"""The printer and its data: calibration, droplet kernels, the LPV plant, references, patterns, metrics."""

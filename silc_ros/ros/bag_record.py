@@ -1,0 +1,56 @@
+"""Read a cell job back from its recorded bag (``msg_tools`` reader; ROS message decoding)."""
+from __future__ import annotations
+
+import json
+import os
+
+from ..cell.record import CellRecord
+from . import interface as ri
+
+
+def _namespaces(topics: list[str]) -> list[str]:
+    suffix = "/" + ri.TOPOGRAPHY_SCAN
+    return sorted(t[: -len(suffix)] for t in topics if t.endswith(suffix))
+
+
+def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job_id: str | None = None) -> CellRecord:
+    """Decode the cell topics of one namespace (default: the only one) and job (default: the first)."""
+    from msg_tools.bag_reader import deserialize, open_bag_summary, read_bag
+
+    names = [t.name for t in open_bag_summary(bag).topics]
+    if namespace is None:
+        found = _namespaces(names)
+        if len(found) != 1:
+            raise ValueError(f"bag {bag} has cell scans in namespaces {found}; choose one")
+        ns = found[0]
+    else:
+        ns = ri.topic_path(namespace, "")[:-1]
+    record = CellRecord(namespace=ns)
+    topic = {name: ri.topic_path(ns, name) for name in ri.CELL_TOPICS}
+    for message in read_bag(bag, topics=[topic[ri.JOB_COMMAND], topic[ri.TOPOGRAPHY_SCAN],
+                                         topic[ri.PULSE_WIDTH_MAP], topic[ri.DIAGNOSTICS]]):
+        msg = deserialize(message)
+        if message.topic == topic[ri.JOB_COMMAND]:
+            cmd = ri.parse_command(msg.data)
+            if not record.job_id and (job_id is None or cmd.job_id == job_id):
+                record.job_id = cmd.job_id
+            if cmd.job_id == record.job_id:
+                record.layers, record.increment_nm, record.run_to_run = cmd.layers, cmd.increment_nm, cmd.run_to_run
+        elif message.topic == topic[ri.DIAGNOSTICS]:
+            for status in ri.collect_layer_reports(ri.statuses(msg), record.job_id, record.model_uncertainty,
+                                                record.update_ms):
+                if status.name == ri.DIAG_PRINTER_JOB and "printer_config" in status.values and \
+                        not record.printer_config:
+                    record.printer_config = json.loads(status.values["printer_config"])
+        else:
+            grid = ri.msg_to_grid(msg)
+            if not record.job_id and job_id is None:
+                record.job_id = grid.job_id
+            if grid.job_id != (job_id or record.job_id):
+                continue
+            store = record.scans if message.topic == topic[ri.TOPOGRAPHY_SCAN] else record.maps
+            if grid.layer in store:
+                record.duplicates += 1
+            else:
+                store[grid.layer] = grid.array.copy()
+    return record

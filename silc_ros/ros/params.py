@@ -1,0 +1,446 @@
+"""Parameter declaration, validation and ``--help`` of the cell's nodes, and their common ``main``.
+
+Every node declares its parameters from a table of :class:`ParamSpec` (name,
+default, type, unit, help). The same table prints ``--help`` and validates the
+values at start-up: a bad value stops the node with one clear message and exit
+code 2 before anything is published.
+
+Command line of every node::
+
+    NODE [--help] [--params-file FILE] [--ros-args -p name:=value -r __ns:=/cell1 ...]
+
+A bare ``--params-file FILE`` is translated to ``--ros-args --params-file FILE``;
+everything from ``--ros-args`` on goes to rclpy unchanged.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..model.calibration import PulseCalibration
+from ..model.kernels import DEFAULT_KERNEL_SUM_NM_PER_UM, gaussian_kernel
+from ..model.plant import NOISE_MODES, PrinterConfig
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: A node with an active job but no input for this long announces ``<role>/ready`` again (s).
+IDLE_READY_S = 1.0
+
+
+class ParameterError(ValueError):
+    """A parameter value is invalid (the node exits with code 2)."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One node parameter: ``kind`` is ``int``, ``float``, ``bool``, ``str`` or ``floats``."""
+
+    name: str
+    default: Any
+    kind: str
+    unit: str
+    help: str
+    choices: tuple = ()
+
+    def describe(self) -> str:
+        default = "unset" if self.default is None else repr(self.default)
+        unit = f", {self.unit}" if self.unit else ""
+        choices = f"; one of {', '.join(map(str, self.choices))}" if self.choices else ""
+        return f"  {self.name} ({self.kind}{unit}, default {default}): {self.help}{choices}"
+
+
+def coerce(spec: ParamSpec, value: Any) -> Any:
+    """``value`` as the spec's kind; :class:`ParameterError` if it cannot be."""
+    name = spec.name
+    if value is None:
+        return None
+    try:
+        if spec.kind == "int":
+            if isinstance(value, bool) or not float(value).is_integer():
+                raise ValueError
+            result: Any = int(value)
+        elif spec.kind == "float":
+            if isinstance(value, bool):
+                raise ValueError
+            result = float(value)
+            if not math.isfinite(result):
+                raise ParameterError(f"parameter {name} must be finite, got {value!r}")
+        elif spec.kind == "bool":
+            if isinstance(value, str) and value.lower() in ("true", "false"):
+                value = value.lower() == "true"
+            if not isinstance(value, bool):
+                raise ValueError
+            result = value
+        elif spec.kind == "str":
+            result = str(value)
+        elif spec.kind == "floats":
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = [value]
+            if isinstance(value, (str, bytes)) or any(isinstance(v, bool) for v in value):
+                raise ValueError
+            result = np.asarray(list(value), dtype=float)
+            if result.ndim != 1 or not np.all(np.isfinite(result)):
+                raise ParameterError(f"parameter {name} must be a list of finite numbers, got {value!r}")
+            result = tuple(float(v) for v in result)
+        else:  # pragma: no cover - programming error
+            raise AssertionError(spec.kind)
+    except ParameterError:
+        raise
+    except (TypeError, ValueError):
+        raise ParameterError(f"parameter {name} must be of type {spec.kind}, got {value!r}") from None
+    if spec.choices and result not in spec.choices:
+        raise ParameterError(f"parameter {name} must be one of {', '.join(map(str, spec.choices))}, got {result!r}")
+    return result
+
+
+def declare_parameters(node: Any, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Declare every spec on ``node`` (dynamically typed, so ``-p x:=1`` works for a float) and read it."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    values = {}
+    for spec in specs:
+        default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+        descriptor = ParameterDescriptor(description=f"{spec.help} [{spec.unit}]" if spec.unit else spec.help,
+                                         dynamic_typing=True)
+        param = node.declare_parameter(spec.name, default, descriptor)
+        value = param.value
+        if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+            value = list(value)
+        values[spec.name] = coerce(spec, value)
+    return values
+
+
+# -- shared parameter groups --------------------------------------------------------------------
+_CAL = PulseCalibration()
+
+GRID_SPECS = (
+    ParamSpec("rows", 100, "int", "px", "grid rows M"),
+    ParamSpec("cols", 100, "int", "px", "grid columns N"),
+)
+KERNEL_SPECS = (
+    ParamSpec("kernel_size", 5, "int", "px", "odd side of the Gaussian droplet kernel h0"),
+    ParamSpec("kernel_sigma_x_px", 0.75, "float", "px", "Gaussian spread along columns"),
+    ParamSpec("kernel_sigma_y_px", 0.7, "float", "px", "Gaussian spread along rows"),
+    ParamSpec("kernel_skew", 0.0, "float", "", "kernel asymmetry in [0, 1)"),
+    ParamSpec("kernel_total_nm_per_um", DEFAULT_KERNEL_SUM_NM_PER_UM, "float", "nm/µm",
+              "sum of the kernel taps (flat-film height for f = 1 µm)"),
+    ParamSpec("kernel", None, "floats", "nm/µm",
+              "explicit kernel taps, row-major, square with odd side (overrides the Gaussian)"),
+)
+CALIBRATION_SPECS = (
+    ParamSpec("reference_pulse_us", _CAL.reference_pulse_us, "float", "µs", "calibration reference pulse width"),
+    ParamSpec("reference_volume_fl", _CAL.reference_volume_fl, "float", "fL", "droplet volume at the reference pulse"),
+    ParamSpec("calibration_exponent", _CAL.exponent, "float", "", "volume ∝ pulse width ** exponent"),
+    ParamSpec("min_pulse_us", _CAL.min_pulse_us, "float", "µs", "smallest pulse width the printer accepts"),
+    ParamSpec("max_pulse_us", _CAL.max_pulse_us, "float", "µs", "largest pulse width the printer accepts"),
+)
+JOB_SPECS = (
+    ParamSpec("run_to_run", False, "bool", "", "seed B run-to-run mode (every iteration on a fresh substrate)"),
+    ParamSpec("state_dir", "", "str", "path",
+              "directory of the durable per-job state ('' = none: a restarted node starts over)"),
+    ParamSpec("job_id", "", "str", "",
+              "activate this job at start-up without waiting for a job command ('' = follow job_command)"),
+    ParamSpec("layers", 0, "int", "layers",
+              "layer count of the job given by job_id (0 = taken from job_command)"),
+)
+_DEFAULTS = PrinterConfig()
+PLANT_SPECS = (
+    ParamSpec("noise_variance", _DEFAULTS.noise_variance, "float", "", "variance of the relative kernel noise Δh_l"),
+    ParamSpec("noise_mode", _DEFAULTS.noise_mode, "str", "", "kernel noise per layer, per droplet or interval",
+              NOISE_MODES),
+    ParamSpec("interval_halfwidth", _DEFAULTS.interval_halfwidth, "float", "nm/µm",
+              "half width of the interval kernel noise (noise_mode interval)"),
+    ParamSpec("repetitive_error", _DEFAULTS.repetitive_error, "float", "", "repetitive kernel error Δh_rep / h0"),
+    ParamSpec("kernel_offset", None, "floats", "nm/µm",
+              "repetitive tap offsets added to every droplet's kernel, row-major, the kernel's shape "
+              "(e.g. worst_vertex.offset_nm_per_um of silc-rmc --json: a vertex of h0 ± aσ; empty = none)"),
+    ParamSpec("spreading_per_nm", _DEFAULTS.spreading_per_nm, "float", "1/nm", "LPV spreading coefficient κ"),
+    ParamSpec("substrate_roughness_nm", _DEFAULTS.substrate_roughness_nm, "float", "nm", "substrate roughness"),
+    ParamSpec("substrate_correlation_px", _DEFAULTS.substrate_correlation_px, "float", "px",
+              "substrate roughness correlation length"),
+    ParamSpec("scan_noise_nm", _DEFAULTS.scan_noise_nm, "float", "nm", "AFM scan noise standard deviation"),
+    ParamSpec("pitch_um", _DEFAULTS.pitch_um, "float", "µm", "droplet pitch"),
+    ParamSpec("seed", 0, "int", "", "random seed of substrate, kernel noise and scan noise"),
+)
+
+
+#: Rough working set of printer or controller per pixel: the printer keeps ~K² float64 grids per
+#: kernel tap plus a few dozen float64/complex grids (scan, FFTs, law spectra, checkpoints).
+WORKING_GRIDS = 32
+
+
+def available_memory_bytes() -> int:
+    """Physical memory available now (``/proc/meminfo`` MemAvailable, else sysconf); 0 if unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        return 0
+
+
+def check_grid_memory(rows: int, cols: int, kernel_side: int, available: int | None = None) -> None:
+    """:class:`ParameterError` if a ``rows x cols`` grid with a ``kernel_side`` kernel cannot fit in memory."""
+    if rows < 1 or cols < 1:
+        raise ParameterError(f"grid must be at least 1x1, got {rows}x{cols}")
+    need = rows * cols * 8 * (kernel_side * kernel_side + WORKING_GRIDS)
+    available = available_memory_bytes() if available is None else available
+    if available and need > available // 2:
+        raise ParameterError(f"grid {rows}x{cols} with a {kernel_side}x{kernel_side} kernel needs about "
+                             f"{need / 2**30:.1f} GiB, more than half of the {available / 2**30:.1f} GiB "
+                             "of memory available")
+
+
+def kernel_from_values(values: dict[str, Any]) -> np.ndarray:
+    """The nominal kernel h0 from the kernel parameters."""
+    try:
+        for name in ("kernel_sigma_x_px", "kernel_sigma_y_px", "kernel_total_nm_per_um"):
+            if not values["kernel"] and values[name] <= 0:
+                raise ParameterError(f"parameter {name} must be positive, got {values[name]!r}")
+        if values["kernel"]:
+            taps = np.asarray(values["kernel"], dtype=float)
+            side = int(round(math.sqrt(taps.size)))
+            if side * side != taps.size or side % 2 == 0:
+                raise ParameterError(f"parameter kernel has {taps.size} taps; it must be a square with odd side")
+            return taps.reshape(side, side)
+        return gaussian_kernel(values["kernel_size"], values["kernel_sigma_x_px"], values["kernel_sigma_y_px"],
+                               values["kernel_total_nm_per_um"], values["kernel_skew"])
+    except ParameterError:
+        raise
+    except ValueError as exc:
+        raise ParameterError(f"kernel parameters: {exc}") from None
+
+
+def printer_config_from_values(values: dict[str, Any]) -> PrinterConfig:
+    """A validated :class:`PrinterConfig` from grid, kernel, calibration and (optional) plant parameters."""
+    try:
+        kernel = kernel_from_values(values)
+        check_grid_memory(values["rows"], values["cols"], kernel.shape[0])
+        calibration = PulseCalibration(values["reference_pulse_us"], values["reference_volume_fl"],
+                                       values["calibration_exponent"], values["min_pulse_us"],
+                                       values["max_pulse_us"])
+        plant = {spec.name: values[spec.name] for spec in PLANT_SPECS if spec.name in values}
+        offset = plant.pop("kernel_offset", None)
+        if offset:
+            offset = np.asarray(offset, dtype=float)
+            if offset.size != kernel.size:
+                raise ParameterError(f"parameter kernel_offset has {offset.size} taps; the kernel has "
+                                     f"{kernel.size} ({kernel.shape[0]}x{kernel.shape[1]})")
+            plant["kernel_offset"] = offset.reshape(kernel.shape)
+        return PrinterConfig(rows=values["rows"], cols=values["cols"], kernel=kernel,
+                             run_to_run=values.get("run_to_run", False), calibration=calibration, **plant)
+    except ParameterError:
+        raise
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+
+
+def startup_job(values: dict[str, Any]) -> tuple[str, int] | None:
+    """``(job_id, layers)`` of the ``job_id``/``layers`` parameters, or ``None`` when no job is given."""
+    from .interface import check_job_id
+    if not values["job_id"]:
+        return None
+    if values["layers"] < 1:
+        raise ParameterError("parameter job_id needs layers >= 1")
+    try:
+        return check_job_id(values["job_id"]), values["layers"]
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+
+
+def guarded(callback: Callable[..., None]) -> Callable[..., None]:
+    """Wrap a node callback so an unexpected exception is refused and reported, never fatal."""
+    import functools
+    import traceback
+
+    @functools.wraps(callback)
+    def wrapper(self: Any, *args: Any) -> None:
+        try:
+            callback(self, *args)
+        except Exception as exc:  # noqa: BLE001 - a node of the cell must not die on one message
+            self.get_logger().error(f"internal error in {callback.__name__}: {exc!r}\n{traceback.format_exc()}")
+            self.refuse(f"message on {callback.__name__}", f"internal error {exc!r}")
+    return wrapper
+
+
+class JobNodeMixin:
+    """What the printer and controller nodes share: diagnostics, durable state, the job-command skeleton.
+
+    The node sets ``role``, ``state_dir``, ``_fingerprint``, ``job_id``, ``diag_pub`` and
+    implements ``refuse``, ``stop_job`` and ``handle_command``.
+    """
+
+    role = ""
+
+    def _diag(self, level: int, name: str, message: str, **values: Any) -> None:
+        from .interface import publish_status
+        publish_status(self, self.diag_pub, level, name, message, **values)
+
+    def _state_file(self, job_id: str):
+        from ..cell.durable_state import state_path
+        return state_path(self.state_dir, job_id, self.role) if self.state_dir else None
+
+    def start_ready_announcements(self, publishers: dict[str, Any], period_s: float = 0.2) -> None:
+        """While no job is active, publish ``<role>/ready`` with each writer's matched subscriber count.
+
+        The supervisor starts a job only when these counts show that every writer of
+        the cell has matched every reader it needs (recorders included): graph
+        discovery alone does not say that two *other* participants have matched.
+        A node with an active job announces too (with ``job``) once it has had no
+        input for :data:`IDLE_READY_S`, so a restarted supervisor of that job finds it.
+        """
+        def announce() -> None:
+            idle = self.job_id is None
+            if idle or time.monotonic() - self.last_activity >= IDLE_READY_S:
+                counts = {topic: pub.get_subscription_count() for topic, pub in publishers.items()}
+                job = {} if idle else {"job": self.job_id}
+                self._diag(0, f"{self.role}/ready", f"{self.role} ready" + ("" if idle else f", idle in job "
+                                                                            f"{self.job_id}"), **counts, **job)
+        self.last_activity = time.monotonic()
+        self.create_timer(period_s, announce)
+
+    def touch(self) -> None:
+        """Note data input (maps, scans; a node busy with its job does not announce ``<role>/ready``).
+
+        Job commands do not count: a supervisor's re-publication requests must not hide a node
+        that no longer gets any data."""
+        self.last_activity = time.monotonic()
+
+    def load_job_state(self, job_id: str) -> tuple[bool, dict | None]:
+        """``(ok, state)``: the durable state of ``job_id`` (None if there is none); not ok if unusable."""
+        from ..cell.durable_state import load_state, scalar
+        path = self._state_file(job_id)
+        try:
+            state = load_state(path) if path is not None else None
+        except ValueError as exc:
+            self.refuse(f"job {job_id}", str(exc))
+            return False, None
+        if state is not None and (str(scalar(state, "config_json")) != self._fingerprint
+                                  or str(scalar(state, "job_id")) != job_id):
+            self.refuse(f"job {job_id}", f"state file {path} was written with another configuration or job")
+            return False, None
+        return True, state
+
+    @guarded
+    def on_command(self, msg: Any) -> None:
+        from .interface import parse_command
+        try:
+            cmd = parse_command(msg.data)
+        except ValueError as exc:
+            self.refuse("job command", str(exc))
+            return
+        if cmd.command != "stop":
+            self.handle_command(cmd)
+        elif cmd.job_id == self.job_id:
+            self.get_logger().info(f"job {cmd.job_id}: stopped")
+            self.stop_job()
+
+
+# -- command line -------------------------------------------------------------------------------
+def help_text(prog: str, description: str, specs: Sequence[ParamSpec]) -> str:
+    lines = [f"usage: {prog} [--help] [--params-file FILE] [--ros-args -p NAME:=VALUE ... -r __ns:=/NS]", "",
+             description.strip(), "", "parameters (set with -p NAME:=VALUE or a params file):"]
+    lines += [spec.describe() for spec in specs]
+    lines += ["", "options:",
+              "  -h, --help            show this help and exit",
+              "  --params-file FILE    ROS 2 parameter YAML (same as --ros-args --params-file FILE)",
+              "  --ros-args ...        standard ROS arguments: -p, -r, --log-level, --params-file",
+              "", "environment: ROS_DOMAIN_ID; SILC_DDS_LOOPBACK=0 lets DDS use every interface "
+              "(default: loopback only)",
+              "", "example:",
+              f"  {prog} --ros-args -r __ns:=/cell1 -p rows:=48 -p cols:=48"]
+    return "\n".join(lines)
+
+
+def split_argv(argv: Sequence[str]) -> tuple[bool, list[str]]:
+    """``(wants_help, rclpy_args)``: handles ``--help`` and bare ``--params-file``; others are errors."""
+    argv = list(argv)
+    ros: list[str] = []
+    wants_help = False
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--ros-args":
+            ros += argv[i:]
+            break
+        if arg in ("-h", "--help"):
+            wants_help = True
+        elif arg == "--params-file" or arg.startswith("--params-file="):
+            if "=" in arg:
+                path = arg.split("=", 1)[1]
+            elif i + 1 < len(argv):
+                i += 1
+                path = argv[i]
+            else:
+                raise ParameterError("--params-file needs a FILE")
+            ros += ["--ros-args", "--params-file", path, "--"]
+        else:
+            raise ParameterError(f"unknown argument {arg!r} (node parameters go after --ros-args -p NAME:=VALUE)")
+        i += 1
+    return wants_help, ros
+
+
+def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: Callable[..., Any],
+              argv: Sequence[str] | None = None) -> int:
+    """Common ``main`` of the nodes: help, loopback DDS, init, spin until done or signal, clean shutdown.
+
+    ``factory(context=...)`` builds the node; it may raise :class:`ParameterError`.
+    The node's ``done`` attribute (optional) ends the spin, its ``exit_code`` is returned.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        wants_help, ros_args = split_argv(argv)
+    except ParameterError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return EXIT_BAD_PARAMETERS
+    if wants_help:
+        print(help_text(prog, description, specs))
+        return EXIT_OK
+
+    from msg_tools.dds import apply_loopback_profile
+    from msg_tools.runtime import StopFlag, spin_until
+
+    apply_loopback_profile()
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    flag = StopFlag()
+    previous = {sig: signal.signal(sig, lambda s, _f: flag.stop(signal.Signals(s).name))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    node = None
+    code = EXIT_OK
+    try:
+        rclpy.init(args=[prog, *ros_args], context=context, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = factory(context=context)
+        except ParameterError as exc:
+            print(f"{prog}: parameter error: {exc}", file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETERS
+        spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)))
+        code = int(getattr(node, "exit_code", EXIT_OK))
+        if flag.stopped and not getattr(node, "done", False):
+            if hasattr(node, "on_interrupt"):
+                node.on_interrupt(flag.signal_name)
+            code = EXIT_INTERRUPTED if hasattr(node, "on_interrupt") else EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        try:
+            rclpy.shutdown(context=context)
+        except Exception:  # noqa: BLE001 - already shut down
+            pass
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    return code
