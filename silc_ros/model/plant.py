@@ -42,8 +42,9 @@ on the periodic ``M x N`` grid (BCCB assumption, seed B Sec. II-C).
   spatially correlated roughness (``substrate_roughness_nm``).
 
 Heights are in nm above the substrate's mean plane. Randomness comes from
-``numpy.random.default_rng([seed, layer, stream])``, so any layer can be
-reprinted bit for bit from the seed alone (replay, restart).
+``numpy.random.default_rng([seed, layer, stream])`` (``[seed, layer, stream, build]`` for the
+builds ``build >= 1`` of a campaign), so any layer can be reprinted bit for bit from the seed alone
+(replay, restart).
 """
 from __future__ import annotations
 
@@ -83,8 +84,11 @@ class PrinterConfig:
     run_to_run: bool = False
     calibration: PulseCalibration = field(default_factory=PulseCalibration)
     seed: int = 0
+    build: int = 0                 # build index of a campaign (fresh substrate and noise; 0 = a lone job)
 
     def __post_init__(self) -> None:
+        if isinstance(self.build, bool) or not isinstance(self.build, (int, np.integer)) or self.build < 0:
+            raise ValueError(f"build must be an integer >= 0, got {self.build!r}")
         validate_kernel(self.kernel, "printer kernel h0")
         if self.rows < 1 or self.cols < 1:
             raise ValueError(f"grid must be at least 1x1, got {self.rows}x{self.cols}")
@@ -128,7 +132,7 @@ class PrinterConfig:
                 "scan_noise_nm": self.scan_noise_nm, "interval_halfwidth": self.interval_halfwidth,
                 "kernel_offset_nm_per_um": None if self.kernel_offset is None else self.kernel_offset.tolist(),
                 "run_to_run": self.run_to_run,
-                "calibration": vars(self.calibration).copy(), "seed": self.seed}
+                "calibration": vars(self.calibration).copy(), "seed": self.seed, "build": int(self.build)}
 
 
 @dataclass(frozen=True)
@@ -182,7 +186,9 @@ class EjetPrinter:
 
     # -- randomness ---------------------------------------------------------------------------
     def _rng(self, layer: int, stream: int) -> np.random.Generator:
-        return np.random.default_rng([self.config.seed, layer, stream])
+        # build 0 keeps the key of a lone job; later builds of a campaign draw afresh (substrate, noise, scan)
+        build = [int(self.config.build)] if self.config.build else []
+        return np.random.default_rng([self.config.seed, layer, stream, *build])
 
     def _substrate(self) -> np.ndarray:
         cfg = self.config

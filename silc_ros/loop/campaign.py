@@ -1,0 +1,140 @@
+"""Headless print campaigns: K builds of the same part, learning from build to build.
+
+Each build is one :func:`~silc_ros.loop.simulator.simulate` job, message for
+message (float32 maps and scans, the same controller), on the printer of
+``config.with_(build=b)``: a fresh substrate and fresh per-layer noise every
+build, the repeatable model error the same. The layer-to-layer law is wrapped
+in :class:`~silc_ros.laws.build_to_build.CorrectedLaw`, whose learner keeps
+the build-to-build memory (eq. B3-B6 of ``docs/build_to_build.md``); layer 1
+of every build is the pre-print plus the learned correction.
+
+The cell's campaign (``silc-cell --builds K``) must reproduce these per-build,
+per-layer metrics to float32 rounding: its controller holds the same learner
+and checkpoints :meth:`~silc_ros.laws.build_to_build.BuildToBuildLearner.state`.
+
+Example
+-------
+>>> from silc_ros.laws.design import DesignOptions, build_design
+>>> from silc_ros.model.patterns import square_pad
+>>> reference = square_pad((100, 100))
+>>> design = build_design(DesignOptions(preset="test4"), reference=reference)
+>>> campaign = run_campaign(design, PrinterConfig(seed=0), layers=25, builds=5, reference=reference)
+>>> [round(run.metrics[-1].total_error, 3) for run in campaign.builds]   # doctest: +SKIP
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..laws.build_to_build import BuildToBuildLearner, BuildToBuildOptions, CorrectedLaw, law_bounds
+from ..laws.presets import ControllerDesign
+from ..model.kernels import kernel_transfer
+from ..model.metrics import LayerMetrics
+from ..model.plant import PrinterConfig
+from ..model.references import Reference, flat_film
+from .controller import UpdateInfo
+from .simulator import SimulationResult, preprint_pulse_width_us, simulate
+
+
+class CampaignLaw:
+    """The design ``simulate`` builds every build: always the same wrapped law (the memory lives in it).
+
+    Parameters
+    ----------
+    design : ControllerDesign
+        The layer-to-layer law.
+    config : PrinterConfig
+        Grid, nominal kernel ``h0`` and calibration (the learner's model).
+    reference : Reference
+        Part of every build.
+    layers : int
+        Layers per build.
+    options : BuildToBuildOptions
+        Weights of the build-domain cost.
+    """
+
+    def __init__(self, design: ControllerDesign, config: PrinterConfig, reference: Reference, layers: int,
+                 options: BuildToBuildOptions | None = None) -> None:
+        if config.run_to_run:
+            raise ValueError("build-to-build campaigns print whole builds; run_to_run is seed B's one-layer mode")
+        transfer = kernel_transfer(config.kernel, config.shape)
+        inner = design.build_law(transfer)
+        self.design = design
+        self.algorithm = design.algorithm
+        self.label = f"{design.label or design.algorithm} + build-to-build"
+        self.learner = BuildToBuildLearner(inner, transfer, config.shape, layers, options)
+        self.law = CorrectedLaw(inner, self.learner, law_bounds(inner, config.shape, config.calibration))
+
+    def build_law(self, transfer: np.ndarray) -> CorrectedLaw:
+        return self.law
+
+    def as_dict(self) -> dict:
+        return {**self.design.as_dict(), "build_to_build": self.learner.options.as_dict()}
+
+    def first_pulse_width_us(self, config: PrinterConfig, reference: Reference) -> np.ndarray:
+        """Begin a build: layer 1's pulse widths, the pre-print plus the learned correction (µs)."""
+        calibration = config.calibration
+        preprint = np.broadcast_to(preprint_pulse_width_us(config, reference.increment_at(1)), config.shape)
+        return calibration.pulse_width_us(self.law.first_input(calibration.input_um(preprint)))
+
+
+@dataclass
+class CampaignResult:
+    """Per-build results of one campaign (``builds[b]`` is build ``b``, 0-based as ``PrinterConfig.build``)."""
+
+    config: dict
+    builds: list[SimulationResult] = field(default_factory=list)
+
+    def final(self, name: str) -> np.ndarray:
+        """``name`` of the last layer of every build."""
+        return np.array([run.series(name)[-1] for run in self.builds])
+
+    def mean_over_layers(self, name: str) -> np.ndarray:
+        """``name`` averaged over the layers of every build."""
+        return np.array([run.series(name).mean() for run in self.builds])
+
+    def as_dict(self) -> dict:
+        return {"config": self.config, "builds": [run.as_dict() for run in self.builds]}
+
+
+def run_campaign(design: ControllerDesign, config: PrinterConfig | None = None, layers: int = 25, builds: int = 5,
+                 reference: Reference | None = None, options: BuildToBuildOptions | None = None,
+                 keep_maps: bool = False,
+                 progress: Callable[[int, LayerMetrics, UpdateInfo], None] | None = None) -> CampaignResult:
+    """Print ``builds`` builds of ``reference`` under ``design`` with build-to-build learning.
+
+    Parameters
+    ----------
+    design : ControllerDesign
+        The layer-to-layer law (any of :func:`silc_ros.laws.design.build_design`).
+    config : PrinterConfig, optional
+        The printer; build ``b`` prints on ``config.with_(build=config.build + b)``.
+    layers, builds : int
+        Layers per build, builds.
+    reference : Reference, optional
+        Default: the flat film.
+    options : BuildToBuildOptions, optional
+        Weights of the build-domain cost.
+    keep_maps : bool
+        Keep every build's pulse-width maps and scans.
+    progress : callable, optional
+        ``progress(build, metrics, update_info)`` after every layer.
+    """
+    if builds < 1:
+        raise ValueError("a campaign needs at least one build")
+    if layers < 1:
+        raise ValueError("layers must be at least 1")
+    config = config or PrinterConfig()
+    reference = reference or flat_film(config.shape)
+    campaign = CampaignLaw(design, config, reference, layers, options)
+    result = CampaignResult({"design": campaign.as_dict(), "printer": config.as_dict(), "layers": layers,
+                             "builds": builds, "seed": config.seed})
+    for offset in range(builds):
+        build_config = config.with_(build=config.build + offset)
+        show = None if progress is None else (lambda m, i, b=build_config.build: progress(b, m, i))
+        result.builds.append(simulate(campaign, build_config, layers, reference=reference,
+                                      first_pulse_width_us=campaign.first_pulse_width_us(build_config, reference),
+                                      keep_maps=keep_maps, progress=show))
+    return result
