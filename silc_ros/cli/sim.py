@@ -8,6 +8,8 @@ Examples
     silc-sim --controller silc_mpc_constrained --q 0.58 0.58 0.58 --s 0.021 0.021 --r 0.007 0.007 \
              --terminal 1 --pattern pad --margin-weight 0.5     # weight margin errors half as much as film
     silc-sim --controller silc_mpc_constrained ... --pattern pad --roughness-weight 2   # film variance in the cost
+    silc-sim --test 4 --builds 5 --seeds 0-4 --quiet     # a campaign: 5 builds, learning from build to build
+    silc-sim --test 4 --builds 3 --b2b-input-weight 0.1 --json out/campaign.json
 """
 from __future__ import annotations
 
@@ -18,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..laws.build_to_build import BuildToBuildOptions
 from ..laws.design import DesignOptions, build_design
 from ..laws.presets import ALGORITHMS
 from ..loop.controller import UpdateInfo
+from ..loop.campaign import CampaignResult, run_campaign
 from ..loop.simulator import SimulationResult, simulate
 from ..model.metrics import LayerMetrics
 from ..model.patterns import PATTERNS, load_heightmap, pattern_reference, read_gray_image, with_keep_out
@@ -72,6 +76,17 @@ def build_parser() -> argparse.ArgumentParser:
                           "predicted error, added to the cost (8): L * n_film * (film roughness)^2 (eq. R1 of "
                           "docs/constrained.md). 0 = none (default); larger gives a flatter film and more "
                           "material outside it (higher total error). Combines with --margin-weight/--error-weights")
+    campaign = parser.add_argument_group("campaign (build-to-build learning, docs/build_to_build.md)")
+    campaign.add_argument("--builds", type=int, metavar="K",
+                          help="print the same part K times on fresh substrates; from build 2 on every layer gets "
+                               "the feed-forward correction learned from the previous builds (eq. B1-B6)")
+    b2b_defaults = BuildToBuildOptions()
+    campaign.add_argument("--b2b-input-weight", type=float, default=b2b_defaults.input_weight, metavar="S",
+                          help="input weight s_b > 0 of the build-domain cost (B4), dimensionless (µm); larger = "
+                               "smaller corrections (default %(default)s)")
+    campaign.add_argument("--b2b-gain", type=float, metavar="G",
+                          help="constant estimator gain of (B5), > 0 (1 = learn from the last build only, > 2 "
+                               "diverges); default 1/k, the mean over all builds")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
     plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
@@ -160,6 +175,48 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def campaign_rows(label: str, campaigns: list[CampaignResult]) -> list[dict]:
+    """One row per build: seed means of the final and layer-mean figures."""
+    rows = []
+    for build in range(len(campaigns[0].builds)):
+        runs = [c.builds[build] for c in campaigns]
+        def mean(name, select, runs=runs):
+            return float(np.mean([select(run.series(name)) for run in runs]))
+        rows.append({"run": f"{label} build {build + 1}",
+                     "final_total_error": mean("total_error", lambda s: s[-1]),
+                     "mean_total_error": mean("total_error", np.mean),
+                     "final_layer_error": mean("layer_error", lambda s: s[-1]),
+                     "roughness_final_nm": mean("roughness_nm", lambda s: s[-1]),
+                     "median_update_ms": mean("update_ms", np.median)})
+    return rows
+
+
+def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, reference: Reference,
+               options: BuildToBuildOptions) -> int:
+    """``--builds K``: one campaign per law and seed; a table per build."""
+    campaigns: dict[str, list[CampaignResult]] = {}
+    for design in designs:
+        label = design.label or design.algorithm
+        for seed in seeds:
+            name = label if len(seeds) == 1 else f"{label} seed {seed}"
+            show = None if args.quiet else (
+                lambda b, m, i, name=name: print(progress_line(f"{name} build {b + 1}", m, i), flush=True))
+            campaigns.setdefault(label, []).append(run_campaign(design, base.with_(seed=seed), args.layers, args.builds,
+                                                                reference, options, progress=show))
+    rows = [row for label, results in campaigns.items() for row in campaign_rows(label, results)]
+    print()
+    print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.builds} builds of {args.layers} layers, "
+          f"grid {args.grid[0]}x{args.grid[1]}:")
+    print(format_table(rows))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"summary": rows, "campaigns": {label: [c.as_dict() for c in results]
+                                                  for label, results in campaigns.items()}}
+        args.json.write_text(json.dumps(payload, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -173,8 +230,16 @@ def main(argv: list[str] | None = None) -> int:
                              spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
         reference = reference_from_args(args, args.grid)
         designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
+        if args.builds is not None:
+            if args.builds < 1:
+                raise ValueError("--builds must be at least 1")
+            if args.plot:
+                raise ValueError("--plot draws one build; use benchmarks/compare_builds.py for figures over builds")
+            b2b = BuildToBuildOptions(input_weight=args.b2b_input_weight, gain=args.b2b_gain)
     except (ValueError, OSError) as error:
         parser.error(str(error))
+    if args.builds is not None:
+        return run_builds(args, designs, seeds, base, reference, b2b)
     runs: dict[str, list[SimulationResult]] = {}
     for design in designs:
         label = design.label or design.algorithm
