@@ -119,7 +119,8 @@ def test_first_build_is_simulate_bit_for_bit():
     config = PrinterConfig(rows=SHAPE[0], cols=SHAPE[1], seed=3)
     campaign = run_campaign(design, config, 6, 2, reference, keep_maps=True)
     plain = simulate(design, config, 6, reference=reference, keep_maps=True)
-    for a, b in zip(campaign.builds[0].pulse_widths_us + campaign.builds[0].scans_nm, plain.pulse_widths_us + plain.scans_nm):
+    first = campaign.builds[0]
+    for a, b in zip(first.pulse_widths_us + first.scans_nm, plain.pulse_widths_us + plain.scans_nm):
         np.testing.assert_array_equal(a, b)
     assert not np.array_equal(campaign.builds[1].pulse_widths_us[0], plain.pulse_widths_us[0])
 

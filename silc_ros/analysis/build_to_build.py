@@ -26,8 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..laws.build_to_build import (COST_UNIT_NM, BuildToBuildOptions, closed_loop_response, law_filters,
-                                   learning_matrix, toeplitz_lower)
+from ..laws.build_to_build import (
+    COST_UNIT_NM,
+    BuildToBuildOptions,
+    closed_loop_response,
+    law_filters,
+    learning_matrix,
+    toeplitz_lower,
+)
 from ..model.kernels import kernel_transfer
 from ..model.plant import PrinterConfig
 

@@ -23,8 +23,8 @@ import numpy as np
 from ..laws.build_to_build import BuildToBuildOptions
 from ..laws.design import DesignOptions, build_design
 from ..laws.presets import ALGORITHMS
-from ..loop.controller import UpdateInfo
 from ..loop.campaign import CampaignResult, run_campaign
+from ..loop.controller import UpdateInfo
 from ..loop.simulator import SimulationResult, simulate
 from ..model.metrics import LayerMetrics
 from ..model.patterns import PATTERNS, load_heightmap, pattern_reference, read_gray_image, with_keep_out
