@@ -222,7 +222,7 @@ def test_silc_sim_builds(tmp_path, capsys):
     payload = json.loads(out.read_text())
     (campaigns,) = payload["campaigns"].values()
     builds = campaigns[0]["builds"]
-    assert [b["config"]["printer"]["build"] for b in builds] == [0, 1] and len(builds[1]["layers"]) == 4
+    assert [b["config"]["printer"].get("build", 0) for b in builds] == [0, 1] and len(builds[1]["layers"]) == 4
     assert "build 2" in capsys.readouterr().out
     for argv, message in ((["--builds", "0"], "--builds must be at least 1"),
                           (["--builds", "2", "--b2b-gain", "-1"], "gain must be > 0"),

@@ -132,7 +132,9 @@ class PrinterConfig:
                 "scan_noise_nm": self.scan_noise_nm, "interval_halfwidth": self.interval_halfwidth,
                 "kernel_offset_nm_per_um": None if self.kernel_offset is None else self.kernel_offset.tolist(),
                 "run_to_run": self.run_to_run,
-                "calibration": vars(self.calibration).copy(), "seed": self.seed, "build": int(self.build)}
+                "calibration": vars(self.calibration).copy(), "seed": self.seed,
+                # only campaigns record a build: a lone job's configuration (and fingerprint) is unchanged
+                **({"build": int(self.build)} if self.build else {})}
 
 
 @dataclass(frozen=True)
