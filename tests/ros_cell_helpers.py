@@ -1,4 +1,12 @@
-"""Helpers of the ROS cell tests: node subprocesses, an in-process probe node, cell bags.
+"""Helpers of the ROS cell tests: node subprocesses, an in-process probe node, cell bags, the in-memory cell.
+
+:class:`MemoryCell` wires the three job protocols of ``silc_ros.cell`` in memory through a
+channel a test controls (no DDS, no clock): maps to the printer, scans to the controller and
+the supervisor, diagnostics to the supervisor, job commands to printer and controller
+(transient-local: a restarted role gets the latest one). Every message goes through
+:meth:`MemoryCell.post`, where a test (or a hypothesis rule) can drop, duplicate, delay or
+reorder it; :meth:`MemoryCell.kill` rebuilds a role from its durable state, as a restarted
+process would.
 
 Every DDS graph runs in its own ROS_DOMAIN_ID (``ros_env`` / ``ros_domain``
 fixtures); every process started here is killed at teardown (``procs``).
@@ -6,15 +14,28 @@ fixtures); every process started here is killed at teardown (``procs``).
 from __future__ import annotations
 
 import contextlib
+import heapq
+import itertools
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from msg_tools_helpers import Processes, procs  # noqa: F401  (fixture re-exported)
+from silc_ros.cell.controller_job import ControllerJob
+from silc_ros.cell.durable_state import MemoryStore
+from silc_ros.cell.events import CommandOut, Diag, Finished, Log, MapOut, Say, ScanOut, SummaryOut
+from silc_ros.cell.messages import GridMessage, Status
+from silc_ros.cell.printer_job import PrinterJob
+from silc_ros.cell.supervisor_job import GraphView, SupervisorJob, SupervisorOptions
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import design_law, preprint_pulse_width_us, simulate
+from silc_ros.model.plant import PrinterConfig
+from silc_ros.model.references import flat_film
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = ("-p", "rows:=24", "-p", "cols:=24")
@@ -166,3 +187,177 @@ def rosbags_grid(msg: Any) -> tuple[str, int, np.ndarray]:
     data = np.asarray(msg.data, dtype=np.float32)[msg.layout.data_offset:].reshape(shape)
     job, layer = dims[0].label.split(";")
     return job.split("=", 1)[1], int(layer.split("=", 1)[1]), data[0]
+
+
+
+
+
+READY_COUNTS = {"topography_scan": 9, "topography_image": 9, "diagnostics": 9, "pulse_width_map": 9}
+
+
+@dataclass(order=True)
+class Envelope:
+    at: float
+    seq: int
+    dest: str = field(compare=False)
+    payload: Any = field(compare=False)
+
+
+class MemoryCell:
+    """Printer, controller and supervisor protocols of one job, wired in memory."""
+
+    def __init__(self, *, rows: int = 12, cols: int = 12, seed: int = 3, layers: int = 5, job_id: str = "job-mem",
+                 layer_timeout_s: float = 2.0, max_retries: int = 3, discovery_timeout_s: float = 30.0,
+                 pace_s: float = 0.0, test: str = "test4") -> None:
+        self.config = PrinterConfig(rows=rows, cols=cols, seed=seed)
+        self.design = preset(test)
+        self.reference = flat_film(self.config.shape)
+        self.law = design_law(self.design, self.config)
+        self.first = preprint_pulse_width_us(self.config)
+        self.options = SupervisorOptions(job_id=job_id, layers=layers, layer_timeout_s=layer_timeout_s,
+                                         max_retries=max_retries, discovery_timeout_s=discovery_timeout_s,
+                                         settle_s=0.0, pace_s=pace_s, shape=(rows, cols))
+        self.stores = {role: MemoryStore(role) for role in ("printer", "controller", "supervisor")}
+        self.now = 0.0
+        self.queue: list[Envelope] = []
+        self._seq = itertools.count()
+        self.latest_command: Any = None
+        self.scans_out: dict[int, list[np.ndarray]] = {}
+        self.maps_out: dict[int, list[np.ndarray]] = {}
+        self.said: list[Say] = []
+        self.logs: list[tuple[str, Log]] = []
+        self.diags: list[tuple[str, Diag]] = []
+        self.summaries: list[SummaryOut] = []
+        self.finished: Finished | None = None
+        self.last_progress = 0.0
+        self.kills = dict.fromkeys(self.stores, 0)
+        self.printer = self._printer()
+        self.controller = self._controller()
+        self.supervisor = self._supervisor()
+        self.route("supervisor", self.supervisor.begin(self.now))
+
+    # -- roles -------------------------------------------------------------------------------
+    def _printer(self) -> PrinterJob:
+        return PrinterJob(self.config, store=self.stores["printer"], pid=1 + sum(self.kills.values()))
+
+    def _controller(self) -> ControllerJob:
+        return ControllerJob(self.design, self.config, self.reference, self.first, self.law, fingerprint="mem",
+                             store=self.stores["controller"])
+
+    def _supervisor(self) -> SupervisorJob:
+        return SupervisorJob(self.options, self.now, store=self.stores["supervisor"])
+
+    def kill(self, role: str) -> None:
+        """The role's process dies and is restarted on its durable state (messages to it in flight are lost)."""
+        self.kills[role] += 1
+        self.queue = [e for e in self.queue if e.dest != role]
+        heapq.heapify(self.queue)
+        if role == "printer":
+            self.printer = self._printer()
+        elif role == "controller":
+            self.controller = self._controller()
+        else:
+            if self.finished is not None:
+                return
+            self.supervisor = self._supervisor()
+            self.route("supervisor", self.supervisor.begin(self.now))
+            return
+        if self.latest_command is not None:       # transient-local job_command
+            self.post(role, self.latest_command)
+
+    # -- routing -----------------------------------------------------------------------------
+    def post(self, dest: str, payload: Any, delay: float = 0.0) -> None:
+        heapq.heappush(self.queue, Envelope(self.now + delay, next(self._seq), dest, payload))
+
+    def route(self, source: str, outputs: list) -> None:
+        for out in outputs:
+            if isinstance(out, ScanOut):
+                self.scans_out.setdefault(out.layer, []).append(out.array.copy())
+                grid = GridMessage(out.job_id, out.layer, out.array.copy())
+                self.post("controller", grid)
+                self.post("supervisor", grid)
+            elif isinstance(out, MapOut):
+                self.maps_out.setdefault(out.layer, []).append(out.array.copy())
+                self.post("printer", GridMessage(out.job_id, out.layer, out.array.copy()))
+            elif isinstance(out, CommandOut):
+                self.latest_command = out.command
+                self.post("printer", out.command)
+                self.post("controller", out.command)
+            elif isinstance(out, Diag):
+                self.diags.append((source, out))
+                values = {k: _format(v) for k, v in out.values.items()}
+                self.post("supervisor", Status(out.level, out.name, out.message, f"/{source}_node", values))
+            elif isinstance(out, Say):
+                self.said.append(out)
+            elif isinstance(out, Log):
+                self.logs.append((source, out))
+            elif isinstance(out, SummaryOut):
+                self.summaries.append(out)
+            elif isinstance(out, Finished):
+                self.finished = out
+
+    def deliver(self, envelope: Envelope) -> None:
+        role, payload, now = envelope.dest, envelope.payload, self.now
+        if role == "printer":
+            out = self.printer.on_map(payload, now) if isinstance(payload, GridMessage) \
+                else self.printer.on_command(payload, now)
+        elif role == "controller":
+            out = self.controller.on_scan(payload, now) if isinstance(payload, GridMessage) \
+                else self.controller.on_command(payload, now)
+        else:
+            before = len(self.supervisor.metrics)
+            out = self.supervisor.on_scan(payload, now) if isinstance(payload, GridMessage) \
+                else self.supervisor.on_statuses([payload], now)
+            if len(self.supervisor.metrics) > before:
+                self.last_progress = now
+        self.route(role, out)
+
+    def tick(self) -> None:
+        now = self.now
+        self.route("printer", self.printer.tick(now) + self.printer.announce(now, READY_COUNTS))
+        self.route("controller", self.controller.tick(now) + self.controller.announce(now, READY_COUNTS))
+        self.route("supervisor", self.supervisor.tick(now, GraphView(command_readers=2, diagnostics_readers=1)))
+
+    def advance(self, dt: float, adversary: Callable[[Envelope], str] | None = None) -> None:
+        """Deliver everything due within ``dt`` (in time order), ticking every 0.1 s.
+
+        ``adversary(envelope)`` decides the fate of each message as it falls due: ``"deliver"``,
+        ``"drop"``, ``"duplicate"`` (delivered now and again later) or ``"delay"`` (by 1.5 timeouts).
+        """
+        end = self.now + dt
+        while True:
+            due = self.queue[0].at if self.queue else float("inf")
+            next_tick = (int(self.now / 0.1 + 1e-9) + 1) * 0.1
+            if min(due, next_tick) > end:
+                break
+            if due <= next_tick:
+                envelope = heapq.heappop(self.queue)
+                self.now = max(self.now, envelope.at)
+                fate = adversary(envelope) if adversary is not None else "deliver"
+                if fate == "delay":
+                    self.post(envelope.dest, envelope.payload, 1.5 * self.options.layer_timeout_s)
+                elif fate != "drop":
+                    self.deliver(envelope)
+                    if fate == "duplicate":
+                        self.post(envelope.dest, envelope.payload, 0.05)
+            else:
+                self.now = next_tick
+                self.tick()
+        self.now = end
+
+    def run(self, limit_s: float = 600.0) -> None:
+        while self.finished is None and self.now < limit_s:
+            self.advance(0.5)
+
+    # -- what happened -----------------------------------------------------------------------
+    def print_log(self) -> list[int]:
+        state = self.stores["printer"].load(self.options.job_id)
+        return [] if state is None else [int(v) for v in state["print_log"].reshape(-1, 3)[:, 0]]
+
+    def simulation(self):
+        return simulate(self.design, self.config, self.options.layers, keep_maps=True)
+
+
+def _format(value: Any) -> str:
+    from silc_ros.cell.messages import format_value
+    return format_value(value)

@@ -66,3 +66,41 @@ def scalar(state: dict[str, np.ndarray], key: str) -> Any:
     """A 0-d entry as a Python scalar (``str`` for strings)."""
     value = state[key]
     return value.item() if value.ndim == 0 else value
+
+
+class FileStore:
+    """A :class:`~silc_ros.cell.events.StateStore` of ``<state_dir>/<job_id>.<role>.npz`` files."""
+
+    def __init__(self, state_dir: str | os.PathLike[str], role: str) -> None:
+        self.state_dir, self.role = Path(state_dir), role
+
+    def where(self, job_id: str) -> str:
+        return str(state_path(self.state_dir, job_id, self.role))
+
+    def load(self, job_id: str) -> dict[str, np.ndarray] | None:
+        return load_state(state_path(self.state_dir, job_id, self.role))
+
+    def save(self, job_id: str, state: dict[str, Any]) -> None:
+        save_state(state_path(self.state_dir, job_id, self.role), **state)
+
+
+class MemoryStore:
+    """A :class:`~silc_ros.cell.events.StateStore` in memory, with the same round trip as the files.
+
+    Values are stored as ``np.asarray`` copies (what ``np.savez``/``np.load`` give back), so a role
+    "killed" and rebuilt on the same store sees exactly what a restarted process would read.
+    """
+
+    def __init__(self, role: str = "") -> None:
+        self.role = role
+        self.states: dict[str, dict[str, np.ndarray]] = {}
+
+    def where(self, job_id: str) -> str:
+        return f"memory:{job_id}.{self.role}"
+
+    def load(self, job_id: str) -> dict[str, np.ndarray] | None:
+        state = self.states.get(job_id)
+        return None if state is None else {k: v.copy() for k, v in state.items()}
+
+    def save(self, job_id: str, state: dict[str, Any]) -> None:
+        self.states[job_id] = {k: np.array(v) for k, v in state.items()}

@@ -1,0 +1,466 @@
+"""The supervisor's job protocol: discovery gate, start, grant, pace, retry, time out, abort, pause (no ROS, no clock).
+
+:class:`SupervisorJob` sequences one job:
+
+1. **Managed nodes** (as a lifecycle manager does): every node of
+   ``options.managed`` whose reported lifecycle state is ``unconfigured`` is
+   asked to ``configure``, an ``inactive`` one to ``activate`` — at start-up and
+   whenever a restarted node comes back; a node that fails a transition fails the
+   job with its name.
+2. **Discovery gate**: the job starts only when the printer and controller
+   report ``<role>/ready`` with every writer matched to every reader it needs
+   (recorders included) and ``job_command``/``diagnostics`` have their readers,
+   then ``settle_s`` later; or it fails after ``discovery_timeout_s``.
+3. ``start``; then for each layer ``n``: wait for its scan, the printer's
+   diagnostic (``model_uncertainty``) and the controller's (``update_ms``);
+   compute the metrics; grant ``n + 1`` no sooner than ``pace_s`` after the
+   previous grant. A missing piece after ``layer_timeout_s`` gets a
+   ``republish`` request (printing is idempotent), at most ``max_retries`` per
+   layer, then the job aborts naming what is missing and which node vanished.
+4. ``stop`` and the summary.
+
+Job control: :meth:`pause` (no new grant after the layer in progress; timeouts
+suspended), :meth:`resume`, :meth:`abort` (``stop``, a resumable job directory),
+:meth:`status`. Durable state (next layer, last scan, metrics, sequence) is
+saved after every completed layer, so a restarted supervisor continues.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..model.metrics import LayerMetrics, compute_layer_metrics
+from ..model.references import DEFAULT_INCREMENT_NM, flat_film
+from .durable_state import scalar
+from .events import CommandOut, Diag, Finished, Output, Say, StateStore, SummaryOut, Transition
+from .messages import (
+    DIAG_CONTROLLER_READY,
+    DIAG_PRINTER_READY,
+    DIAG_SUPERVISOR_METRICS,
+    DIAG_SUPERVISOR_PROGRESS,
+    DIAG_SUPERVISOR_SUMMARY,
+    ERROR,
+    OK,
+    GridMessage,
+    JobCommand,
+    Status,
+    collect_layer_reports,
+)
+from .printer_job import IDLE_READY_S
+from .scans import MAX_SCAN_ABS_NM, check_scan
+
+EXIT_OK, EXIT_FAILED = 0, 1
+#: A node heard of less recently than ``IDLE_READY_S`` plus this (s) counts as vanished in timeout reports.
+SILENCE_MARGIN_S = 1.0
+#: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
+PRINTER_READERS = {"topography_scan": 2, "topography_image": 0, "diagnostics": 1}
+CONTROLLER_READERS = {"pulse_width_map": 1, "diagnostics": 1}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SupervisorOptions:
+    """The supervisor's parameters (validated here; see ``supervisor_node --help``)."""
+
+    job_id: str
+    layers: int = 25
+    layer_timeout_s: float = 10.0
+    max_retries: int = 3
+    discovery_timeout_s: float = 30.0
+    settle_s: float = 0.3
+    extra_subscribers: int = 0
+    increment_nm: float = DEFAULT_INCREMENT_NM
+    run_to_run: bool = False
+    pace_s: float = 0.0
+    managed: tuple[str, ...] = ()
+    max_scan_abs_nm: float = MAX_SCAN_ABS_NM
+    shape: tuple[int, int] | None = None      # the job's grid (rows, cols); None = taken from the first scan
+
+    def __post_init__(self) -> None:
+        if self.layers < 1:
+            raise ValueError("layers must be at least 1")
+        if self.layer_timeout_s <= 0 or self.discovery_timeout_s <= 0 or self.max_retries < 0 or self.settle_s < 0:
+            raise ValueError("timeouts must be positive and max_retries, settle_s nonnegative")
+        if self.increment_nm <= 0:
+            raise ValueError("increment_nm must be positive")
+        if self.pace_s < 0:
+            raise ValueError("pace_s must be nonnegative")
+        if self.extra_subscribers < 0:
+            raise ValueError("extra_subscribers must be nonnegative")
+        if self.shape is not None and min(self.shape) < 1:
+            raise ValueError(f"the grid must be at least 1x1, got {self.shape}")
+
+    def fingerprint(self) -> str:
+        return json.dumps({"layers": self.layers, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run},
+                          sort_keys=True)
+
+
+@dataclass(frozen=True)
+class GraphView:
+    """What the node sees of the graph at a tick: readers of its writers, writers of the data topics."""
+
+    command_readers: int = 0
+    diagnostics_readers: int = 0
+    scan_writers: int = 1
+    map_writers: int = 1
+
+
+#: A transition request not answered within this long is forgotten (the node died meanwhile) (s).
+TRANSITION_TIMEOUT_S = 5.0
+
+
+@dataclass
+class _Managed:
+    state: str = "unknown"
+    requested: str = ""        # a transition in flight
+    requested_at: float = 0.0
+
+
+class SupervisorJob:
+    """Supervisor protocol of one job (rebuild it on the same store to "restart")."""
+
+    def __init__(self, options: SupervisorOptions, now: float, *, store: StateStore | None = None,
+                 namespace: str = "/") -> None:
+        self.o = options
+        self.store = store
+        self.namespace = namespace
+        self.job_id = options.job_id
+        self.layers = options.layers
+        self.pace_s = options.pace_s
+        self.phase = "discovery"
+        self.layer = 0                       # the layer being waited for
+        self.retries = 0
+        self.total_retries = 0
+        self.seq = 0
+        self.deadline = now + options.discovery_timeout_s
+        self.settle_until: float | None = None
+        self.next_discovery_report = now + 2.0
+        self.started_at = now
+        self.scans: dict[int, np.ndarray] = {}
+        self.uncertainty: dict[int, float] = {}
+        self.update_ms: dict[int, float] = {}
+        self.metrics: list[LayerMetrics] = []
+        self.previous_scan: np.ndarray | None = None
+        self.reference = None
+        self.error_reports: list[str] = []
+        self.ready: dict[str, Status] = {}
+        self.failure = ""
+        self.last_grant = -float("inf")
+        self.grant_pending = False
+        self.paused = False
+        self.resumed_from: int | None = None
+        self.last_heard: dict[str, float] = {}
+        self.nodes = {name: _Managed() for name in options.managed}
+        self.already_done = self._restore()
+
+    # -- durable state -----------------------------------------------------------------------
+    def _restore(self) -> bool:
+        """Continue a job from its checkpoint; returns whether it was already done (``ValueError`` if unusable)."""
+        state = self.store.load(self.job_id) if self.store is not None else None
+        if state is None:
+            return False
+        if str(scalar(state, "config_json")) != self.o.fingerprint() or str(scalar(state, "job_id")) != self.job_id:
+            raise ValueError(f"state file {self.store.where(self.job_id)} was written for another job or layer "
+                             "count, increment, run_to_run")
+        self.metrics = [LayerMetrics(**m) for m in json.loads(str(scalar(state, "metrics_json")))]
+        self.error_reports = list(json.loads(str(scalar(state, "error_reports_json"))))
+        self.seq = int(scalar(state, "seq"))
+        self.total_retries = int(scalar(state, "total_retries"))
+        self.layer = int(scalar(state, "layer"))
+        previous = state["previous_scan_nm"]
+        if previous.size:
+            self.previous_scan = np.asarray(previous, dtype=np.float32)
+            self.reference = flat_film(self.previous_scan.shape, self.o.increment_nm)
+        self.resumed_from = self.layer - 1
+        return bool(scalar(state, "done"))
+
+    def _checkpoint(self, done: bool = False) -> None:
+        if self.store is None:
+            return
+        previous = self.previous_scan if self.previous_scan is not None else np.zeros((0, 0), np.float32)
+        self.store.save(self.job_id, {
+            "job_id": self.job_id, "layer": self.layer, "previous_scan_nm": previous,
+            "metrics_json": json.dumps([m.as_dict() for m in self.metrics]),
+            "error_reports_json": json.dumps(self.error_reports), "seq": self.seq,
+            "total_retries": self.total_retries, "done": done, "config_json": self.o.fingerprint()})
+
+    # -- output ------------------------------------------------------------------------------
+    def begin(self, now: float) -> list[Output]:
+        """The first lines of the job (and, for a job already done, its end)."""
+        resumed = "" if self.resumed_from is None else f" (resumed: layers 1..{self.resumed_from} done)"
+        out: list[Output] = [Say(f"job {self.job_id}: {self.layers} layers{resumed}; waiting for printer and "
+                                 f"controller in namespace {self.namespace}")]
+        if self.already_done:
+            self.phase = "done"
+            out += [Say(f"job {self.job_id} was already done: {len(self.metrics)}/{self.layers} layers"),
+                    SummaryOut("done", self.summary("done", now)), Finished(EXIT_OK)]
+        return out
+
+    def _diag(self, level: int, name: str, message: str, **values: Any) -> Diag:
+        return Diag(level, name, message, {"job": self.job_id, **values})
+
+    def send(self, command: str) -> CommandOut:
+        self.seq += 1
+        grant = max(0, min(self.layer, self.layers))
+        return CommandOut(JobCommand(command, self.job_id, self.layers, grant, self.seq, self.o.increment_nm,
+                                     self.o.run_to_run))
+
+    # -- inputs ------------------------------------------------------------------------------
+    def on_bad_scan(self, reason: str, now: float) -> list[Output]:
+        return [Say(f"ignored a malformed scan: {reason}", stderr=True)]
+
+    def on_scan(self, grid: GridMessage, now: float) -> list[Output]:
+        """A scan: kept (first plausible one per layer of this job) until its layer completes."""
+        if grid.job_id != self.job_id:
+            return []
+        self.last_heard["printer"] = now
+        shape = self.previous_scan.shape if self.previous_scan is not None else self.o.shape
+        problem = check_scan(grid.array, shape, self.o.max_scan_abs_nm)
+        if problem:
+            return [Say(f"ignored the scan of job {grid.job_id} layer {grid.layer}: {problem}", stderr=True)]
+        if grid.layer >= self.layer and grid.layer not in self.scans and self.phase in ("running", "discovery"):
+            self.scans[grid.layer] = np.array(grid.array, dtype=np.float32)
+            return self.advance(now)
+        return []
+
+    def on_statuses(self, statuses: list[Status], now: float) -> list[Output]:
+        """Diagnostics of the cell: per-layer reports, readiness, errors to report."""
+        out: list[Output] = []
+        for status in statuses:
+            role = status.name.split("/", 1)[0]
+            if role in ("printer", "controller"):
+                self.last_heard[role] = now
+        for status in collect_layer_reports(statuses, self.job_id, self.uncertainty, self.update_ms):
+            if status.name in (DIAG_PRINTER_READY, DIAG_CONTROLLER_READY):
+                self.ready[status.name] = status
+            elif status.level >= ERROR and status.name.split("/", 1)[0] in ("printer", "controller"):
+                report = f"{status.hardware_id}: {status.message}"
+                self.error_reports.append(report)
+                out.append(Say(f"reported by {report}", stderr=True))
+        return out + self.advance(now)
+
+    def on_node_state(self, node: str, state: str, now: float) -> list[Output]:
+        """The lifecycle state a managed node reported (``unconfigured``, ``inactive``, ``active``, ...)."""
+        managed = self.nodes.get(node)
+        if managed is None or self.phase in ("done", "failed", "aborted"):
+            return []
+        managed.state = state
+        if managed.requested and now - managed.requested_at < TRANSITION_TIMEOUT_S:
+            return []
+        managed.requested = ""
+        wanted = {"unconfigured": "configure", "inactive": "activate"}.get(state)
+        if wanted is None:
+            return []
+        managed.requested, managed.requested_at = wanted, now
+        return [Transition(node, wanted)]
+
+    def on_transition_result(self, node: str, transition: str, success: bool, now: float,
+                             detail: str = "") -> list[Output]:
+        """The answer of a managed node to a transition request."""
+        managed = self.nodes.get(node)
+        if managed is None:
+            return []
+        managed.requested = ""
+        if success:
+            managed.state = {"configure": "inactive", "activate": "active"}.get(transition, managed.state)
+            return [Say(f"{node}: {transition} done")] if self.phase == "discovery" else []
+        return self.fail(f"{node} failed the lifecycle transition '{transition}'"
+                         + (f": {detail}" if detail else " (see its log)"), now)
+
+    # -- job control -------------------------------------------------------------------------
+    def status(self, now: float) -> dict[str, Any]:
+        """The job's state for ``silc-cell ctl status``."""
+        state = "paused" if self.paused and self.phase == "running" else self.phase
+        return {"job_id": self.job_id, "state": state, "layer": self.layer, "layers": self.layers,
+                "completed_layers": len(self.metrics), "retries": self.total_retries, "pace_s": self.pace_s,
+                "nodes": {name: m.state for name, m in self.nodes.items()}, "failure": self.failure}
+
+    def pause(self, now: float) -> tuple[bool, str, list[Output]]:
+        if self.phase not in ("discovery", "running"):
+            return False, f"job {self.job_id} is {self.phase}; nothing to pause", []
+        if self.paused:
+            return True, f"job {self.job_id} is already paused at layer {self.layer}", []
+        self.paused = True
+        text = f"job {self.job_id}: pausing after layer {self.layer} (no further grant until resume)"
+        return True, text, [Say(text), self._diag(OK, DIAG_SUPERVISOR_PROGRESS, text, layer=self.layer,
+                                                  layers=self.layers, state="paused")]
+
+    def resume(self, now: float) -> tuple[bool, str, list[Output]]:
+        if not self.paused:
+            return False, f"job {self.job_id} is not paused ({self.phase})", []
+        self.paused = False
+        text = f"job {self.job_id}: resumed at layer {self.layer}"
+        out: list[Output] = [Say(text), self._diag(OK, DIAG_SUPERVISOR_PROGRESS, text, layer=self.layer,
+                                                   layers=self.layers, state="running")]
+        self.deadline = now + self.o.layer_timeout_s
+        if self.phase == "running":
+            out += self.advance(now)
+        return True, text, out
+
+    def abort(self, now: float, reason: str = "aborted by the operator") -> tuple[bool, str, list[Output]]:
+        if self.phase not in ("discovery", "running"):
+            return False, f"job {self.job_id} is {self.phase}; nothing to abort", []
+        out = self.fail(reason, now, outcome="aborted")
+        return True, f"job {self.job_id} aborted at layer {self.layer}; continue it with --resume", out
+
+    # -- the sequence ------------------------------------------------------------------------
+    def _discovered(self, graph: GraphView) -> bool:
+        extra = self.o.extra_subscribers
+        if any(m.state != "active" for m in self.nodes.values()):
+            return False
+        need = {DIAG_PRINTER_READY: PRINTER_READERS, DIAG_CONTROLLER_READY: CONTROLLER_READERS}
+        for name, counts in need.items():
+            status = self.ready.get(name)
+            if status is None or any(status.integer(topic, 0) < n + extra for topic, n in counts.items()):
+                return False
+        return graph.command_readers >= 2 + extra and graph.diagnostics_readers >= 1 + extra
+
+    def _discovery_state(self, graph: GraphView) -> str:
+        seen = ", ".join(f"{name} {dict(status.values)}" for name, status in self.ready.items()) or "none"
+        nodes = "".join(f"; {name} {m.state}" for name, m in self.nodes.items())
+        return (f"ready reports: {seen}; job_command readers {graph.command_readers} "
+                f"(need {2 + self.o.extra_subscribers}){nodes}")
+
+    def tick(self, now: float, graph: GraphView = GraphView()) -> list[Output]:
+        if self.phase not in ("discovery", "running"):
+            return []
+        if self.phase == "discovery":
+            return self._tick_discovery(now, graph)
+        if self.paused:
+            return []
+        if self.grant_pending and now >= self.last_grant + self.pace_s:
+            return self._grant(now)
+        if now < self.deadline or self.grant_pending:
+            return []
+        missing = self._missing(self.layer)
+        gone = self._vanished(now, graph)
+        if self.retries >= self.o.max_retries:
+            return self.fail(f"no {', '.join(missing)} of layer {self.layer} after {self.retries} re-publication "
+                             f"requests of {self.o.layer_timeout_s:g} s each{gone}", now)
+        self.retries += 1
+        self.total_retries += 1
+        self.deadline = now + self.o.layer_timeout_s
+        return [Say(f"layer {self.layer}: still missing {', '.join(missing)} after {self.o.layer_timeout_s:g} s"
+                    f"{gone}; asking for re-publication (retry {self.retries}/{self.o.max_retries})", stderr=True),
+                self.send("republish")]
+
+    def _tick_discovery(self, now: float, graph: GraphView) -> list[Output]:
+        out: list[Output] = []
+        if self.settle_until is None and self._discovered(graph):
+            self.settle_until = now + self.o.settle_s
+        if self.settle_until is not None and now >= self.settle_until:
+            resumed = self.resumed_from is not None
+            self.phase, self.retries = "running", 0
+            self.deadline = now + self.o.layer_timeout_s
+            self.started_at = self.last_grant = now
+            return [Say(f"job {self.job_id}: printer and controller found; "
+                        + (f"resuming at layer {self.layer}" if resumed else "starting")),
+                    self.send("start"),
+                    self._diag(OK, DIAG_SUPERVISOR_PROGRESS, "job resumed" if resumed else "job started",
+                               layer=self.layer, layers=self.layers, state="resumed" if resumed else "started")]
+        if now >= self.next_discovery_report:
+            self.next_discovery_report = now + 1.0
+            out.append(Say(f"still discovering: {self._discovery_state(graph)}", stderr=True))
+        if now >= self.deadline:
+            return self.fail("printer_node and controller_node (and recorders) were not all found within "
+                             f"{self.o.discovery_timeout_s:g} s in namespace {self.namespace} "
+                             f"(ROS_DOMAIN_ID and namespace must match; a node busy with another job "
+                             f"does not report ready); {self._discovery_state(graph)}", now)
+        return out
+
+    def _vanished(self, now: float, graph: GraphView) -> str:
+        """``"; printer_node vanished (...)"`` for every cell node that is gone or silent."""
+        gone = []
+        for role, writers, topic in (("printer", graph.scan_writers, "topography_scan"),
+                                     ("controller", graph.map_writers, "pulse_width_map")):
+            if writers == 0:
+                gone.append(f"{role}_node vanished (no {topic} publisher)")
+            elif now - self.last_heard.get(role, now) > IDLE_READY_S + SILENCE_MARGIN_S:
+                gone.append(f"{role}_node vanished (silent for {now - self.last_heard[role]:.1f} s)")
+        return "; " + ", ".join(gone) if gone else ""
+
+    def _grant(self, now: float) -> list[Output]:
+        self.grant_pending = False
+        self.last_grant = now
+        self.deadline = now + self.o.layer_timeout_s
+        return [self.send("grant")]
+
+    def _missing(self, n: int) -> list[str]:
+        missing = [] if n in self.scans else ["scan"]
+        if n >= 1 and n not in self.uncertainty:
+            missing.append("printer diagnostic")
+        if n >= 1 and n not in self.update_ms:
+            missing.append("controller diagnostic")
+        return missing
+
+    def advance(self, now: float) -> list[Output]:
+        """Complete every layer whose scan and diagnostics are in; grant the next one (unless paused)."""
+        out: list[Output] = []
+        while self.phase == "running" and not self.grant_pending and not self._missing(self.layer):
+            n = self.layer
+            scan = self.scans.pop(n)
+            if n == 0:
+                self.reference = flat_film(scan.shape, self.o.increment_nm)
+                self.previous_scan = scan
+            else:
+                m = compute_layer_metrics(self.reference, n, self.previous_scan, scan, self.uncertainty[n],
+                                          self.update_ms[n], run_to_run=self.o.run_to_run)
+                self.metrics.append(m)
+                if not self.o.run_to_run:
+                    self.previous_scan = scan
+                out += [Say(f"layer {n:3d}/{self.layers}  layer_error {m.layer_error:.5f}  total_error "
+                            f"{m.total_error:.5f}  roughness {m.roughness_nm:.3f} nm  uncertainty "
+                            f"{m.model_uncertainty:.5f}  update {m.update_ms:.2f} ms"),
+                        self._diag(OK, DIAG_SUPERVISOR_METRICS, f"layer {n} metrics", **m.as_dict()),
+                        self._diag(OK, DIAG_SUPERVISOR_PROGRESS, f"layer {n}/{self.layers} done", layer=n,
+                                   layers=self.layers, state="running")]
+            if n >= self.layers:
+                return out + self.finish(now)
+            self.layer, self.retries = n + 1, 0
+            self._checkpoint()
+            self.grant_pending = True
+        if self.grant_pending and not self.paused and now >= self.last_grant + self.pace_s:
+            out += self._grant(now)
+        return out
+
+    def summary(self, outcome: str, now: float) -> dict:
+        return {"job_id": self.job_id, "outcome": outcome, "layers": self.layers,
+                "completed_layers": len(self.metrics), "wall_s": now - self.started_at,
+                "retries": self.total_retries, "error_reports": self.error_reports,
+                "failure": self.failure, "metrics": [m.as_dict() for m in self.metrics]}
+
+    def finish(self, now: float) -> list[Output]:
+        self.phase = "done"
+        self._checkpoint(done=True)
+        last = self.metrics[-1] if self.metrics else None
+        wall = now - self.started_at
+        text = (f"job {self.job_id} done: {len(self.metrics)}/{self.layers} layers in {wall:.2f} s, "
+                f"{self.total_retries} retries, {len(self.error_reports)} error reports")
+        if last is not None:
+            text += (f"; final layer_error {last.layer_error:.5f}, total_error {last.total_error:.5f}, "
+                     f"roughness {last.roughness_nm:.3f} nm")
+        return [self.send("stop"),
+                self._diag(OK, DIAG_SUPERVISOR_SUMMARY, text, layer=len(self.metrics), layers=self.layers,
+                           state="done", wall_s=wall, retries=self.total_retries),
+                Say(text), SummaryOut("done", self.summary("done", now)), Finished(EXIT_OK)]
+
+    def fail(self, reason: str, now: float, outcome: str = "failed") -> list[Output]:
+        self.phase = outcome
+        self.failure = reason
+        verb = "ABORT" if outcome == "failed" else "ABORTED (operator)"
+        text = f"{verb} job {self.job_id} at layer {self.layer}/{self.layers}: {reason}"
+        return [Say(text, stderr=True), self.send("stop"),
+                self._diag(ERROR if outcome == "failed" else OK, DIAG_SUPERVISOR_SUMMARY, text, layer=self.layer,
+                           layers=self.layers, state=outcome),
+                SummaryOut(outcome, self.summary(outcome, now)), Finished(EXIT_FAILED)]
+
+    def interrupt(self, signal_name: str, now: float) -> list[Output]:
+        """SIGINT/SIGTERM: stop the job, write the summary (the job stays resumable)."""
+        self.failure = f"interrupted by {signal_name}"
+        return [Say(f"job {self.job_id} interrupted by {signal_name} at layer {self.layer}", stderr=True),
+                self.send("stop"), SummaryOut("interrupted", self.summary("interrupted", now))]
+
+
+__all__ = ["GraphView", "SupervisorJob", "SupervisorOptions", "Transition"]
