@@ -54,3 +54,17 @@ def test_pip_install_prefix_resolves_with_ament_index(tmp_path):
     out = subprocess.run([sys.executable, str(prefix / "lib" / "silc_ros" / "printer_node"), "--help"],
                          env=dict(env, PYTHONPATH=str(site)), capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert out.returncode == 0 and "noise_variance" in out.stdout, out.stderr
+    # the example parameter files, installed where `ros2 run ... --params-file` users look for them; every
+    # name in them is a parameter of that node with a valid value (tests/test_ros_lifecycle.py runs one)
+    import importlib
+
+    import yaml
+
+    from silc_ros.ros.params import coerce
+    for node in ("printer_node", "controller_node", "supervisor_node"):
+        yaml_file = share / "config" / f"{node}.yaml"
+        params = yaml.safe_load(yaml_file.read_text())[node]["ros__parameters"]
+        specs = {spec.name: spec for spec in importlib.import_module(f"silc_ros.ros.{node}").SPECS}
+        assert params and set(params) <= set(specs), set(params) - set(specs)
+        for name, value in params.items():
+            coerce(specs[name], value)

@@ -32,6 +32,9 @@ CASES = [   # (node, parameters, words the message must contain)
     ("supervisor_node", ["layers:=0"], "layers must be at least 1"),
     ("supervisor_node", ["pace_s:=-1.0"], "pace_s must be nonnegative"),
     ("supervisor_node", ["job_id:=bad;id"], "must match"),
+    ("printer_node", ["sead:=3"], "unknown parameter 'sead'; did you mean 'seed'?"),
+    ("controller_node", ["presett:=test2"], "unknown parameter 'presett'; did you mean 'preset'?"),
+    ("supervisor_node", ["pace:=1.0"], "unknown parameter 'pace'; did you mean 'pace_s'?"),
 ]
 
 
@@ -72,3 +75,19 @@ def test_bad_parameter_exits_2_with_a_clear_message(results, index):
     assert code == 2, (code, err)
     lines = [line for line in err.splitlines() if "parameter error" in line]
     assert len(lines) == 1 and lines[0].startswith(f"{node}: parameter error: ") and words in lines[0], err
+
+
+@pytest.mark.parametrize("text,words", [
+    ("printer_node:\n  ros__parameters:\n    sead: 3\n",
+     "parameter error: unknown parameter 'sead'; did you mean 'seed'?"),
+    ("printer_node:\n  ros__parameters:\n    seed: [1,\n", "line 4: not valid YAML"),
+    ("seed: 3\n", "is not ROS 2 parameter YAML"),
+])
+def test_params_file_typo_or_malformed_is_one_line_exit_2(text, words, ros_env, tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text(text)
+    out = subprocess.run(node_cmd("printer_node") [:3] + ["--params-file", str(path)], env=ros_env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert words in out.stderr and "Traceback" not in out.stderr, out.stderr

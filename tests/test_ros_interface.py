@@ -134,3 +134,28 @@ def test_bad_parameter_exits_2_with_message(ros_env, tmp_path):
                           "-p", "min_pulse_us:=5000.0"],
                          cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "pulse-width limits" in out.stderr
+
+
+@pytest.mark.parametrize("kind", ["two dims", "wrong strides", "no identity", "offset", "short data", "column major",
+                                  "wrong size"])
+def test_malformed_layouts_are_refused_by_the_decoder(kind):
+    """What a node's callback sees before the protocol: a malformed map never reaches it (was a DDS test)."""
+    from std_msgs.msg import MultiArrayDimension
+    good = np.full((24, 24), 600.0, dtype=np.float32)
+    msg = ri.grid_to_msg(good, "job-x", 1)
+    if kind == "two dims":
+        msg.layout.dim = msg.layout.dim[1:]
+    elif kind == "wrong strides":
+        msg.layout.dim[2].stride = 1
+    elif kind == "no identity":
+        msg.layout.dim[0].label = "layer 1"
+    elif kind == "offset":
+        msg.layout.data_offset = 3
+    elif kind == "short data":
+        msg.data = good.ravel()[:-5]
+    elif kind == "column major":
+        msg.layout.dim = [msg.layout.dim[0], MultiArrayDimension(label="cols", size=24, stride=576),
+                          MultiArrayDimension(label="rows", size=24, stride=24)]
+    with pytest.raises(ValueError):
+        ri.msg_to_grid(msg, (24, 23) if kind == "wrong size" else (24, 24))
+    assert ri.label_of(msg) in ("job=x;layer=1", "job=job-x;layer=1", "rows", "layer 1")

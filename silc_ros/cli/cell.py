@@ -45,9 +45,10 @@ from typing import Sequence
 
 from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
-from ..laws.presets import preset_key
+from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
+from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record
 from .options import parse_float_list, parse_grid
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
@@ -71,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
                "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n\n"
                "DDS runs on loopback only; SILC_DDS_LOOPBACK=0 opts out (multi-host cells). "
                "ROS_DOMAIN_ID is honoured.")
-    p.add_argument("--test", default="4", help="seed A Table 1 preset 1..6 (default 4: SILC-MPC N=2 P_N=1)")
+    p.add_argument("--test", default="4", type=_test_choice,
+                   help="seed A Table 1 preset 1..6 (default 4: SILC-MPC N=2 P_N=1)")
     p.add_argument("--layers", type=int, default=25, help="layers of the job (default 25)")
     p.add_argument("--seed", type=int, default=0, help="printer random seed (default 0)")
     p.add_argument("--bag", help="bag directory to write (default out/cell-<job id>)")
@@ -80,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", help="PNG report path (default <bag>/report.png)")
     p.add_argument("--no-report", action="store_true", help="do not write the PNG report")
     p.add_argument("--grid", type=parse_grid, default=(100, 100), metavar="ROWSxCOLS", help="grid (default 100x100)")
-    p.add_argument("--algorithm", choices=("no_silc", "ho_silc", "silc_mpc"), help="override the preset's law")
+    p.add_argument("--algorithm", choices=ALGORITHMS,
+                   help="law: with --q/--s/--r any of these; with a preset its own law or silc_mpc_constrained")
     p.add_argument("--q", type=parse_float_list, help="error weights q_Δe,q_1,...,q_N (with --s and --r)")
     p.add_argument("--s", type=parse_float_list, help="input weights s_1..s_N")
     p.add_argument("--r", type=parse_float_list, help="input-change weights r_1..r_N")
@@ -95,19 +98,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="extra controller_node parameter, repeatable (controller_node --help), "
                         "e.g. first_pulse_width_us:=700.0")
     p.add_argument("--job-id", help="job id (default generated)")
-    p.add_argument("--layer-timeout", type=float, default=10.0, help="supervisor wait per layer, s (default 10)")
-    p.add_argument("--max-retries", type=int, default=3, help="re-publication requests per layer (default 3)")
+    p.add_argument("--layer-timeout", type=float, help="supervisor wait per layer, s (default 10; kept by --resume)")
+    p.add_argument("--max-retries", type=int, help="re-publication requests per layer (default 3; kept by --resume)")
     p.add_argument("--state-dir", help="durable node state directory (default <bag>/cell/state)")
     p.add_argument("--resume", metavar="DIR",
                    help="continue the interrupted job recorded in DIR (its options come from DIR/cell/job.json; "
                         "the continuation is recorded to DIR/resume_<k>)")
-    p.add_argument("--max-restarts", type=int, default=3,
-                   help="restarts per node (printer, controller, supervisor) that dies mid-job (default 3)")
-    p.add_argument("--pace", type=float, default=0.0,
-                   help="shortest time between two layers, s (emulated print time; default 0)")
+    p.add_argument("--max-restarts", type=int,
+                   help="restarts per node (printer, controller, supervisor) that dies or fails mid-job "
+                        "(default 3; kept by --resume)")
+    p.add_argument("--pace", type=float,
+                   help="shortest time between two layers, s (emulated print time; default 0; kept by --resume; "
+                        "change it live with: silc-cell ctl pace S)")
     p.add_argument("--summary-json", help="write the supervisor's JSON summary here")
-    p.add_argument("--log-level", default="warn", choices=("debug", "info", "warn", "error"),
-                   help="ROS log level of printer and controller (default warn)")
+    p.add_argument("--log-level", choices=("debug", "info", "warn", "error"),
+                   help="ROS log level of printer and controller (default warn; kept by --resume)")
     return p
 
 
@@ -186,7 +191,7 @@ def _forward(stream, prefix: str = "", only: str | None = None,
 #: Job options stored in ``<bag>/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
                "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir")
-CELL_DIR, JOB_FILE, RESUME_PREFIX = "cell", "job.json", "resume_"
+CELL_DIR, JOB_FILE = "cell", "job.json"
 NODES = ("printer", "controller", "supervisor")
 
 
@@ -195,19 +200,14 @@ def job_file(bag: Path) -> Path:
     return bag / CELL_DIR / JOB_FILE
 
 
-def bag_parts(bag: Path) -> list[Path]:
-    """The bag directories of a job in recording order: ``bag`` and its ``resume_<k>`` continuations."""
-    resumes = sorted((p for p in bag.glob(f"{RESUME_PREFIX}*") if p.is_dir() and p.name[len(RESUME_PREFIX):].isdigit()),
-                     key=lambda p: int(p.name[len(RESUME_PREFIX):]))
-    return [bag, *resumes]
-
-
 def _write_job_file(bag: Path, args: argparse.Namespace, parts: list[str]) -> None:
     path = job_file(bag)
     path.parent.mkdir(parents=True, exist_ok=True)
     options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items() if k in JOB_OPTIONS}
+    run = {k: getattr(args, k) for k in RUN_OPTIONS}
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"job_id": args.job_id, "options": options, "parts": parts}, indent=2))
+    tmp.write_text(json.dumps({"job_id": args.job_id, "options": options, "run_options": run, "parts": parts},
+                              indent=2))
     os.replace(tmp, path)
 
 
@@ -215,12 +215,18 @@ def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Pa
     """``(args of the job, job bag dir, new part dir, parts)`` for ``--resume DIR`` (json.loads only)."""
     bag = Path(args.resume)
     path = job_file(bag)
+    if not bag.is_dir():
+        raise ValueError(f"cannot resume {bag}: no such directory")
+    if not path.exists():
+        raise ValueError(f"cannot resume {bag}: no job was started there (no {path}: the cell stopped before "
+                         "recording began); start it again without --resume")
     try:
         job = json.loads(path.read_text())
         options = dict(job["options"])
         parts = list(job["parts"])
+        run = dict(job.get("run_options", {}))
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"cannot resume {bag}: {path} is missing or unreadable ({exc})") from None
+        raise ValueError(f"cannot resume {bag}: {path} is unreadable ({exc})") from None
     unknown = set(options) - set(JOB_OPTIONS)
     if unknown:
         raise ValueError(f"cannot resume {bag}: unknown options {sorted(unknown)} in {path}")
@@ -228,6 +234,7 @@ def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Pa
         options["grid"] = tuple(int(v) for v in options["grid"])
     for key, value in options.items():
         setattr(args, key, value)
+    apply_run_defaults(args, run)
     ri.check_job_id(args.job_id)
     numbers = [int(p.name[len(RESUME_PREFIX):]) for p in bag_parts(bag)[1:]]
     part = bag / f"{RESUME_PREFIX}{max(numbers, default=0) + 1}"
@@ -249,32 +256,6 @@ def _complete_parts(bag: Path) -> None:
                   f"messages recovered, original kept as {result.backup_path}", flush=True)
 
 
-def merged_record(bag: Path, namespace: str):
-    """The cell record of a job over all its parts (first occurrence of every layer wins)."""
-    from ..ros.bag_record import read_cell_bag
-    merged = None
-    for part in bag_parts(bag):
-        if not (part / "metadata.yaml").exists():
-            continue
-        record = read_cell_bag(part, namespace=namespace)
-        if merged is None:
-            merged = record
-            continue
-        for name in ("scans", "maps", "model_uncertainty", "update_ms"):
-            target = getattr(merged, name)
-            for layer, value in getattr(record, name).items():
-                if layer in target:
-                    merged.duplicates += name in ("scans", "maps")
-                else:
-                    target[layer] = value
-        merged.duplicates += record.duplicates
-        merged.printer_config = merged.printer_config or record.printer_config
-        merged.job_id, merged.layers = merged.job_id or record.job_id, merged.layers or record.layers
-    if merged is None:
-        raise ValueError(f"no recorded part of {bag} has a metadata.yaml")
-    return merged
-
-
 def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: Path) -> None:
     from ..model.metrics import LayerMetrics
     from ..report import write_report
@@ -293,9 +274,122 @@ def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: 
         print(f"silc-cell: no report: {exc}", file=sys.stderr)
 
 
+# -- silc-cell ctl: job control from a second terminal ---------------------------------------------
+CTL_VERBS = ("status", "pause", "resume", "abort", "pace")
+
+
+def build_ctl_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="silc-cell ctl", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Control the job of a running cell through its supervisor's services "
+                    "(std_srvs/srv/Trigger ~/status, ~/pause, ~/resume, ~/abort; pace sets the live "
+                    "parameter pace_s).",
+        epilog="examples:\n  silc-cell ctl status\n  silc-cell ctl pause --namespace cell1\n"
+               "  silc-cell ctl resume --namespace cell1\n  silc-cell ctl pace 0.5\n  silc-cell ctl abort\n\n"
+               "exit code: 0 done, 1 refused by the supervisor, 2 no supervisor answered.")
+    p.add_argument("verb", choices=CTL_VERBS, help="what to do")
+    p.add_argument("value", nargs="?", type=float, help="for pace: seconds between two layers")
+    p.add_argument("--namespace", default="", help="ROS namespace of the cell, e.g. cell1 (default: root)")
+    p.add_argument("--timeout", type=float, default=10.0, help="wait for the supervisor, s (default 10)")
+    return p
+
+
+def ctl_main(argv: Sequence[str]) -> int:
+    args = build_ctl_parser().parse_args(argv)
+    if (args.verb == "pace") != (args.value is not None):
+        print("silc-cell ctl: pace takes one value in seconds (and only pace takes a value)", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    from msg_tools.lifecycle import call_service as _call
+    from msg_tools.runtime import ros_node
+    service = ri.topic_path(args.namespace, f"supervisor_node/{'set_parameters' if args.verb == 'pace' else args.verb}")
+    with ros_node("silc_cell_ctl") as (node, flag):
+        if args.verb == "pace":
+            from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+            from rcl_interfaces.srv import SetParameters
+            request = SetParameters.Request(parameters=[Parameter(name="pace_s", value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE, double_value=float(args.value)))])
+            result = _call(node, flag, SetParameters, service, request, args.timeout)
+            answer = None if result is None else (result.results[0].successful,
+                                                  f"pace_s = {args.value:g} s" if result.results[0].successful
+                                                  else result.results[0].reason)
+        else:
+            from std_srvs.srv import Trigger
+            result = _call(node, flag, Trigger, service, Trigger.Request(), args.timeout)
+            answer = None if result is None else (result.success, result.message)
+    if answer is None:
+        print(f"silc-cell ctl: no supervisor answered on {service} within {args.timeout:g} s "
+              "(is the cell running? same ROS_DOMAIN_ID and --namespace?)", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    ok, message = answer
+    if args.verb == "status" and ok:
+        status = json.loads(message)
+        nodes = ", ".join(f"{k} {v}" for k, v in status.pop("nodes", {}).items())
+        for key, value in status.items():
+            if value not in ("", None):
+                print(f"{key}: {value}")
+        if nodes:
+            print(f"nodes: {nodes}")
+    else:
+        print(message, file=sys.stdout if ok else sys.stderr)
+    return 0 if ok else EXIT_FAILED
+
+
+def validate_job(args: argparse.Namespace):
+    """The controller design of the job's options, every option checked before any process starts.
+
+    Uses the one design builder (:func:`~silc_ros.laws.design.build_design`) and the printer
+    configuration the nodes will build, so a bad combination is one line and exit 2 here, not a
+    node failing its ``configure``.
+    """
+    from ..laws.design import DesignOptions, build_design
+    from ..loop.simulator import design_law
+    from ..model.plant import PrinterConfig
+    from ..model.references import flat_film
+    if args.layers < 1:
+        raise ValueError("--layers must be at least 1")
+    if args.max_restarts < 0 or args.pace < 0 or args.max_retries < 0 or args.layer_timeout <= 0:
+        raise ValueError("--max-restarts, --max-retries and --pace must be nonnegative, --layer-timeout positive")
+    explicit = any(v is not None for v in (args.q, args.s, args.r))
+    rows, cols = args.grid
+    try:
+        config = PrinterConfig(rows=rows, cols=cols, seed=args.seed, run_to_run=args.run_to_run,
+                               **({"noise_mode": args.noise_mode} if args.noise_mode else {}))
+    except ValueError as exc:
+        raise ValueError(f"--grid {rows}x{cols}: {exc}") from None
+    options = DesignOptions(preset=None if explicit else args.test, algorithm=args.algorithm,
+                            q=args.q, s=args.s, r=args.r, terminal=args.terminal, n_mpc=args.n_mpc)
+    reference = flat_film(config.shape)
+    design = build_design(options, calibration=config.calibration, reference=reference)
+    try:
+        design_law(design, config)
+    except ValueError as exc:
+        raise ValueError(f"the law cannot be designed on a {rows}x{cols} grid: {exc}") from None
+    return design
+
+
+#: Run options (not part of the job's definition) that ``--resume`` carries over unless given again.
+RUN_OPTIONS = {"pace": 0.0, "layer_timeout": 10.0, "max_retries": 3, "max_restarts": 3, "log_level": "warn"}
+
+
+def apply_run_defaults(args: argparse.Namespace, stored: dict | None = None) -> None:
+    """Fill the run options not given on the command line: from the job (``--resume``), else the defaults."""
+    for name, default in RUN_OPTIONS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, (stored or {}).get(name, default))
+
+
+def _test_choice(text: str) -> str:
+    from ..laws.presets import PRESETS
+    if preset_key(text) not in PRESETS:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a seed A test; choose 1..6")
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["ctl"]:
+        return ctl_main(argv[1:])
     args = build_parser().parse_args(argv)
-    from ..laws.presets import preset
     resume_parts: list[str] | None = None
     try:
         if args.resume:
@@ -303,14 +397,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             args.job_id = ri.check_job_id(args.job_id) if args.job_id else ri.new_job_id()
             bag = part = Path(args.bag or f"out/cell-{args.job_id}")
-        design = preset(args.test)
+        apply_run_defaults(args)
+        design = validate_job(args)
         job_id = args.job_id
-        if args.layers < 1:
-            raise ValueError("--layers must be at least 1")
-        if any(v is not None for v in (args.q, args.s, args.r)) and None in (args.q, args.s, args.r):
-            raise ValueError("--q, --s and --r go together")
-        if args.max_restarts < 0 or args.pace < 0:
-            raise ValueError("--max-restarts and --pace must be nonnegative")
     except ValueError as exc:
         print(f"silc-cell: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS
@@ -341,22 +430,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     ros_common = ["--ros-args", "-r", f"__ns:={ns}"]
     grid = _param("rows", rows) + _param("cols", cols) + _param("run_to_run", args.run_to_run)
     job = _param("state_dir", state_dir)
-    printer = ros_common + ["--log-level", args.log_level] + grid + job + _param("seed", args.seed)
+    managed = _param("autostart", False)       # the supervisor drives their lifecycle
+    printer = ros_common + ["--log-level", args.log_level] + grid + job + managed + _param("seed", args.seed)
     if args.noise_mode:
         printer += _param("noise_mode", args.noise_mode)
     for item in args.printer_param:
         printer += ["-p", item]
-    controller = ros_common + ["--log-level", args.log_level] + grid + job + _param("preset", preset_key(args.test))
+    controller = ros_common + ["--log-level", args.log_level] + grid + job + managed \
+        + _param("preset", preset_key(args.test)) + _param("history_bag", str(bag.resolve()))
     for name, value in (("algorithm", args.algorithm), ("q", args.q), ("s", args.s), ("r", args.r),
                         ("terminal", args.terminal), ("n_mpc", args.n_mpc)):
         if value is not None:
             controller += _param(name, value)
     for item in args.controller_param:
         controller += ["-p", item]
-    supervisor = ros_common + _param("layers", args.layers) + _param("job_id", job_id) \
+    supervisor = ros_common + _param("layers", args.layers) + _param("rows", rows) + _param("cols", cols) \
+        + _param("job_id", job_id) \
         + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
-        + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json))
+        + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json)) \
+        + ["-p", "managed_nodes:=[printer_node,controller_node]"]
     topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
     py = sys.executable
     commands = {"printer": [py, "-m", "silc_ros.ros.printer_node", *printer],

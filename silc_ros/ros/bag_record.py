@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 from ..cell.record import CellRecord
 from . import interface as ri
@@ -54,3 +55,39 @@ def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job
             else:
                 store[grid.layer] = grid.array.copy()
     return record
+
+
+RESUME_PREFIX = "resume_"
+
+
+def bag_parts(bag: str | os.PathLike[str]) -> list[Path]:
+    """The bag directories of a job in recording order: ``bag`` and its ``resume_<k>`` continuations."""
+    bag = Path(bag)
+    resumes = sorted((p for p in bag.glob(f"{RESUME_PREFIX}*") if p.is_dir() and p.name[len(RESUME_PREFIX):].isdigit()),
+                     key=lambda p: int(p.name[len(RESUME_PREFIX):]))
+    return [bag, *resumes]
+
+
+def merged_record(bag: str | os.PathLike[str], namespace: str | None, job_id: str | None = None) -> CellRecord:
+    """The cell record of a job over all its parts (first occurrence of every layer wins)."""
+    merged = None
+    for part in bag_parts(bag):
+        if not ((part / "metadata.yaml").exists() or any(part.glob("*.mcap"))):
+            continue
+        record = read_cell_bag(part, namespace=namespace, job_id=job_id)
+        if merged is None:
+            merged = record
+            continue
+        for name in ("scans", "maps", "model_uncertainty", "update_ms"):
+            target = getattr(merged, name)
+            for layer, value in getattr(record, name).items():
+                if layer in target:
+                    merged.duplicates += name in ("scans", "maps")
+                else:
+                    target[layer] = value
+        merged.duplicates += record.duplicates
+        merged.printer_config = merged.printer_config or record.printer_config
+        merged.job_id, merged.layers = merged.job_id or record.job_id, merged.layers or record.layers
+    if merged is None:
+        raise ValueError(f"no recorded part of {bag} has a metadata.yaml or an MCAP file")
+    return merged

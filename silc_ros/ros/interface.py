@@ -143,9 +143,20 @@ def msg_to_grid(msg: Any, shape: tuple[int, int] | None = None) -> GridMessage:
     return GridMessage(job_id, layer, multiarray_to_numpy(msg)[0])
 
 
-def scan_image(scan_nm: np.ndarray) -> Any:
-    """``sensor_msgs/Image`` (32FC1, nm, step = 4 * cols, frame ``afm``) of a scan."""
-    return numpy_to_image(np.asarray(scan_nm, dtype=np.float32), "32FC1", frame_id=IMAGE_FRAME_ID)
+def scan_image(scan_nm: np.ndarray, stamp: Any = None) -> Any:
+    """``sensor_msgs/Image`` (32FC1, nm, step = 4 * cols, frame ``afm``, ``header.stamp``) of a scan."""
+    msg = numpy_to_image(np.asarray(scan_nm, dtype=np.float32), "32FC1", frame_id=IMAGE_FRAME_ID)
+    if stamp is not None:
+        msg.header.stamp = stamp
+    return msg
+
+
+def label_of(msg: Any) -> str:
+    """The identity label of a (possibly malformed) map or scan, ``"?"`` if it has none."""
+    try:
+        return str(msg.layout.dim[0].label) if len(msg.layout.dim) else "?"
+    except (AttributeError, IndexError, TypeError):
+        return "?"
 
 
 # -- QoS -----------------------------------------------------------------------------------------

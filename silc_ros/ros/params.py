@@ -18,7 +18,6 @@ import math
 import os
 import signal
 import sys
-import time
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -29,8 +28,6 @@ from ..model.kernels import DEFAULT_KERNEL_SUM_NM_PER_UM, gaussian_kernel
 from ..model.plant import NOISE_MODES, PrinterConfig
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 0, 1, 2, 130
-#: A node with an active job but no input for this long announces ``<role>/ready`` again (s).
-IDLE_READY_S = 1.0
 
 
 class ParameterError(ValueError):
@@ -39,7 +36,11 @@ class ParameterError(ValueError):
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One node parameter: ``kind`` is ``int``, ``float``, ``bool``, ``str`` or ``floats``."""
+    """One node parameter: ``kind`` is ``int``, ``float``, ``bool``, ``str``, ``floats`` or ``strings``.
+
+    ``live``: the parameter may change while the node runs (``ros2 param set``) and takes effect;
+    every other parameter is fixed while a job can run (the on-set callback refuses it with a reason).
+    """
 
     name: str
     default: Any
@@ -47,12 +48,14 @@ class ParamSpec:
     unit: str
     help: str
     choices: tuple = ()
+    live: bool = False
 
     def describe(self) -> str:
         default = "unset" if self.default is None else repr(self.default)
         unit = f", {self.unit}" if self.unit else ""
         choices = f"; one of {', '.join(map(str, self.choices))}" if self.choices else ""
-        return f"  {self.name} ({self.kind}{unit}, default {default}): {self.help}{choices}"
+        live = "; can change while running" if self.live else ""
+        return f"  {self.name} ({self.kind}{unit}, default {default}): {self.help}{choices}{live}"
 
 
 def coerce(spec: ParamSpec, value: Any) -> Any:
@@ -88,6 +91,12 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
             if result.ndim != 1 or not np.all(np.isfinite(result)):
                 raise ParameterError(f"parameter {name} must be a list of finite numbers, got {value!r}")
             result = tuple(float(v) for v in result)
+        elif spec.kind == "strings":
+            if isinstance(value, str):
+                value = [v for v in value.split(",") if v]
+            if any(not isinstance(v, str) for v in value):
+                raise ValueError
+            result = tuple(value)
         else:  # pragma: no cover - programming error
             raise AssertionError(spec.kind)
     except ParameterError:
@@ -106,6 +115,8 @@ def declare_parameters(node: Any, specs: Sequence[ParamSpec]) -> dict[str, Any]:
     values = {}
     for spec in specs:
         default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+        if spec.kind == "strings" and not default:
+            default = ""      # an empty list has no ROS type; "" means none
         descriptor = ParameterDescriptor(description=f"{spec.help} [{spec.unit}]" if spec.unit else spec.help,
                                          dynamic_typing=True)
         param = node.declare_parameter(spec.name, default, descriptor)
@@ -113,7 +124,80 @@ def declare_parameters(node: Any, specs: Sequence[ParamSpec]) -> dict[str, Any]:
         if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
             value = list(value)
         values[spec.name] = coerce(spec, value)
+    check_unknown_parameters(node, specs)
     return values
+
+
+def check_unknown_parameters(node: Any, specs: Sequence[ParamSpec]) -> None:
+    """:class:`ParameterError` naming a given parameter the node does not have, and the closest known name.
+
+    rclpy silently ignores overrides (``-p``, ``--params-file``) of undeclared parameters;
+    ``Node._parameter_overrides`` (the overrides rcl resolved for this node) is the only place
+    that still has them.
+    """
+    import difflib
+    known = {spec.name for spec in specs} | set(node._parameters)
+    unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - known)
+    if unknown:
+        name = unknown[0]
+        close = difflib.get_close_matches(name, sorted(known), n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else f"; {node.get_name()} --help lists its parameters"
+        more = f" (and {len(unknown) - 1} more: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""
+        raise ParameterError(f"unknown parameter {name!r}{more}{hint}")
+
+
+def live_parameter_callback(node: Any, specs: Sequence[ParamSpec], apply: Callable[[str, Any], str],
+                            fixed_now: Callable[[], str]) -> Callable[[list], Any]:
+    """An on-set-parameters callback: ``live`` parameters are validated and ``apply``-ed, others refused.
+
+    ``fixed_now()`` says why a fixed parameter cannot change now (``""``: it can, e.g. a lifecycle
+    node that is unconfigured takes it at the next ``configure``); ``apply(name, value)`` returns
+    ``""`` or the reason it refuses the value.
+    """
+    from rcl_interfaces.msg import SetParametersResult
+    by_name = {spec.name: spec for spec in specs}
+
+    def callback(parameters: list) -> Any:
+        for param in parameters:
+            spec = by_name.get(param.name)
+            if spec is None:
+                continue
+            value = param.value
+            if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+                value = list(value)
+            try:
+                value = coerce(spec, value)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if not spec.live:
+                why = fixed_now()
+                if why:
+                    return SetParametersResult(successful=False,
+                                               reason=f"parameter {param.name} cannot change {why}")
+                node.param_values[param.name] = value
+                continue
+            reason = apply(param.name, value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            node.param_values[param.name] = value
+        return SetParametersResult(successful=True)
+    return callback
+
+
+LOG_LEVEL_SPEC = ParamSpec("log_level", "", "str", "",
+                           "logger severity of this node ('' = from --log-level)",
+                           ("", "debug", "info", "warn", "error", "fatal"), live=True)
+AUTOSTART_SPEC = ParamSpec("autostart", True, "bool", "",
+                           "configure and activate at start-up (false: wait for a lifecycle manager, e.g. the "
+                           "supervisor, or msg-tools lifecycle set)")
+
+
+def set_log_level(node: Any, level: str) -> str:
+    """Apply the ``log_level`` parameter (``""`` keeps the current one); returns ``""``."""
+    if level:
+        from rclpy.logging import LoggingSeverity
+        node.get_logger().set_level(getattr(LoggingSeverity, level.upper()))
+    return ""
 
 
 # -- shared parameter groups --------------------------------------------------------------------
@@ -259,96 +343,8 @@ def startup_job(values: dict[str, Any]) -> tuple[str, int] | None:
         raise ParameterError(str(exc)) from None
 
 
-def guarded(callback: Callable[..., None]) -> Callable[..., None]:
-    """Wrap a node callback so an unexpected exception is refused and reported, never fatal."""
-    import functools
-    import traceback
-
-    @functools.wraps(callback)
-    def wrapper(self: Any, *args: Any) -> None:
-        try:
-            callback(self, *args)
-        except Exception as exc:  # noqa: BLE001 - a node of the cell must not die on one message
-            self.get_logger().error(f"internal error in {callback.__name__}: {exc!r}\n{traceback.format_exc()}")
-            self.refuse(f"message on {callback.__name__}", f"internal error {exc!r}")
-    return wrapper
-
-
-class JobNodeMixin:
-    """What the printer and controller nodes share: diagnostics, durable state, the job-command skeleton.
-
-    The node sets ``role``, ``state_dir``, ``_fingerprint``, ``job_id``, ``diag_pub`` and
-    implements ``refuse``, ``stop_job`` and ``handle_command``.
-    """
-
-    role = ""
-
-    def _diag(self, level: int, name: str, message: str, **values: Any) -> None:
-        from .interface import publish_status
-        publish_status(self, self.diag_pub, level, name, message, **values)
-
-    def _state_file(self, job_id: str):
-        from ..cell.durable_state import state_path
-        return state_path(self.state_dir, job_id, self.role) if self.state_dir else None
-
-    def start_ready_announcements(self, publishers: dict[str, Any], period_s: float = 0.2) -> None:
-        """While no job is active, publish ``<role>/ready`` with each writer's matched subscriber count.
-
-        The supervisor starts a job only when these counts show that every writer of
-        the cell has matched every reader it needs (recorders included): graph
-        discovery alone does not say that two *other* participants have matched.
-        A node with an active job announces too (with ``job``) once it has had no
-        input for :data:`IDLE_READY_S`, so a restarted supervisor of that job finds it.
-        """
-        def announce() -> None:
-            idle = self.job_id is None
-            if idle or time.monotonic() - self.last_activity >= IDLE_READY_S:
-                counts = {topic: pub.get_subscription_count() for topic, pub in publishers.items()}
-                job = {} if idle else {"job": self.job_id}
-                self._diag(0, f"{self.role}/ready", f"{self.role} ready" + ("" if idle else f", idle in job "
-                                                                            f"{self.job_id}"), **counts, **job)
-        self.last_activity = time.monotonic()
-        self.create_timer(period_s, announce)
-
-    def touch(self) -> None:
-        """Note data input (maps, scans; a node busy with its job does not announce ``<role>/ready``).
-
-        Job commands do not count: a supervisor's re-publication requests must not hide a node
-        that no longer gets any data."""
-        self.last_activity = time.monotonic()
-
-    def load_job_state(self, job_id: str) -> tuple[bool, dict | None]:
-        """``(ok, state)``: the durable state of ``job_id`` (None if there is none); not ok if unusable."""
-        from ..cell.durable_state import load_state, scalar
-        path = self._state_file(job_id)
-        try:
-            state = load_state(path) if path is not None else None
-        except ValueError as exc:
-            self.refuse(f"job {job_id}", str(exc))
-            return False, None
-        if state is not None and (str(scalar(state, "config_json")) != self._fingerprint
-                                  or str(scalar(state, "job_id")) != job_id):
-            self.refuse(f"job {job_id}", f"state file {path} was written with another configuration or job")
-            return False, None
-        return True, state
-
-    @guarded
-    def on_command(self, msg: Any) -> None:
-        from .interface import parse_command
-        try:
-            cmd = parse_command(msg.data)
-        except ValueError as exc:
-            self.refuse("job command", str(exc))
-            return
-        if cmd.command != "stop":
-            self.handle_command(cmd)
-        elif cmd.job_id == self.job_id:
-            self.get_logger().info(f"job {cmd.job_id}: stopped")
-            self.stop_job()
-
-
 # -- command line -------------------------------------------------------------------------------
-def help_text(prog: str, description: str, specs: Sequence[ParamSpec]) -> str:
+def help_text(prog: str, description: str, specs: Sequence[ParamSpec], examples: Sequence[str] = ()) -> str:
     lines = [f"usage: {prog} [--help] [--params-file FILE] [--ros-args -p NAME:=VALUE ... -r __ns:=/NS]", "",
              description.strip(), "", "parameters (set with -p NAME:=VALUE or a params file):"]
     lines += [spec.describe() for spec in specs]
@@ -358,8 +354,8 @@ def help_text(prog: str, description: str, specs: Sequence[ParamSpec]) -> str:
               "  --ros-args ...        standard ROS arguments: -p, -r, --log-level, --params-file",
               "", "environment: ROS_DOMAIN_ID; SILC_DDS_LOOPBACK=0 lets DDS use every interface "
               "(default: loopback only)",
-              "", "example:",
-              f"  {prog} --ros-args -r __ns:=/cell1 -p rows:=48 -p cols:=48"]
+              "", "examples:"]
+    lines += [f"  {prog} {example}" for example in examples]
     return "\n".join(lines)
 
 
@@ -391,21 +387,54 @@ def split_argv(argv: Sequence[str]) -> tuple[bool, list[str]]:
     return wants_help, ros
 
 
+def _rcl_error_line(exc: BaseException) -> str:
+    """rcl's message without its C source locations (``..., at /project/src/parse.c:782``)."""
+    text = str(exc).replace("failed to initialize rcl: ", "")
+    return text.split(", at /")[0]
+
+
+def check_params_files(ros_args: Sequence[str]) -> None:
+    """:class:`ParameterError` (one line) for a ``--params-file`` that is missing or not ROS parameter YAML."""
+    import yaml
+    for i, arg in enumerate(ros_args[:-1]):
+        if arg != "--params-file":
+            continue
+        path = ros_args[i + 1]
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = yaml.safe_load(f)
+        except OSError as exc:
+            raise ParameterError(f"cannot read params file {path}: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" line {mark.line + 1}" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ParameterError(f"params file {path}{where}: not valid YAML ({problem})") from None
+        if not isinstance(data, dict) or not all(isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict)
+                                                 for v in data.values()):
+            raise ParameterError(f"params file {path} is not ROS 2 parameter YAML "
+                                 "(NODE_NAME: {ros__parameters: {NAME: VALUE}}, NODE_NAME may be /**)")
+
+
 def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: Callable[..., Any],
-              argv: Sequence[str] | None = None) -> int:
+              argv: Sequence[str] | None = None, examples: Sequence[str] = ()) -> int:
     """Common ``main`` of the nodes: help, loopback DDS, init, spin until done or signal, clean shutdown.
 
-    ``factory(context=...)`` builds the node; it may raise :class:`ParameterError`.
+    ``factory(context=...)`` builds the node; it may raise :class:`ParameterError`. A lifecycle
+    node with ``autostart`` is configured and activated here; a failed ``configure`` (its
+    parameter values) ends it with exit code 2 like a bad parameter at construction.
     The node's ``done`` attribute (optional) ends the spin, its ``exit_code`` is returned.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         wants_help, ros_args = split_argv(argv)
+        if not wants_help:
+            check_params_files(ros_args)
     except ParameterError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETERS
     if wants_help:
-        print(help_text(prog, description, specs))
+        print(help_text(prog, description, specs, examples))
         return EXIT_OK
 
     from msg_tools.dds import apply_loopback_profile
@@ -422,9 +451,15 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
     node = None
     code = EXIT_OK
     try:
-        rclpy.init(args=[prog, *ros_args], context=context, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            rclpy.init(args=[prog, *ros_args], context=context, signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as exc:  # noqa: BLE001 - rcl's argument errors (RCLError) are usage errors
+            print(f"{prog}: bad ROS arguments: {_rcl_error_line(exc)}", file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETERS
         try:
             node = factory(context=context)
+            if hasattr(node, "autostart_transitions"):
+                node.autostart_transitions()
         except ParameterError as exc:
             print(f"{prog}: parameter error: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETERS

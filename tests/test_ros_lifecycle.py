@@ -1,0 +1,72 @@
+"""Managed nodes over real DDS: ``msg-tools lifecycle``, parameters through the parameter services, config/*.yaml."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from fault_helpers import CellRun, cell_args
+from ros_cell_helpers import REPO, node_cmd, probe, procs  # noqa: F401
+
+
+def lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "msg_tools.cli", "lifecycle", *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=90)
+
+
+def set_parameter(p, node: str, name: str, value):
+    """Set one parameter through ``<node>/set_parameters``; ``(successful, reason)``."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = p.node.create_client(SetParameters, f"/{node}/set_parameters")
+    p.spin_until(client.service_is_ready, 30, f"{node}/set_parameters")
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    p.spin_until(future.done, 30, "set_parameters answer")
+    result = future.result().results[0]
+    return result.successful, result.reason
+
+
+def get_parameters(p, node: str, names: list[str]) -> list:
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    client = p.node.create_client(GetParameters, f"/{node}/get_parameters")
+    p.spin_until(client.service_is_ready, 30, f"{node}/get_parameters")
+    future = client.call_async(GetParameters.Request(names=names))
+    p.spin_until(future.done, 30, "get_parameters answer")
+    return [parameter_value_to_python(v) for v in future.result().values]
+
+
+def test_lifecycle_verbs_and_live_parameters(procs, ros_domain, ros_env):  # noqa: F811
+    printer = procs.start(node_cmd("printer_node", "--params-file", str(REPO / "config" / "printer_node.yaml"),
+                                   "-p", "autostart:=false"), ros_env)
+    assert lifecycle(ros_env, "get", "/printer_node").stdout.strip() == "unconfigured [1]"
+    assert "/printer_node" in lifecycle(ros_env, "nodes").stdout.split()
+    listed = lifecycle(ros_env, "list", "/printer_node").stdout
+    assert "- configure [1]\n\tStart: unconfigured\n\tGoal: configuring" in listed
+    with probe() as p:
+        # unconfigured: a fixed parameter may still change (it is used at the next configure)
+        assert get_parameters(p, "printer_node", ["rows", "cols", "seed"]) == [48, 48, 3]   # from config/
+        assert set_parameter(p, "printer_node", "seed", 4) == (True, "")
+        assert lifecycle(ros_env, "set", "/printer_node", "configure").stdout.strip() == "Transitioning successful"
+        assert lifecycle(ros_env, "get", "printer_node").stdout.strip() == "inactive [2]"
+        ok, reason = set_parameter(p, "printer_node", "seed", 5)
+        assert not ok and reason == "parameter seed cannot change while printer_node is inactive (cleanup first)"
+        assert set_parameter(p, "printer_node", "log_level", "debug") == (True, "")
+        ok, reason = set_parameter(p, "printer_node", "log_level", "loud")
+        assert not ok and "must be one of" in reason
+        assert lifecycle(ros_env, "set", "printer_node", "activate").stdout.strip() == "Transitioning successful"
+        p.wait_ready("printer")                       # active: it announces itself and takes jobs
+        bad = lifecycle(ros_env, "set", "printer_node", "configure")
+        assert bad.returncode == 1 and "Unknown transition requested" in bad.stdout and "- deactivate [4]" in bad.stdout
+        assert lifecycle(ros_env, "set", "printer_node", "deactivate").stdout.strip() == "Transitioning successful"
+        assert lifecycle(ros_env, "set", "printer_node", "cleanup").stdout.strip() == "Transitioning successful"
+        assert get_parameters(p, "printer_node", ["seed"]) == [4]
+    assert printer.poll() is None
+    _code, _out, err = procs.stop(printer)
+    assert "configured: printer: grid 48x48, seed 4" in err
+
+
+def test_controller_failing_configure_is_reported_by_name(ros_env, tmp_path):
+    """The supervisor drives configure; a node that fails it is named and the job fails (exit 1)."""
+    run = CellRun(ros_env, *cell_args(tmp_path / "bag", 3, 0, "--controller-param", "max_scan_abs_nm:=-1.0"))
+    assert run.wait(120) == 1
+    assert "controller_node failed the lifecycle transition 'configure'" in run.stderr, run.stderr
