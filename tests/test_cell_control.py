@@ -20,7 +20,7 @@ def test_status_pause_pace_resume_leave_one_bag_and_the_same_part(ros_env, tmp_p
     run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "1.5"))   # ~12 s of printing
     wait_until(lambda: len(run.layers_seen) >= 1, 120, "layer 1")
     paused = ctl(ros_env, "pause")
-    assert paused.returncode == 0 and "pausing after layer" in paused.stdout, paused
+    assert paused.returncode == 0 and "pausing " in paused.stdout, paused
     status = ctl(ros_env, "status")
     assert status.returncode == 0 and "state: paused" in status.stdout and "printer_node active" \
         in status.stdout, status

@@ -265,7 +265,7 @@ def test_pause_resume_and_abort():
     cell.advance(1.5)
     ok, text, out = cell.supervisor.pause(cell.now)
     cell.route("supervisor", out)
-    assert ok and "pausing" in text
+    assert ok and "pausing" in text and "no further grant until resume" in text
     cell.advance(30.0)                                # no timeout, no grant while paused
     paused_at = cell.supervisor.layer
     assert cell.finished is None and 1 <= len(cell.print_log()) == paused_at - 1 < 4

@@ -283,7 +283,9 @@ class SupervisorJob:
         if self.paused:
             return True, f"job {self.job_id} is already paused at layer {self.layer}", []
         self.paused = True
-        text = f"job {self.job_id}: pausing after layer {self.layer} (no further grant until resume)"
+        where = f"before layer {self.layer} (layers 1..{self.layer - 1} done)" if self.grant_pending or \
+            self.phase == "discovery" else f"after layer {self.layer} (in progress)"
+        text = f"job {self.job_id}: pausing {where}; no further grant until resume"
         return True, text, [Say(text), self._diag(OK, DIAG_SUPERVISOR_PROGRESS, text, layer=self.layer,
                                                   layers=self.layers, state="paused")]
 
