@@ -64,7 +64,7 @@ def test_supervisor_aborts_on_a_vanished_printer_then_the_job_continues(procs, r
     job, layers = "job-vanished", 8
     state = tmp_path / "state"
     printer_cmd = node_cmd("printer_node", *SMALL, "-p", "seed:=9", "-p", f"state_dir:={state}")
-    sup_cmd = node_cmd("supervisor_node", "-p", f"layers:={layers}", "-p", f"job_id:={job}", "-p",
+    sup_cmd = node_cmd("supervisor_node", *SMALL, "-p", f"layers:={layers}", "-p", f"job_id:={job}", "-p",
                        f"state_dir:={state}", "-p", "layer_timeout_s:=1.0", "-p", "max_retries:=2", "-p", "pace_s:=0.3")
     printer = procs.start(printer_cmd, ros_env)
     procs.start(node_cmd("controller_node", *SMALL, "-p", f"state_dir:={state}"), ros_env)
