@@ -1,17 +1,24 @@
-"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, list, hz, export)."""
+"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, pub, list, hz, export).
+
+Each verb module registers itself with one ``add_parser(subparsers)`` line in
+:func:`build_parser`.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
 from typing import Sequence
 
-from . import echo, export, hz, info, play, record, topics
+from . import echo, export, hz, info, play, pub, record, topics
+from .runtime import RosArgsError, split_ros_args
 
 DESCRIPTION = """\
 Echo, record, play and inspect ROS 2 topics and rosbag2 MCAP bags without ros2cli.
 
 DDS stays on loopback (shipped Fast DDS profile) unless SILC_DDS_LOOPBACK=0.
-The domain comes from ROS_DOMAIN_ID as usual. See docs/msg_tools.md."""
+The domain comes from ROS_DOMAIN_ID as usual. ROS arguments follow --ros-args
+(e.g. `--ros-args -r __ns:=/cell1` to resolve relative topic names in /cell1).
+See docs/msg_tools.md."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_parsers(sub)
     play.add_parser(sub)
     echo.add_parser(sub)
+    pub.add_parser(sub)
     topics.add_parser(sub)
     hz.add_parser(sub)
     export.add_parser(sub)
@@ -33,8 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``msg-tools`` console script."""
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else list(argv))
+    args = build_parser().parse_args(own)
+    args.ros_args = ros_args
+    try:
+        return int(args.func(args) or 0)
+    except RosArgsError as exc:
+        print(f"msg-tools: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

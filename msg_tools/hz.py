@@ -10,8 +10,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .echo import resolve_topic_type
-from .graph import offered_qos_profiles
+from .graph import TopicNameError, expand_name, offered_qos_profiles, resolve_topic_type
 from .qos import adapted_qos
 from .runtime import ros_node, spin_until
 
@@ -45,9 +44,14 @@ def rate_statistics(receive_times_ns: Sequence[int]) -> RateStats | None:
 
 
 def run_hz(topic: str, type_name: str | None, window: int, count: int | None,
-           timeout_s: float) -> int:
+           timeout_s: float, ros_args: Sequence[str] = ()) -> int:
     """Print rate statistics about once a second; stop after ``count`` messages or a signal."""
-    with ros_node("msg_tools_hz") as (node, flag):
+    with ros_node("msg_tools_hz", ros_args) as (node, flag):
+        try:
+            topic = expand_name(node, topic)
+        except TopicNameError as exc:
+            print(f"hz: {exc}", file=sys.stderr)
+            return 2
         msg_class = resolve_topic_type(node, topic, type_name, timeout_s, flag, "hz")
         if msg_class is None:
             return 0 if flag.stopped else 1
@@ -94,4 +98,5 @@ def add_parser(subparsers: Any) -> None:
                    help="exit after N messages, printing the final statistics")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="wait this long for the topic and, with --count, for the messages")
-    p.set_defaults(func=lambda a: run_hz(a.topic, a.type_name, a.window, a.count, a.timeout))
+    p.set_defaults(func=lambda a: run_hz(a.topic, a.type_name, a.window, a.count, a.timeout,
+                                         a.ros_args))

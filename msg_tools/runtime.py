@@ -12,9 +12,13 @@ import contextlib
 import signal
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 from .dds import apply_loopback_profile
+
+
+class RosArgsError(ValueError):
+    """``--ros-args`` that rcl rejects (a usage error)."""
 
 
 @dataclass
@@ -30,12 +34,35 @@ class StopFlag:
         self.signal_name = self.signal_name or reason
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Split ``argv`` into the tool's own arguments and the ``--ros-args ... [--]`` part.
+
+    >>> split_ros_args(["echo", "scan", "--ros-args", "-r", "__ns:=/cell1", "--", "--once"])
+    (['echo', 'scan', '--once'], ['-r', '__ns:=/cell1'])
+    """
+    own: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for arg in argv:
+        if arg == "--ros-args":
+            inside = True
+        elif inside and arg == "--":
+            inside = False
+        elif inside:
+            ros.append(arg)
+        else:
+            own.append(arg)
+    return own, ros
+
+
 @contextlib.contextmanager
-def ros_node(name: str) -> Iterator[tuple[Any, StopFlag]]:
+def ros_node(name: str, ros_args: Sequence[str] = ()) -> Iterator[tuple[Any, StopFlag]]:
     """Yield ``(node, stop_flag)`` inside an initialised rclpy context.
 
-    SIGINT and SIGTERM set the flag instead of raising; the previous handlers
-    are restored on exit.
+    ``ros_args`` are ROS arguments (what follows ``--ros-args``: ``-r
+    __ns:=/cell1``, ``-r /a:=/b``, ``-p ...``) applied to the context, as rcl
+    applies them to any node. SIGINT and SIGTERM set the flag instead of
+    raising; the previous handlers are restored on exit.
     """
     apply_loopback_profile()
     import rclpy
@@ -47,9 +74,14 @@ def ros_node(name: str) -> Iterator[tuple[Any, StopFlag]]:
         flag.stop(signal.Signals(signum).name)
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
+        try:
+            rclpy.init(args=["msg-tools", "--ros-args", *ros_args] if ros_args else None,
+                       signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as exc:  # noqa: BLE001 - rcl reports bad ROS arguments as RCLError
+            raise RosArgsError(f"bad --ros-args {' '.join(ros_args)}: "
+                               f"{str(exc).strip().splitlines()[0]}") from None
         node = rclpy.create_node(name, start_parameter_services=False)
         yield node, flag
     finally:

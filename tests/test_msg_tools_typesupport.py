@@ -1,4 +1,4 @@
-"""Type support, schema text, arrays and echo formatting (no DDS needed)."""
+"""Type support, schema text and arrays (no DDS needed); echo goldens: test_msg_tools_echo_format."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +12,6 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from msg_tools import typesupport
 from msg_tools.arrays import multiarray_to_numpy, numpy_to_float32_multiarray, image_to_numpy
-from msg_tools.formatting import format_message
 from msg_tools_helpers import TOPICS, expected_array, expected_image, make_message
 
 SEP = "=" * 80
@@ -96,16 +95,3 @@ def test_multiarray_data_offset_and_image():
     image = make_message("/test/image", 3)
     back = deserialize_message(serialize_message(image), type(image))
     np.testing.assert_array_equal(image_to_numpy(back), expected_image(3))
-
-
-def test_echo_format_summarises_large_arrays_and_nests():
-    text = format_message(make_message("/test/array", 1))
-    assert "data: <array shape=(3, 40) dtype=float32 min=1 max=60.5 mean=30.75>" in text
-    assert "  dim:\n  - label: rows\n    size: 3\n    stride: 120\n" in text
-    assert text.endswith("---")
-    full = format_message(make_message("/test/array", 1), full=True)
-    assert "<array" not in full and "- 60.5" in full
-    diag = format_message(make_message("/test/diag", 2))
-    assert "status:\n- level: b'\\x02'\n  name: unit2\n" in diag
-    assert "  values:\n  - key: i\n    value: '2'" in diag
-    assert "message: ok" in diag and "frame_id: diag" in diag
