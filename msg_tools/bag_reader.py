@@ -1,4 +1,10 @@
-"""Read rosbag2 MCAP bags (complete or truncated) written by ``msg-tools record`` or rosbag2.
+"""Read rosbag2 MCAP bags (complete or truncated, single or split) written by ``msg-tools record``,
+rosbag2 or rosbags.
+
+A split bag lists several files in ``metadata.yaml``'s ``relative_file_paths``;
+they are read in that order (without metadata: ``*.mcap`` in natural order of
+the ``_<n>`` suffix). Metadata versions 5 to 9 are understood (see
+:mod:`msg_tools.metadata`).
 
 >>> for m in read_bag("bags/run1", topics=["/chatter"]):   # doctest: +SKIP
 ...     print(m.log_time_ns, deserialize(m).data)
@@ -6,6 +12,7 @@
 from __future__ import annotations
 
 import os
+import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,8 +54,27 @@ class TopicSummary:
 
 
 @dataclass
+class FileSummary:
+    """One MCAP file of a bag (``info --verbose`` prints one block per file)."""
+
+    path: Path
+    complete: bool
+    message_count: int
+    start_ns: int
+    end_ns: int
+    size_bytes: int
+    chunk_count: int = 0
+    compression: str = ""
+
+    @property
+    def duration_ns(self) -> int:
+        """``end_ns - start_ns`` (0 without messages)."""
+        return max(0, self.end_ns - self.start_ns) if self.message_count else 0
+
+
+@dataclass
 class BagSummary:
-    """What ``msg-tools info`` prints about a bag."""
+    """What ``msg-tools info`` prints about a bag (all its files together)."""
 
     path: Path
     mcap_path: Path
@@ -62,6 +88,7 @@ class BagSummary:
     compression: str = ""
     size_bytes: int = 0
     metadata: BagMetadata | None = None
+    files: list[FileSummary] = field(default_factory=list)
 
     @property
     def duration_ns(self) -> int:
@@ -69,22 +96,38 @@ class BagSummary:
         return max(0, self.end_ns - self.start_ns)
 
 
-def find_mcap_file(bag: str | os.PathLike[str]) -> Path:
-    """The MCAP file of a bag directory (from ``metadata.yaml`` if present), or ``bag`` itself."""
+def _natural_key(path: Path) -> list[Any]:
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+def find_mcap_files(bag: str | os.PathLike[str]) -> list[Path]:
+    """The MCAP files of a bag, in ``relative_file_paths`` order (or ``[bag]`` for a file).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the directory holds no MCAP file.
+    """
     path = Path(bag)
     if path.is_file():
-        return path
+        return [path]
     if (path / METADATA_FILE).is_file():
         try:
-            names = read_metadata(path).relative_file_paths
-            if names and (path / names[0]).is_file():
-                return path / names[0]
+            listed = [path / name for name in read_metadata(path).relative_file_paths]
         except Exception:  # noqa: BLE001 - broken metadata: fall back to globbing
-            pass
-    files = sorted(path.glob("*.mcap"))
+            listed = []
+        present = [p for p in listed if p.is_file()]
+        if present:
+            return present
+    files = sorted(path.glob("*.mcap"), key=_natural_key)
     if not files:
         raise FileNotFoundError(f"no .mcap file in {path}")
-    return files[0]
+    return files
+
+
+def find_mcap_file(bag: str | os.PathLike[str]) -> Path:
+    """The first MCAP file of a bag (see :func:`find_mcap_files`)."""
+    return find_mcap_files(bag)[0]
 
 
 def has_footer(mcap_path: str | os.PathLike[str]) -> bool:
@@ -126,22 +169,7 @@ def _message(schemas: dict[int, Schema], channels: dict[int, Channel], msg: Mess
                       sequence=msg.sequence, data=bytes(msg.data))
 
 
-def read_bag(bag: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-    """Iterate over the messages of a bag directory (or ``.mcap`` file).
-
-    Complete files are read through their index in log-time order; files
-    without a footer (writer killed) are streamed in file order up to the last
-    complete chunk.
-
-    Parameters
-    ----------
-    bag
-        Bag directory or ``.mcap`` path.
-    topics
-        Only yield these topics (default: all).
-    """
-    mcap_path = find_mcap_file(bag)
-    wanted = set(topics) if topics is not None else None
+def _read_file(mcap_path: Path, wanted: set[str] | None) -> Iterator[BagMessage]:
     if has_footer(mcap_path):
         with mcap_path.open("rb") as f:
             for schema, channel, msg in make_reader(f).iter_messages(
@@ -161,36 +189,47 @@ def read_bag(bag: str | os.PathLike[str], topics: Iterable[str] | None = None) -
                 yield _message(schemas, channels, record)
 
 
+def read_bag(bag: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    """Iterate over the messages of a bag directory (or ``.mcap`` file), file after file.
+
+    Complete files are read through their index in log-time order; files
+    without a footer (writer killed) are streamed in file order up to the last
+    complete chunk. The files of a split bag follow ``relative_file_paths``.
+
+    Parameters
+    ----------
+    bag
+        Bag directory or ``.mcap`` path.
+    topics
+        Only yield these topics (default: all).
+    """
+    wanted = set(topics) if topics is not None else None
+    for mcap_path in find_mcap_files(bag):
+        yield from _read_file(mcap_path, wanted)
+
+
 def deserialize(message: BagMessage) -> Any:
     """Deserialize a :class:`BagMessage` into its rclpy message object."""
     from rclpy.serialization import deserialize_message
     return deserialize_message(message.data, get_message_class(message.type_name))
 
 
-def open_bag_summary(bag: str | os.PathLike[str]) -> BagSummary:
-    """Summarise a bag: from its MCAP summary when complete, else by scanning what is readable."""
-    mcap_path = find_mcap_file(bag)
-    bag_dir = Path(bag) if Path(bag).is_dir() else mcap_path.parent
-    metadata = None
-    if (bag_dir / METADATA_FILE).is_file():
-        try:
-            metadata = read_metadata(bag_dir)
-        except Exception:  # noqa: BLE001 - reported as missing metadata
-            metadata = None
+def _summarize_file(mcap_path: Path, schemas: dict[int, Schema], channels: dict[int, Channel],
+                    counts: dict[str, int]) -> FileSummary:
+    """Scan one file; its schemas/channels go into the dicts, per-topic counts into ``counts``."""
     complete = has_footer(mcap_path)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    counts: dict[int, int] = {}
+    file_counts: dict[int, int] = {}
     start = end = 0
     chunks = 0
     compression = ""
     if complete:
         with mcap_path.open("rb") as f:
             summary = make_reader(f).get_summary()
-        schemas, channels = dict(summary.schemas), dict(summary.channels)
+        schemas.update(summary.schemas)
+        channels.update(summary.channels)
         stats = summary.statistics
         if stats is not None:
-            counts = dict(stats.channel_message_counts)
+            file_counts = dict(stats.channel_message_counts)
             start, end = stats.message_start_time, stats.message_end_time
             chunks = stats.chunk_count
         compression = next((c.compression for c in summary.chunk_indexes), "")
@@ -209,16 +248,57 @@ def open_bag_summary(bag: str | os.PathLike[str]) -> BagSummary:
                 elif isinstance(rec, Channel):
                     channels[rec.id] = rec
                 elif isinstance(rec, Message):
-                    counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                    file_counts[rec.channel_id] = file_counts.get(rec.channel_id, 0) + 1
                     start = rec.log_time if first else min(start, rec.log_time)
                     end = rec.log_time if first else max(end, rec.log_time)
                     first = False
-    topics = []
-    for cid, channel in sorted(channels.items()):
-        schema = schemas.get(channel.schema_id)
-        topics.append(TopicSummary(channel.topic, schema.name if schema else "",
-                                   counts.get(cid, 0), channel.message_encoding))
-    return BagSummary(path=bag_dir, mcap_path=mcap_path, storage="mcap", complete=complete,
-                      message_count=sum(counts.values()), start_ns=start, end_ns=end,
-                      topics=topics, chunk_count=chunks, compression=compression,
-                      size_bytes=mcap_path.stat().st_size, metadata=metadata)
+    for cid, channel in channels.items():
+        counts[channel.topic] = counts.get(channel.topic, 0) + file_counts.get(cid, 0)
+    total = sum(file_counts.values())
+    return FileSummary(path=mcap_path, complete=complete, message_count=total,
+                       start_ns=start if total else 0, end_ns=end if total else 0,
+                       size_bytes=mcap_path.stat().st_size, chunk_count=chunks,
+                       compression=compression)
+
+
+def open_bag_summary(bag: str | os.PathLike[str]) -> BagSummary:
+    """Summarise a bag over all its files: from MCAP summaries when complete, else by scanning.
+
+    Topics come from the MCAP channels (in first-seen order) plus any topic
+    ``metadata.yaml`` lists without a channel (zero messages).
+    """
+    mcap_paths = find_mcap_files(bag)
+    bag_dir = Path(bag) if Path(bag).is_dir() else mcap_paths[0].parent
+    metadata = None
+    if (bag_dir / METADATA_FILE).is_file():
+        try:
+            metadata = read_metadata(bag_dir)
+        except Exception:  # noqa: BLE001 - reported as missing metadata
+            metadata = None
+    counts: dict[str, int] = {}
+    topics: dict[str, TopicSummary] = {}
+    files = []
+    for mcap_path in mcap_paths:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        files.append(_summarize_file(mcap_path, schemas, channels, counts))
+        for _cid, channel in sorted(channels.items()):
+            if channel.topic not in topics:
+                schema = schemas.get(channel.schema_id)
+                topics[channel.topic] = TopicSummary(channel.topic, schema.name if schema else "",
+                                                     0, channel.message_encoding)
+    for info in metadata.topics if metadata else []:
+        if info.name not in topics:
+            topics[info.name] = TopicSummary(info.name, info.type, 0, info.serialization_format)
+    for name, topic in topics.items():
+        topic.message_count = counts.get(name, 0)
+    with_messages = [f for f in files if f.message_count]
+    return BagSummary(
+        path=bag_dir, mcap_path=mcap_paths[0], storage="mcap",
+        complete=all(f.complete for f in files),
+        message_count=sum(f.message_count for f in files),
+        start_ns=min((f.start_ns for f in with_messages), default=0),
+        end_ns=max((f.end_ns for f in with_messages), default=0),
+        topics=list(topics.values()), chunk_count=sum(f.chunk_count for f in files),
+        compression=next((f.compression for f in files if f.compression), ""),
+        size_bytes=sum(f.size_bytes for f in files), metadata=metadata, files=files)

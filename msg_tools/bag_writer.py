@@ -2,7 +2,11 @@
 
 A bag is a directory ``DIR`` holding ``DIR/metadata.yaml`` and
 ``DIR/<name of DIR>_0.mcap`` (profile ``ros2``, schemas ``ros2msg``, messages
-``cdr``). Chunks are written to disk as soon as they fill up
+``cdr``). Like ``ros2 bag record --max-bag-size/--max-bag-duration`` the bag
+splits into ``<name>_1.mcap``, ``<name>_2.mcap``, ...: before a message is
+written, the current file is closed (summary, footer) when it has reached the
+size (bytes on disk) or the duration (log time since its first message), and
+every topic is registered again in the new file. Chunks are written to disk as soon as they fill up
 (``chunk_size``) and at least every ``flush_interval_s`` seconds, through an
 unbuffered file, so a writer killed with SIGKILL leaves a file that is
 readable up to its last complete chunk (``msg-tools reindex`` completes it).
@@ -19,7 +23,7 @@ from typing import Any
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from .metadata import BagMetadata, TopicInfo, write_metadata
+from .metadata import ROS_DISTRO, BagMetadata, FileInfo, TopicInfo, write_metadata
 from .typesupport import full_message_definition, normalize_type_name, type_description_hash
 
 DEFAULT_CHUNK_SIZE = 256 * 1024
@@ -62,11 +66,6 @@ class _UnbufferedFile:
             self._fd = -1
 
 
-def bag_file_name(bag_dir: str | os.PathLike[str]) -> str:
-    """Name of the single MCAP file of a bag directory (``<dir name>_0.mcap``)."""
-    return f"{Path(bag_dir).resolve().name}_0.mcap"
-
-
 def prepare_bag_dir(bag_dir: str | os.PathLike[str], force: bool = False) -> Path:
     """Create ``bag_dir``; refuse an existing non-empty one unless ``force`` (then clear it).
 
@@ -95,8 +94,26 @@ class _Channel:
     sequence: int = 0
 
 
+@dataclass
+class _FileStats:
+    name: str
+    start_ns: int = 0
+    end_ns: int = 0
+    count: int = 0
+
+    def add(self, log_time_ns: int) -> None:
+        self.start_ns = log_time_ns if self.count == 0 else min(self.start_ns, log_time_ns)
+        self.end_ns = max(self.end_ns, log_time_ns)
+        self.count += 1
+
+    def entry(self) -> FileInfo:
+        return FileInfo(path=self.name, starting_time_ns=self.start_ns,
+                        duration_ns=self.end_ns - self.start_ns if self.count else 0,
+                        message_count=self.count)
+
+
 class BagWriter:
-    """Streaming writer of one rosbag2 MCAP bag.
+    """Streaming writer of one rosbag2 MCAP bag (one or several files).
 
     Parameters
     ----------
@@ -110,22 +127,31 @@ class BagWriter:
         Overwrite an existing non-empty ``bag_dir``.
     flush_interval_s
         :meth:`flush_if_due` writes a pending chunk once it is this old.
+    max_bag_size
+        Split when the current file has this many bytes on disk (0: never).
+    max_bag_duration_ns
+        Split when the current file spans this much log time (0: never).
+    custom_data
+        ``custom_data`` of ``metadata.yaml`` (string keys and values).
     """
 
     def __init__(self, bag_dir: str | os.PathLike[str], compression: str = "zstd",
                  chunk_size: int = DEFAULT_CHUNK_SIZE, force: bool = False,
-                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S) -> None:
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S, *, max_bag_size: int = 0,
+                 max_bag_duration_ns: int = 0,
+                 custom_data: dict[str, str] | None = None) -> None:
         if compression not in ("zstd", "none"):
             raise ValueError(f"compression must be 'zstd' or 'none', not {compression!r}")
+        if max_bag_size < 0 or max_bag_duration_ns < 0:
+            raise ValueError("max_bag_size and max_bag_duration_ns must be >= 0")
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self.bag_dir = prepare_bag_dir(bag_dir, force)
-        self.mcap_path = self.bag_dir / bag_file_name(self.bag_dir)
-        self._file = _UnbufferedFile(self.mcap_path)
-        self._writer = Writer(
-            self._file, chunk_size=chunk_size,
-            compression=CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE)
-        self._writer.start(profile="ros2", library=LIBRARY)
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, _Channel] = {}
+        self._compression = CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE
+        self._chunk_size = chunk_size
+        self._max_size = max_bag_size
+        self._max_duration_ns = max_bag_duration_ns
+        self._topics: dict[str, TopicInfo] = {}
+        self._files: list[_FileStats] = []
         self._start_ns: int | None = None
         self._end_ns = 0
         self._count = 0
@@ -133,7 +159,43 @@ class BagWriter:
         self._last_flush = time.monotonic()
         self._flush_interval_s = flush_interval_s
         self._closed = False
+        self._open_file()
+
+    def _open_file(self) -> None:
+        """Start ``<name>_<n>.mcap`` and register every known topic in it."""
+        name = f"{self.bag_dir.resolve().name}_{len(self._files)}.mcap"
+        self.mcap_path = self.bag_dir / name
+        self._files.append(_FileStats(name))
+        self._file = _UnbufferedFile(self.mcap_path)
+        self._writer = Writer(self._file, chunk_size=self._chunk_size, compression=self._compression)
+        self._writer.start(profile="ros2", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, _Channel] = {}
+        for info in self._topics.values():
+            self._register(info)
         write_metadata(self.bag_dir, self._metadata())
+
+    def _finish_file(self) -> None:
+        self._writer.flush()
+        self._writer.add_metadata("rosbag2", {
+            "serialized_metadata": yaml.safe_dump(self._metadata().to_dict(), sort_keys=False),
+            "ros_distro": ROS_DISTRO,
+        })
+        self._writer.finish()
+        self._file.close()
+
+    def _register(self, info: TopicInfo) -> None:
+        if info.type not in self._schemas:
+            self._schemas[info.type] = self._writer.register_schema(
+                name=info.type, encoding="ros2msg",
+                data=full_message_definition(info.type).encode("utf-8"))
+        channel_id = self._writer.register_channel(
+            topic=info.name, message_encoding="cdr", schema_id=self._schemas[info.type],
+            metadata={
+                "offered_qos_profiles": yaml.safe_dump(info.offered_qos_profiles, sort_keys=False),
+                "topic_type_hash": info.type_description_hash,
+            })
+        self._channels[info.name] = _Channel(channel_id, info)
 
     @property
     def message_count(self) -> int:
@@ -143,33 +205,52 @@ class BagWriter:
     @property
     def topics(self) -> list[str]:
         """Topics added so far."""
-        return list(self._channels)
+        return list(self._topics)
+
+    @property
+    def file_names(self) -> list[str]:
+        """The bag's file names so far (``relative_file_paths``)."""
+        return [f.name for f in self._files]
 
     def add_topic(self, topic: str, type_name: str,
                   offered_qos_profiles: list[dict[str, Any]] | None = None) -> None:
         """Register ``topic`` (schema + channel); a second call for the same topic is ignored."""
-        if topic in self._channels:
+        if topic in self._topics:
             return
         type_name = normalize_type_name(type_name)
-        if type_name not in self._schemas:
-            self._schemas[type_name] = self._writer.register_schema(
-                name=type_name, encoding="ros2msg",
-                data=full_message_definition(type_name).encode("utf-8"))
         info = TopicInfo(name=topic, type=type_name,
                          offered_qos_profiles=list(offered_qos_profiles or []),
                          type_description_hash=type_description_hash(type_name))
-        channel_id = self._writer.register_channel(
-            topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name],
-            metadata={
-                "offered_qos_profiles": yaml.safe_dump(info.offered_qos_profiles, sort_keys=False),
-                "topic_type_hash": info.type_description_hash,
-            })
-        self._channels[topic] = _Channel(channel_id, info)
+        self._topics[topic] = info
+        self._register(info)
         write_metadata(self.bag_dir, self._metadata())
+
+    def set_offered_qos(self, topic: str, offered_qos_profiles: list[dict[str, Any]]) -> None:
+        """Replace the QoS recorded for ``topic`` (written to ``metadata.yaml`` at close).
+
+        For publishers matched after the topic was added; the channel metadata
+        of files already started keeps what was known then.
+        """
+        self._topics[topic].offered_qos_profiles = list(offered_qos_profiles)
+
+    def offered_qos(self, topic: str) -> list[dict[str, Any]]:
+        """The QoS profiles recorded so far for ``topic``."""
+        return list(self._topics[topic].offered_qos_profiles)
+
+    def _split_due(self, log_time_ns: int) -> bool:
+        current = self._files[-1]
+        if current.count == 0:
+            return False
+        if self._max_size and self._file.tell() >= self._max_size:
+            return True
+        return bool(self._max_duration_ns) and log_time_ns - current.start_ns >= self._max_duration_ns
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
-        """Append one serialized (CDR) message of a registered ``topic``."""
+        """Append one serialized (CDR) message of a registered ``topic`` (splitting first if due)."""
+        if self._split_due(log_time_ns):
+            self._finish_file()
+            self._open_file()
         channel = self._channels[topic]
         self._writer.add_message(
             channel_id=channel.channel_id, log_time=log_time_ns, data=data,
@@ -177,6 +258,7 @@ class BagWriter:
             sequence=channel.sequence)
         channel.sequence += 1
         channel.info.message_count += 1
+        self._files[-1].add(log_time_ns)
         self._count += 1
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
@@ -198,9 +280,10 @@ class BagWriter:
     def _metadata(self) -> BagMetadata:
         start = self._start_ns or 0
         return BagMetadata(
-            relative_file_paths=[self.mcap_path.name], starting_time_ns=start,
+            relative_file_paths=self.file_names, starting_time_ns=start,
             duration_ns=max(0, self._end_ns - start) if self._count else 0,
-            message_count=self._count, topics=[c.info for c in self._channels.values()])
+            message_count=self._count, topics=list(self._topics.values()),
+            files=[f.entry() for f in self._files], custom_data=dict(self.custom_data))
 
     def close(self) -> BagMetadata:
         """Finish the MCAP (summary, indexes, footer) and write ``metadata.yaml``."""
@@ -208,13 +291,7 @@ class BagWriter:
         if self._closed:
             return metadata
         self._closed = True
-        self._writer.flush()
-        self._writer.add_metadata("rosbag2", {
-            "serialized_metadata": yaml.safe_dump(metadata.to_dict(), sort_keys=False),
-            "ros_distro": metadata.ros_distro,
-        })
-        self._writer.finish()
-        self._file.close()
+        self._finish_file()
         write_metadata(self.bag_dir, metadata)
         return metadata
 

@@ -63,26 +63,61 @@ def _wait_for_subscribers(publishers: dict[str, Any], count: int, timeout_s: flo
     return []
 
 
+def remap_arguments(remap: dict[str, str]) -> list[str]:
+    """ROS arguments (``-r FROM:=TO`` each) that make rcl remap the player's publishers.
+
+    This is rclpy's current form (``rclpy.init(args=[..., '--ros-args', '-r',
+    'FROM:=TO'])``), as ``ros2 bag play --remap`` passes its remaps to the
+    player node; nothing deprecated, nothing printed.
+    """
+    return [arg for source, target in remap.items() for arg in ("-r", f"{source}:={target}")]
+
+
+def playable_topics(topics: list[Any]) -> tuple[list[Any], list[str]]:
+    """Split topics into those ``play`` publishes and the skipped ones (with the reason).
+
+    Service-event topics (``.../_service_event``) are not republished, as
+    ``ros2 bag play`` does not without ``--publish-service-requests``; a type
+    that cannot be imported here is skipped.
+    """
+    playable, skipped = [], []
+    for topic in topics:
+        if topic.name.endswith("/_service_event"):
+            skipped.append(f"{topic.name} (service events)")
+            continue
+        try:
+            get_message_class(topic.type)
+        except ValueError:
+            skipped.append(f"{topic.name} ({topic.type or 'no type'}: cannot import)")
+            continue
+        playable.append(topic)
+    return playable, skipped
+
+
 def run_play(options: PlayOptions) -> int:
     """Play the bag; exit 1 when the subscriber wait times out, 0 otherwise."""
     summary = open_bag_summary(options.bag)
     qos_by_topic = ({t.name: t.offered_qos_profiles for t in summary.metadata.topics}
                     if summary.metadata else {})
-    selected = [t for t in summary.topics if options.topics is None or t.name in options.topics]
+    wanted = [t for t in summary.topics if options.topics is None or t.name in options.topics]
+    selected, skipped = playable_topics(wanted)
+    if skipped:
+        print(f"play: skipping {len(skipped)} topic(s): {', '.join(skipped)}", file=sys.stderr)
     if not selected:
         print(f"play: no matching topics in {options.bag}", file=sys.stderr)
         return 1
     if not summary.complete:
         print("play: bag is INCOMPLETE; playing the readable part "
               f"(run `msg-tools reindex {options.bag}`)", file=sys.stderr)
-    with ros_node("msg_tools_player") as (node, flag):
+    with ros_node("msg_tools_player", remap_arguments(options.remap)) as (node, flag):
         publishers: dict[str, Any] = {}
         outputs: dict[str, str] = {}
         for topic in selected:
-            out = options.remap.get(topic.name, topic.name)
-            outputs[topic.name] = out
-            publishers[out] = node.create_publisher(
-                get_message_class(topic.type), out, adapted_qos(qos_by_topic.get(topic.name)))
+            publisher = node.create_publisher(
+                get_message_class(topic.type), topic.name,
+                adapted_qos(qos_by_topic.get(topic.name)))
+            outputs[topic.name] = publisher.topic_name   # after rcl applied the remap rules
+            publishers[publisher.topic_name] = publisher
         if options.wait_for_subscribers > 0:
             missing = _wait_for_subscribers(publishers, options.wait_for_subscribers,
                                             options.wait_timeout_s, flag)

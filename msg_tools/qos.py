@@ -24,8 +24,8 @@ from rclpy.qos import (
 )
 
 RECORD_DEPTH = 100
-# rmw's "infinite" duration as rosbag2 writes it into metadata.yaml.
-_INFINITE_TIME = {"sec": 2147483647, "nsec": 4294967295}
+# RMW_DURATION_INFINITE as Jazzy rosbag2 writes it (version 9; Humble wrote 2147483647 s 4294967295 ns).
+_INFINITE_TIME = {"sec": 9223372036, "nsec": 854775807}
 
 
 def recording_qos() -> QoSProfile:

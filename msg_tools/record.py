@@ -27,6 +27,26 @@ class RecordOptions:
     force: bool = False
     chunk_size: int = DEFAULT_CHUNK_SIZE
     include_hidden: bool = False
+    max_bag_size: int = 0
+    max_bag_duration_s: float = 0.0
+    custom_data: dict[str, str] = field(default_factory=dict)
+
+
+def parse_custom_data(items: list[str]) -> dict[str, str]:
+    """``["job_id=abc", ...]`` to ``{"job_id": "abc"}`` (``--custom-data KEY=VALUE``).
+
+    Raises
+    ------
+    ValueError
+        For an item without ``=`` or with an empty key.
+    """
+    data = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--custom-data {item!r} is not of the form KEY=VALUE")
+        data[key.strip()] = value
+    return data
 
 
 class Recorder:
@@ -39,8 +59,22 @@ class Recorder:
         self._subscriptions: dict[str, Any] = {}
         self._wanted = set(options.topics)
 
+    def refresh_qos(self) -> None:
+        """Record the QoS of publishers matched since a topic was added (kept once known).
+
+        A topic can appear in the graph through a subscriber first; its
+        publishers' QoS is then only known later, and written at close.
+        """
+        for topic, subscription in self._subscriptions.items():
+            if subscription is None:
+                continue
+            offered = offered_qos_profiles(self.node, topic)
+            if offered and offered != self.writer.offered_qos(topic):
+                self.writer.set_offered_qos(topic, offered)
+
     def scan(self) -> None:
-        """Subscribe to every wanted topic that is now visible in the graph."""
+        """Subscribe to every wanted topic that is now visible in the graph; refresh QoS."""
+        self.refresh_qos()
         for topic, types in topic_types(self.node).items():
             if topic in self._subscriptions or not types:
                 continue
@@ -78,7 +112,10 @@ def run_record(options: RecordOptions) -> int:
         return 2
     try:
         writer = BagWriter(options.output, compression=options.compression,
-                           chunk_size=options.chunk_size, force=options.force)
+                           chunk_size=options.chunk_size, force=options.force,
+                           max_bag_size=options.max_bag_size,
+                           max_bag_duration_ns=int(round(options.max_bag_duration_s * 1e9)),
+                           custom_data=options.custom_data)
     except BagExistsError as exc:
         print(f"record: {exc}", file=sys.stderr)
         return 2
@@ -92,6 +129,7 @@ def run_record(options: RecordOptions) -> int:
             node.create_timer(RESCAN_PERIOD_S, recorder.scan)
             node.create_timer(0.1, writer.flush_if_due)
             spin_until(node, flag)
+            recorder.refresh_qos()
     finally:
         writer.close()
     print(f"record: wrote {writer.message_count} messages on {len(writer.topics)} topics "
@@ -109,9 +147,14 @@ def add_parser(subparsers: Any) -> None:
             "serialized message into DIR/metadata.yaml + DIR/<DIR>_0.mcap, readable by\n"
             "rosbag2, rosbags and the mcap tools. Stop with Ctrl-C or SIGTERM (the bag is\n"
             "finalised, exit code 0). After SIGKILL the file is readable up to its last\n"
-            "complete chunk; run `msg-tools reindex DIR` to complete it."),
+            "complete chunk; run `msg-tools reindex DIR` to complete it.\n\n"
+            "Like `ros2 bag record`, --max-bag-size / --max-bag-duration split the bag into\n"
+            "DIR/<DIR>_0.mcap, <DIR>_1.mcap, ... (all listed in metadata.yaml), and\n"
+            "--custom-data KEY=VALUE (repeatable) is written to metadata.yaml's custom_data."),
         epilog="examples:\n  msg-tools record -o bags/run1 /chatter /cell/height_map\n"
-               "  msg-tools record -o bags/all --all --compression none --force")
+               "  msg-tools record -o bags/all --all --compression none --force\n"
+               "  msg-tools record -o bags/long /cell/height_map --max-bag-size 10000000 "
+               "--custom-data job_id=42 --custom-data seed=0")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="bag directory to create")
     p.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
     p.add_argument("-a", "--all", dest="all_topics", action="store_true",
@@ -125,6 +168,25 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, metavar="BYTES",
                    help="close and write a chunk after this many bytes (default 256 KiB); "
                         "a pending chunk is also written at least every second")
-    p.set_defaults(func=lambda a: run_record(RecordOptions(
-        output=a.output, topics=a.topics, all_topics=a.all_topics, compression=a.compression,
-        force=a.force, chunk_size=a.chunk_size, include_hidden=a.include_hidden)))
+    p.add_argument("-b", "--max-bag-size", type=int, default=0, metavar="BYTES",
+                   help="start a new file when the current one has BYTES on disk (0: no split)")
+    p.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="S",
+                   help="start a new file when the current one spans S seconds (0: no split)")
+    p.add_argument("--custom-data", action="append", default=[], metavar="KEY=VALUE",
+                   help="store KEY=VALUE in metadata.yaml custom_data (repeatable)")
+
+    def run(a: argparse.Namespace) -> int:
+        try:
+            custom = parse_custom_data(a.custom_data)
+        except ValueError as exc:
+            print(f"record: {exc}", file=sys.stderr)
+            return 2
+        if a.max_bag_size < 0 or a.max_bag_duration < 0:
+            print("record: --max-bag-size and --max-bag-duration must be >= 0", file=sys.stderr)
+            return 2
+        return run_record(RecordOptions(
+            output=a.output, topics=a.topics, all_topics=a.all_topics, compression=a.compression,
+            force=a.force, chunk_size=a.chunk_size, include_hidden=a.include_hidden,
+            max_bag_size=a.max_bag_size, max_bag_duration_s=a.max_bag_duration,
+            custom_data=custom))
+    p.set_defaults(func=run)

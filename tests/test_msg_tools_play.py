@@ -93,6 +93,8 @@ def test_play_topics_remap_and_rate(ros_domain, ros_env, tmp_path):
                       "/test/chatter:=/replay/chatter", "--rate", "2",
                       "--wait-for-subscribers", "1", "--wait-timeout", "20", timeout=60)
         assert res.returncode == 0, res.stderr
+        assert res.stderr == ""   # rcl remap rules through --ros-args: no deprecation warning
+        assert "-> /replay/chatter at rate 2" in res.stdout
         _wait_for(received, {"/replay/chatter": COUNT})
         got = received["/replay/chatter"]
         assert [d for _t, d in got] == [_on_wire(d) for d in data["/test/chatter"]]
