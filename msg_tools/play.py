@@ -102,7 +102,8 @@ def run_play(options: PlayOptions) -> int:
     wanted = [t for t in summary.topics if options.topics is None or t.name in options.topics]
     selected, skipped = playable_topics(wanted)
     if skipped:
-        print(f"play: skipping {len(skipped)} topic(s): {', '.join(skipped)}", file=sys.stderr)
+        print(f"play: skipping {len(skipped)} topic(s): {', '.join(sorted(skipped))}",
+              file=sys.stderr)
     if not selected:
         print(f"play: no matching topics in {options.bag}", file=sys.stderr)
         return 1
