@@ -91,7 +91,6 @@ def prepare_bag_dir(bag_dir: str | os.PathLike[str], force: bool = False) -> Pat
 class _Channel:
     channel_id: int
     info: TopicInfo
-    sequence: int = 0
 
 
 @dataclass
@@ -151,6 +150,7 @@ class BagWriter:
         self._max_size = max_bag_size
         self._max_duration_ns = max_bag_duration_ns
         self._topics: dict[str, TopicInfo] = {}
+        self._sequences: dict[str, int] = {}   # per topic, continued across split files
         self._files: list[_FileStats] = []
         self._start_ns: int | None = None
         self._end_ns = 0
@@ -252,11 +252,12 @@ class BagWriter:
             self._finish_file()
             self._open_file()
         channel = self._channels[topic]
+        sequence = self._sequences.get(topic, 0)
         self._writer.add_message(
             channel_id=channel.channel_id, log_time=log_time_ns, data=data,
             publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
-            sequence=channel.sequence)
-        channel.sequence += 1
+            sequence=sequence)
+        self._sequences[topic] = sequence + 1
         channel.info.message_count += 1
         self._files[-1].add(log_time_ns)
         self._count += 1

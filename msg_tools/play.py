@@ -8,9 +8,23 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .bag_reader import open_bag_summary, read_bag
-from .qos import adapted_qos
+from .qos import RECORD_DEPTH, adapted_qos
 from .runtime import StopFlag, ros_node
 from .typesupport import get_message_class
+
+
+# Publishers keep the last min(messages of the topic, MAX_DEPTH) samples (at least
+# RECORD_DEPTH), and wait for reliable subscribers' acknowledgements after every half
+# depth of messages, so no unacknowledged sample is ever replaced: --rate 0 is lossless.
+# (Acknowledgements follow the writer's heartbeats, about every few seconds in Fast DDS,
+# hence a deep history rather than frequent waits.)
+MAX_DEPTH = 10_000
+ACK_WAIT_S = 10.0
+
+
+def publisher_depth(message_count: int) -> int:
+    """Keep-last depth of the publisher of a topic with ``message_count`` recorded messages."""
+    return max(RECORD_DEPTH, min(message_count, MAX_DEPTH))
 
 
 @dataclass
@@ -116,7 +130,7 @@ def run_play(options: PlayOptions) -> int:
         for topic in selected:
             publisher = node.create_publisher(
                 get_message_class(topic.type), topic.name,
-                adapted_qos(qos_by_topic.get(topic.name)))
+                adapted_qos(qos_by_topic.get(topic.name), depth=publisher_depth(topic.message_count)))
             outputs[topic.name] = publisher.topic_name   # after rcl applied the remap rules
             publishers[publisher.topic_name] = publisher
         if options.wait_for_subscribers > 0:
@@ -131,6 +145,7 @@ def run_play(options: PlayOptions) -> int:
               f"{options.rate:g}{' (as fast as possible)' if options.rate <= 0 else ''}",
               flush=True)
         published = 0
+        unacked: dict[str, int] = {}
         while not flag.stopped:
             start_wall = time.monotonic()
             first_log: int | None = None
@@ -144,8 +159,15 @@ def run_play(options: PlayOptions) -> int:
                                  / options.rate, flag)
                     if flag.stopped:
                         break
-                publishers[outputs[message.topic]].publish(message.data)
+                publisher = publishers[outputs[message.topic]]
+                publisher.publish(message.data)
                 published += 1
+                unacked[publisher.topic_name] = unacked.get(publisher.topic_name, 0) + 1
+                if unacked[publisher.topic_name] >= publisher.qos_profile.depth // 2:
+                    # Keep-last history: let reliable readers catch up before older samples
+                    # could be overwritten (what makes --rate 0 lossless).
+                    publisher.wait_for_all_acked(_duration(ACK_WAIT_S))
+                    unacked[publisher.topic_name] = 0
             if not options.loop:
                 break
         for publisher in publishers.values():
@@ -165,10 +187,14 @@ def add_parser(subparsers: Any) -> None:
         "play", help="publish the messages of a bag with the recorded timing",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=("Publish the recorded serialized bytes (no re-encoding) on their topics,\n"
-                     "spaced like the recorded receive times divided by --rate. Publishers are\n"
-                     "reliable keep-last 100 (transient-local if the recorded publishers were).\n"
-                     "Use --wait-for-subscribers so subscribers that are still starting do not\n"
-                     "miss the first messages (exit code 1 if they do not appear in time)."),
+                     "spaced like the recorded receive times divided by --rate (0: as fast as\n"
+                     "possible). Publishers are reliable keep-last max(100, messages of the topic\n"
+                     "up to 10000), transient-local if the recorded publishers were, and wait for\n"
+                     "reliable subscribers to acknowledge every half depth, so a reliable\n"
+                     "subscriber gets every message even at --rate 0. Split bags play file after\n"
+                     "file. Service-event topics and types that cannot be imported are skipped\n"
+                     "(one warning). Use --wait-for-subscribers so subscribers that are still\n"
+                     "starting do not miss the first messages (exit code 1 if they do not appear)."),
         epilog="examples:\n  msg-tools play bags/run1 --rate 2\n"
                "  msg-tools play bags/run1 --topics /a --remap /a:=/replay/a "
                "--wait-for-subscribers 1 --wait-timeout 10")

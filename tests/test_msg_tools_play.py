@@ -5,7 +5,7 @@ import contextlib
 import threading
 import time
 
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from msg_tools.bag_writer import BagWriter
 from msg_tools.qos import recording_qos
@@ -30,7 +30,7 @@ def _make_bag(path, topics=("/test/array", "/test/chatter", "/test/diag")) -> di
 
 
 @contextlib.contextmanager
-def _subscribers(topic_types: dict[str, str]):
+def _subscribers(topic_types: dict[str, str], qos=None):
     """In-process raw subscribers; yields {topic: [(receive_time_s, bytes), ...]}."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -45,7 +45,7 @@ def _subscribers(topic_types: dict[str, str]):
     for topic, type_name in topic_types.items():
         node.create_subscription(get_message_class(type_name), topic,
                                  lambda d, t=topic: received[t].append((time.monotonic(), d)),
-                                 recording_qos(), raw=True)
+                                 qos or recording_qos(), raw=True)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
@@ -136,3 +136,51 @@ def test_record_then_play_into_fresh_node(procs, ros_domain, ros_env, tmp_path):
         _wait_for(received, {t: 8 for t in topics})
         for t in topics:
             assert [d for _t, d in received[t]] == recorded[t]
+
+
+def _keep_all_subscribers(topic_types: dict[str, str]):
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return _subscribers(topic_types, QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                                                reliability=ReliabilityPolicy.RELIABLE))
+
+
+def test_play_rate_0_delivers_thousands_of_small_messages_in_order(ros_domain, ros_env, tmp_path):
+    from std_msgs.msg import String
+    bag = tmp_path / "small"
+    sent = [serialize_message(String(data=f"m{i}")) for i in range(3000)]
+    with BagWriter(bag) as writer:
+        writer.add_topic("/small", "std_msgs/msg/String")
+        for i, data in enumerate(sent):
+            writer.write("/small", data, 1_700_000_000_000_000_000 + i * 1_000_000)
+    with _keep_all_subscribers({"/small": "std_msgs/msg/String"}) as received:
+        res = run_cli(ros_env, "play", str(bag), "--rate", "0", "--wait-for-subscribers", "1",
+                      "--wait-timeout", "20", timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert "published 3000 messages" in res.stdout
+        _wait_for(received, {"/small": len(sent)}, timeout=60)
+        assert [d for _t, d in received["/small"]] == [_on_wire(d) for d in sent]
+
+
+def test_play_rate_0_delivers_every_100x100_map_in_order(ros_domain, ros_env, tmp_path):
+    import numpy as np
+
+    from msg_tools.arrays import multiarray_to_numpy, numpy_to_float32_multiarray
+    from std_msgs.msg import Float32MultiArray
+    bag = tmp_path / "maps"
+    rng = np.random.default_rng(13)   # seeded payloads
+    maps = [rng.standard_normal((100, 100)).astype(np.float32) for _ in range(150)]
+    with BagWriter(bag) as writer:
+        writer.add_topic("/maps", "std_msgs/msg/Float32MultiArray")
+        for i, m in enumerate(maps):
+            writer.write("/maps", serialize_message(numpy_to_float32_multiarray(m, ["y", "x"])),
+                         1_700_000_000_000_000_000 + i * 10_000_000)
+    with _keep_all_subscribers({"/maps": "std_msgs/msg/Float32MultiArray"}) as received:
+        res = run_cli(ros_env, "play", str(bag), "--rate", "0", "--wait-for-subscribers", "1",
+                      "--wait-timeout", "20", timeout=120)
+        assert res.returncode == 0, res.stderr
+        _wait_for(received, {"/maps": len(maps)}, timeout=60)
+        got = [multiarray_to_numpy(deserialize_message(d, Float32MultiArray))
+               for _t, d in received["/maps"]]
+        assert len(got) == len(maps)
+        for a, b in zip(got, maps):
+            np.testing.assert_array_equal(a, b)

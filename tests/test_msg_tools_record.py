@@ -5,6 +5,7 @@ import signal
 from pathlib import Path
 
 import numpy as np
+import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -65,21 +66,22 @@ def _check_with_independent_readers(bag: Path) -> None:
         assert seen == {t: COUNT for t in TOPICS}
     with AnyReader([bag]) as reader:
         assert sum(1 for _ in reader.messages()) == COUNT * len(TOPICS)
-    # mcap + mcap_ros2 decoders, straight from the schema records
-    mcap_file = next(bag.glob("*.mcap"))
+    # mcap + mcap_ros2 decoders, straight from the schema records, file after file
     seen = {t: 0 for t in TOPICS}
-    with mcap_file.open("rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        header = reader.get_header()
-        assert header.profile == "ros2"
-        summary = reader.get_summary()
-        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
-        assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
-        for _schema, channel, message, decoded in reader.iter_decoded_messages():
-            assert message.sequence == seen[channel.topic]
-            assert message.publish_time > 0 and message.log_time >= message.publish_time - 10**9
-            _check_values(channel.topic, seen[channel.topic], decoded)
-            seen[channel.topic] += 1
+    listed = yaml.safe_load((bag / "metadata.yaml").read_text())
+    for name in listed["rosbag2_bagfile_information"]["relative_file_paths"]:
+        with (bag / name).open("rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            header = reader.get_header()
+            assert header.profile == "ros2"
+            summary = reader.get_summary()
+            assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+            assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+            for _schema, channel, message, decoded in reader.iter_decoded_messages():
+                assert message.sequence == seen[channel.topic]   # continues across files
+                assert message.publish_time > 0 and message.log_time >= message.publish_time - 10**9
+                _check_values(channel.topic, seen[channel.topic], decoded)
+                seen[channel.topic] += 1
     assert seen == {t: COUNT for t in TOPICS}
 
 
@@ -144,3 +146,53 @@ def test_record_uncompressed_and_refuse_overwrite(procs, ros_env, tmp_path):
     assert summary.complete and summary.message_count == 0
     with Rosbag2Reader(bag) as reader:
         assert reader.message_count == 0
+
+
+JAZZY_INFINITE = {"sec": 9223372036, "nsec": 854775807}   # RMW_DURATION_INFINITE in a v9 metadata.yaml
+
+
+def test_record_splits_like_ros2_bag_record(procs, ros_env, tmp_path):
+    from msg_tools.metadata import read_custom_data, read_metadata
+
+    bag = tmp_path / "split"
+    _record(procs, ros_env, bag, "--max-bag-size", "3000", "--chunk-size", "1024",
+            "--compression", "none", "--custom-data", "job_id=j7", "--custom-data", "seed=3")
+    metadata = read_metadata(bag)
+    names = metadata.relative_file_paths
+    assert len(names) >= 3 and names == [f"split_{i}.mcap" for i in range(len(names))]
+    assert sorted(p.name for p in bag.iterdir()) == sorted(["metadata.yaml", *names])
+    assert [f.path for f in metadata.files] == names
+    summary = open_bag_summary(bag)
+    assert [f.message_count for f in metadata.files] == [f.message_count for f in summary.files]
+    assert [f.starting_time_ns for f in metadata.files] == [f.start_ns for f in summary.files]
+    assert sum(f.message_count for f in metadata.files) == metadata.message_count == COUNT * 4
+    assert all(f.message_count > 0 for f in metadata.files)
+    _check_with_independent_readers(bag)
+    assert read_custom_data(bag) == {"job_id": "j7", "seed": "3"}
+    for topic in metadata.topics:
+        assert topic.offered_qos_profiles, topic.name
+        qos = topic.offered_qos_profiles[0]
+        assert (qos["reliability"], qos["durability"]) == ("reliable", "volatile")
+        assert qos["deadline"] == qos["lifespan"] == JAZZY_INFINITE, qos
+
+
+def test_record_captures_qos_of_a_publisher_matched_late(procs, ros_env, tmp_path):
+    from msg_tools.metadata import read_metadata
+
+    bag = tmp_path / "late"
+    # The topic exists in the graph through a subscriber only when the recorder subscribes.
+    sub = procs.start(cli_cmd("echo", "/late", "std_msgs/msg/String", "--qos-reliability",
+                              "reliable"), ros_env)
+    rec = procs.start(cli_cmd("record", "-o", str(bag), "/late"), ros_env)
+    procs.wait_for_line(rec, "record: subscribed to /late", timeout=30)
+    assert read_metadata(bag).topics[0].offered_qos_profiles == []
+    res = run_cli(ros_env, "pub", "/late", "std_msgs/msg/String", "data: hi", "--times", "3",
+                  "--rate", "10", "-w", "2", "--qos-durability", "transient_local", timeout=60)
+    assert res.returncode == 0, res.stderr
+    rc, out, err = procs.stop(rec, signal.SIGINT)
+    assert rc == 0 and "wrote 3 messages" in out, out + err
+    procs.stop(sub, signal.SIGINT)
+    topic = read_metadata(bag).topics[0]
+    assert [q["durability"] for q in topic.offered_qos_profiles] == ["transient_local"]
+    with Rosbag2Reader(bag) as reader:
+        assert reader.message_count == 3
