@@ -225,18 +225,6 @@ class BagWriter:
         self._register(info)
         write_metadata(self.bag_dir, self._metadata())
 
-    def set_offered_qos(self, topic: str, offered_qos_profiles: list[dict[str, Any]]) -> None:
-        """Replace the QoS recorded for ``topic`` (written to ``metadata.yaml`` at close).
-
-        For publishers matched after the topic was added; the channel metadata
-        of files already started keeps what was known then.
-        """
-        self._topics[topic].offered_qos_profiles = list(offered_qos_profiles)
-
-    def offered_qos(self, topic: str) -> list[dict[str, Any]]:
-        """The QoS profiles recorded so far for ``topic``."""
-        return list(self._topics[topic].offered_qos_profiles)
-
     def _split_due(self, log_time_ns: int) -> bool:
         current = self._files[-1]
         if current.count == 0:

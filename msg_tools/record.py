@@ -50,31 +50,48 @@ def parse_custom_data(items: list[str]) -> dict[str, str]:
 
 
 class Recorder:
-    """Owns the raw subscriptions of one node and feeds a :class:`BagWriter`."""
+    """Owns the raw subscriptions of one node and feeds a :class:`BagWriter`.
+
+    A topic is subscribed as soon as it is in the graph, but it is registered
+    in the bag (channel + ``metadata.yaml`` entry) only once its publishers'
+    QoS is known: at its first message, or when a later look at the graph finds
+    the publishers, or at the end. Messages that arrive before are held and
+    written, in order, at registration. So the QoS is never left empty because
+    a subscriber made the topic visible before its publisher, and the channel
+    metadata and ``metadata.yaml`` always agree (readers such as rosbags pair
+    the two by it).
+    """
 
     def __init__(self, node: Any, writer: BagWriter, options: RecordOptions) -> None:
         self.node = node
         self.writer = writer
         self.options = options
         self._subscriptions: dict[str, Any] = {}
+        self._types: dict[str, str] = {}
+        self._held: dict[str, list[tuple[bytes, int, int]]] = {}
         self._wanted = set(options.topics)
 
-    def refresh_qos(self) -> None:
-        """Record the QoS of publishers matched since a topic was added (kept once known).
+    def register(self, topic: str, final: bool = False) -> bool:
+        """Add ``topic`` to the bag once its publishers' QoS is known (or ``final``)."""
+        if topic in self.writer.topics:
+            return True
+        offered = offered_qos_profiles(self.node, topic)
+        if not offered and not final:
+            return False
+        self.writer.add_topic(topic, self._types[topic], offered)
+        for data, log_time, publish_time in self._held.pop(topic, []):
+            self.writer.write(topic, data, log_time, publish_time)
+        return True
 
-        A topic can appear in the graph through a subscriber first; its
-        publishers' QoS is then only known later, and written at close.
-        """
-        for topic, subscription in self._subscriptions.items():
-            if subscription is None:
-                continue
-            offered = offered_qos_profiles(self.node, topic)
-            if offered and offered != self.writer.offered_qos(topic):
-                self.writer.set_offered_qos(topic, offered)
+    def finish(self) -> None:
+        """Register every subscribed topic (zero-message topics too) before the bag is closed."""
+        for topic in self._types:
+            self.register(topic, final=True)
 
     def scan(self) -> None:
-        """Subscribe to every wanted topic that is now visible in the graph; refresh QoS."""
-        self.refresh_qos()
+        """Subscribe to every wanted topic now visible in the graph; register the pending ones."""
+        for topic in self._types:
+            self.register(topic)
         for topic, types in topic_types(self.node).items():
             if topic in self._subscriptions or not types:
                 continue
@@ -86,22 +103,27 @@ class Recorder:
             self.subscribe(topic, types[0])
 
     def subscribe(self, topic: str, type_name: str) -> None:
-        """Register ``topic`` in the bag and create its raw subscription."""
+        """Create the raw subscription of ``topic`` (registered in the bag by :meth:`register`)."""
         try:
             msg_class = get_message_class(type_name)
         except ValueError as exc:
             print(f"record: skipping {topic}: {exc}", file=sys.stderr)
             self._subscriptions[topic] = None
             return
-        self.writer.add_topic(topic, type_name, offered_qos_profiles(self.node, topic))
+        self._types[topic] = type_name
 
         def on_message(data: bytes, info: Any) -> None:
             now = time.time_ns()
             source = info.get("source_timestamp") if isinstance(info, dict) else None
-            self.writer.write(topic, data, now, int(source) if source else now)
+            publish_time = int(source) if source else now
+            if self.register(topic):
+                self.writer.write(topic, data, now, publish_time)
+            else:
+                self._held.setdefault(topic, []).append((data, now, publish_time))
 
         self._subscriptions[topic] = self.node.create_subscription(
             msg_class, topic, on_message, recording_qos(), raw=True)
+        self.register(topic)
         print(f"record: subscribed to {topic} [{type_name}]", flush=True)
 
 
@@ -129,7 +151,7 @@ def run_record(options: RecordOptions) -> int:
             node.create_timer(RESCAN_PERIOD_S, recorder.scan)
             node.create_timer(0.1, writer.flush_if_due)
             spin_until(node, flag)
-            recorder.refresh_qos()
+            recorder.finish()
     finally:
         writer.close()
     print(f"record: wrote {writer.message_count} messages on {len(writer.topics)} topics "

@@ -185,7 +185,7 @@ def test_record_captures_qos_of_a_publisher_matched_late(procs, ros_env, tmp_pat
                               "reliable"), ros_env)
     rec = procs.start(cli_cmd("record", "-o", str(bag), "/late"), ros_env)
     procs.wait_for_line(rec, "record: subscribed to /late", timeout=30)
-    assert read_metadata(bag).topics[0].offered_qos_profiles == []
+    assert read_metadata(bag).topics == []     # not in the bag until its publisher's QoS is known
     res = run_cli(ros_env, "pub", "/late", "std_msgs/msg/String", "data: hi", "--times", "3",
                   "--rate", "10", "-w", "2", "--qos-durability", "transient_local", timeout=60)
     assert res.returncode == 0, res.stderr
@@ -194,5 +194,6 @@ def test_record_captures_qos_of_a_publisher_matched_late(procs, ros_env, tmp_pat
     procs.stop(sub, signal.SIGINT)
     topic = read_metadata(bag).topics[0]
     assert [q["durability"] for q in topic.offered_qos_profiles] == ["transient_local"]
-    with Rosbag2Reader(bag) as reader:
+    with Rosbag2Reader(bag) as reader:          # pairs metadata.yaml and channels by their QoS
+        assert [raw for _c, _t, raw in reader.messages()] == [m.data for m in read_bag(bag)]
         assert reader.message_count == 3
