@@ -27,7 +27,7 @@ from ..loop.campaign import CampaignResult, run_campaign
 from ..loop.controller import UpdateInfo
 from ..loop.simulator import SimulationResult, simulate
 from ..model.metrics import LayerMetrics
-from ..model.patterns import PATTERNS, load_heightmap, pattern_reference, read_gray_image, with_keep_out
+from ..model.patterns import PATTERNS, job_reference, read_error_weights
 from ..model.plant import NOISE_MODES, PrinterConfig
 from ..model.references import DEFAULT_INCREMENT_NM, Reference
 from .options import parse_grid, parse_int_list
@@ -54,8 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     job.add_argument("--seed", type=int, default=0, help="random seed of the printer (default 0)")
     job.add_argument("--seeds", type=parse_int_list, help="several seeds, e.g. 0-9 (table shows means)")
     job.add_argument("--pattern", default="flat",
-                     help=f"desired topography: one of {', '.join(PATTERNS)}, or a .npy / grayscale .png "
-                          "heightmap (full scale = --increment per layer, black = no film); default flat")
+                     help=f"desired topography: one of {', '.join(PATTERNS)} ('-' or '_'), or a .npy / grayscale "
+                          ".png heightmap (full scale = --increment per layer, black = no film), or a .npz "
+                          "reference (silc-cell's DIR/cell/reference.npz); default flat")
     job.add_argument("--keep-out", type=Path, metavar="FILE",
                      help=".npy/.png mask (nonzero = nothing may be printed); needs silc_mpc or silc_mpc_constrained")
     job.add_argument("--increment", type=float, default=DEFAULT_INCREMENT_NM,
@@ -108,10 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def design_options(args: argparse.Namespace, test: int | None = None) -> DesignOptions:
     """The law of the command line (``test`` overrides ``--test``, for ``--compare``)."""
-    weight_map = None
-    if args.error_weights is not None:
-        image, full_scale = read_gray_image(args.error_weights)
-        weight_map = image if args.error_weights.suffix.lower() == ".npy" else image / full_scale
+    weight_map = None if args.error_weights is None else read_error_weights(args.error_weights)
     explicit = args.controller is not None
     if test is None and explicit and args.test is not None:
         raise ValueError("give either --test or --controller with weights, not both")
@@ -124,17 +122,8 @@ def design_options(args: argparse.Namespace, test: int | None = None) -> DesignO
 
 
 def reference_from_args(args: argparse.Namespace, shape: tuple[int, int]) -> Reference:
-    """The desired topography of ``--pattern`` / ``--keep-out`` on the grid."""
-    if args.pattern.endswith((".npy", ".png")):
-        reference = load_heightmap(args.pattern, args.increment, shape)
-    else:
-        reference = pattern_reference(args.pattern, shape, args.increment)
-    if args.keep_out:
-        mask, _ = read_gray_image(args.keep_out)
-        if mask.shape != shape:
-            raise ValueError(f"keep-out mask {mask.shape} does not match the grid {shape}")
-        reference = with_keep_out(reference, mask > 0)
-    return reference
+    """The desired topography of ``--pattern`` / ``--keep-out`` on the grid (as ``silc-cell`` builds it)."""
+    return job_reference(args.pattern, shape, args.increment, args.keep_out)
 
 
 def progress_line(label: str, m: LayerMetrics, info: UpdateInfo | None = None) -> str:

@@ -39,6 +39,7 @@ layer-1 increment. Constant references take the original path unchanged.
 """
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -375,3 +376,128 @@ def pattern_errors(reference: Reference, layer: int, scan_nm: np.ndarray, interi
             "roughness_nm": float(np.std(error[film])),
             "interior_roughness_nm": float(np.std(error[interior])),
             "outside_rms_nm": float(np.sqrt(np.mean(error[outside] ** 2))) if outside.any() else 0.0}
+
+
+# -- a job's reference: built from a pattern spec, stored as planes (file, bag message) ------------
+#: Planes of a stored reference, in order (``stop_layer`` is ``inf`` where a pixel never stops growing).
+REFERENCE_PLANES = ("increment_nm", "film", "keep_out", "stop_layer")
+#: Optional plane: the spatial error weight ``W(x, y)`` of the constrained law (eq. W1), when the job has one.
+ERROR_WEIGHT_PLANE = "error_weight"
+REFERENCE_SUFFIX = ".npz"
+
+
+def pattern_name(pattern: str) -> str:
+    """The canonical name of a built-in pattern (``stopping-staircase`` = ``stopping_staircase``) or a file."""
+    return pattern if pattern.lower().endswith((".npy", ".png", REFERENCE_SUFFIX)) else pattern.replace("-", "_")
+
+
+def read_error_weights(path: str | Path) -> np.ndarray:
+    """Spatial error weight ``W(x, y)`` from a ``.npy`` (as stored) or grayscale ``.png`` (white = 1) file."""
+    image, full_scale = read_gray_image(path)
+    weights = image if Path(path).suffix.lower() == ".npy" else image / full_scale
+    if weights.ndim != 2 or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+        raise ValueError(f"error weights {path} must be a finite, nonnegative 2-D map")
+    return weights
+
+
+def job_reference(pattern: str, shape: tuple[int, int], increment_nm: float = DEFAULT_INCREMENT_NM,
+                  keep_out: str | Path | None = None) -> Reference:
+    """The desired topography of a job, as ``silc-sim --pattern P --keep-out M`` and ``silc-cell`` build it.
+
+    Parameters
+    ----------
+    pattern : str
+        A built-in pattern (:data:`PATTERNS`; ``-`` and ``_`` alike), a ``.npy`` / grayscale ``.png``
+        heightmap (full scale = ``increment_nm`` per layer, black = no film), or a ``.npz`` reference
+        written by :func:`save_reference` (taken as stored; ``increment_nm`` is then not used).
+    shape : tuple of int
+        The grid ``(rows, cols)``.
+    increment_nm : float
+        Desired increment per layer at full scale (nm).
+    keep_out : path, optional
+        ``.npy`` / ``.png`` mask of the grid's shape, nonzero = nothing may be printed.
+    """
+    name = pattern_name(pattern)
+    if name.lower().endswith(REFERENCE_SUFFIX):
+        reference = load_reference(name)
+        if reference.shape != tuple(shape):
+            raise ValueError(f"reference {name} is {reference.shape[0]}x{reference.shape[1]}, the grid is "
+                             f"{shape[0]}x{shape[1]}")
+    elif name.lower().endswith((".npy", ".png")):
+        reference = load_heightmap(name, increment_nm, shape)
+    else:
+        reference = pattern_reference(name, shape, increment_nm)
+    if keep_out:
+        mask, _ = read_gray_image(keep_out)
+        if mask.shape != tuple(shape):
+            raise ValueError(f"keep-out mask {mask.shape} does not match the grid {tuple(shape)}")
+        reference = with_keep_out(reference, mask > 0)
+    return reference
+
+
+def reference_planes(reference: Reference, error_weight: np.ndarray | None = None) -> tuple[tuple[str, ...],
+                                                                                              np.ndarray]:
+    """``(names, planes)``: the reference as float64 planes :data:`REFERENCE_PLANES` (+ the error weight).
+
+    Together with the name (:func:`reference_from_planes`) they rebuild a reference that gives the same
+    ``increment_at``, ``total_nm``, film, keep-out and input bounds as ``reference``, bit for bit.
+    """
+    shape = reference.shape
+    keep_out = getattr(reference, "keep_out_mask", None)
+    stop = getattr(reference, "stop_layer", None)
+    planes = [np.asarray(reference.increment_nm, float), reference.film_mask.astype(float),
+              np.zeros(shape) if keep_out is None else np.asarray(keep_out, float),
+              np.full(shape, np.inf) if stop is None else np.asarray(stop, float)]
+    names = REFERENCE_PLANES
+    if error_weight is not None:
+        weight = np.asarray(error_weight, float)
+        if weight.shape != shape:
+            raise ValueError(f"error weight map {weight.shape} does not match the reference {shape}")
+        planes.append(weight)
+        names = names + (ERROR_WEIGHT_PLANE,)
+    return names, np.stack(planes)
+
+
+def reference_from_planes(names: tuple[str, ...] | list[str], planes: np.ndarray, name: str = "reference"
+                          ) -> tuple[PatternReference, np.ndarray | None]:
+    """Inverse of :func:`reference_planes`: ``(reference, error_weight or None)``; ``ValueError`` if malformed."""
+    names = tuple(names)
+    planes = np.asarray(planes, dtype=float)
+    if names[:len(REFERENCE_PLANES)] != REFERENCE_PLANES or len(names) not in (4, 5) \
+            or (len(names) == 5 and names[4] != ERROR_WEIGHT_PLANE):
+        raise ValueError(f"reference planes {list(names)} are not {list(REFERENCE_PLANES)} "
+                         f"(+ {ERROR_WEIGHT_PLANE})")
+    if planes.ndim != 3 or planes.shape[0] != len(names):
+        raise ValueError(f"reference planes have shape {planes.shape}, expected ({len(names)}, rows, cols)")
+    increment, film, keep_out, stop = planes[:4]
+    keep = keep_out > 0
+    common = dict(increment_nm=increment, film_mask=film > 0, keep_out_mask=keep if keep.any() else None, name=name)
+    reference = ScheduledReference(**common, stop_layer=stop) if np.isfinite(stop).any() \
+        else PatternReference(**common)
+    return reference, (planes[4] if len(names) == 5 else None)
+
+
+def save_reference(path: str | Path, reference: Reference, error_weight: np.ndarray | None = None) -> Path:
+    """Write the reference (and an error weight map) to a ``.npz`` file that :func:`job_reference` reads."""
+    names, planes = reference_planes(reference, error_weight)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:
+        np.savez(f, planes=planes, names=np.array(names), name=np.array(getattr(reference, "name", "reference")))
+    return path
+
+
+def load_reference(path: str | Path) -> PatternReference:
+    """The reference stored by :func:`save_reference` (``allow_pickle=False``); ``ValueError`` if unreadable."""
+    reference, _weight = load_reference_and_weights(path)
+    return reference
+
+
+def load_reference_and_weights(path: str | Path) -> tuple[PatternReference, np.ndarray | None]:
+    """``(reference, error weight or None)`` stored by :func:`save_reference`."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            names, planes, name = [str(v) for v in data["names"]], data["planes"], str(data["name"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"cannot read reference {path}: {exc}") from None
+    return reference_from_planes(names, planes, name)
