@@ -76,22 +76,32 @@ def _fill_layout(msg: Any, shape: Sequence[int], labels: Sequence[str] | None) -
     msg.layout.data_offset = 0
 
 
+def _numpy_to_multiarray(array: Any, msg_class: type, dtype: Any, typecode: str,
+                         labels: Sequence[str] | None) -> Any:
+    arr = np.ascontiguousarray(array, dtype=dtype)
+    msg = msg_class()
+    _fill_layout(msg, arr.shape, labels)
+    # array.array is taken by rclpy's setter without a per-element check (about 20x
+    # faster than assigning the ndarray itself).
+    data = pyarray.array(typecode)
+    data.frombytes(arr.tobytes())
+    msg.data = data
+    return msg
+
+
 def numpy_to_float32_multiarray(array: Any, labels: Sequence[str] | None = None) -> Any:
     """``std_msgs/Float32MultiArray`` holding ``array`` row-major, one dim per axis.
 
     ``stride[i] = prod(shape[i:])``; labels default to ``dim0, dim1, ...``.
     """
     from std_msgs.msg import Float32MultiArray
+    return _numpy_to_multiarray(array, Float32MultiArray, np.float32, "f", labels)
 
-    arr = np.ascontiguousarray(array, dtype=np.float32)
-    msg = Float32MultiArray()
-    _fill_layout(msg, arr.shape, labels)
-    # array.array is taken by rclpy's setter without a per-element check (about 20x
-    # faster than assigning the ndarray itself).
-    data = pyarray.array("f")
-    data.frombytes(arr.tobytes())
-    msg.data = data
-    return msg
+
+def numpy_to_float64_multiarray(array: Any, labels: Sequence[str] | None = None) -> Any:
+    """``std_msgs/Float64MultiArray`` holding ``array`` row-major (as :func:`numpy_to_float32_multiarray`)."""
+    from std_msgs.msg import Float64MultiArray
+    return _numpy_to_multiarray(array, Float64MultiArray, np.float64, "d", labels)
 
 
 def image_to_numpy(msg: Any) -> np.ndarray:

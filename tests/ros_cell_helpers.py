@@ -169,6 +169,19 @@ def probe(namespace: str = "") -> Iterator[Probe]:
         p.close()
 
 
+def assert_same_reference(a, b, layers: int = 30) -> None:
+    """Same film, keep-out, input bounds and desired heights/increments at every layer."""
+    assert a.shape == b.shape
+    np.testing.assert_array_equal(a.film_mask, b.film_mask)
+    ko_a, ko_b = getattr(a, "keep_out_mask", None), getattr(b, "keep_out_mask", None)
+    np.testing.assert_array_equal(np.zeros(a.shape, bool) if ko_a is None else ko_a,
+                                  np.zeros(b.shape, bool) if ko_b is None else ko_b)
+    assert a.layer_dependent == b.layer_dependent
+    for layer in range(1, layers + 1):
+        np.testing.assert_array_equal(a.increment_at(layer), b.increment_at(layer))
+        np.testing.assert_array_equal(a.total_nm(layer), b.total_nm(layer))
+
+
 def read_with_rosbags(bag: Path) -> list[tuple[str, str, Any]]:
     """Every message of a bag as ``(topic, msgtype, decoded)`` with the independent rosbags reader."""
     from rosbags.highlevel import AnyReader

@@ -97,7 +97,7 @@ def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
     for topic, msgtype, msg in messages:
         by_topic.setdefault(topic, []).append((msgtype, msg))
     assert set(by_topic) == {"/job_command", "/pulse_width_map", "/topography_scan", "/topography_image",
-                             "/diagnostics"}
+                             "/diagnostics", "/job_reference"}
     scans = [rosbags_grid(m) for _, m in by_topic["/topography_scan"]]
     maps = [rosbags_grid(m) for _, m in by_topic["/pulse_width_map"]]
     assert [layer for _, layer, _ in scans] == list(range(0, LAYERS + 1))
@@ -113,6 +113,12 @@ def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
     # metrics from the bag equal silc-sim's for the same test and seed
     record = read_cell_bag(bag)
     assert record.duplicates == 0 and record.layers == LAYERS
+    # the bag knows its job by itself: metadata.yaml custom_data, and the reference it was printed against
+    custom = record.custom_data
+    assert (custom["job_id"], custom["layers"], custom["seed"], custom["grid"], custom["test"], custom["pattern"]) \
+        == (record.job_id, str(LAYERS), "3", f"{GRID[0]}x{GRID[1]}", "test4", "flat")
+    assert "-p seed:=3" in custom["printer_params"] and "-p preset:=test4" in custom["controller_params"]
+    np.testing.assert_array_equal(record.reference.increment_at(LAYERS), np.full(GRID, 150.0))
     from_bag = record.metrics()
     sim = simulate(preset("test4"), PrinterConfig(rows=GRID[0], cols=GRID[1], seed=3), LAYERS, keep_maps=True)
     assert len(from_bag) == LAYERS

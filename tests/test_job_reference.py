@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ros_cell_helpers import assert_same_reference
 from silc_ros.cli.sim import build_parser, reference_from_args
 from silc_ros.laws.design import DesignOptions, build_design
 from silc_ros.model.calibration import PulseCalibration
@@ -22,19 +23,6 @@ from silc_ros.model.patterns import (
     with_keep_out,
 )
 from silc_ros.model.references import flat_film
-
-
-def assert_same_reference(a, b, layers: int = 30) -> None:
-    """Same film, keep-out, input bounds and desired heights/increments at every layer."""
-    assert a.shape == b.shape
-    np.testing.assert_array_equal(a.film_mask, b.film_mask)
-    ko_a, ko_b = getattr(a, "keep_out_mask", None), getattr(b, "keep_out_mask", None)
-    np.testing.assert_array_equal(np.zeros(a.shape, bool) if ko_a is None else ko_a,
-                                  np.zeros(b.shape, bool) if ko_b is None else ko_b)
-    assert a.layer_dependent == b.layer_dependent
-    for layer in range(1, layers + 1):
-        np.testing.assert_array_equal(a.increment_at(layer), b.increment_at(layer))
-        np.testing.assert_array_equal(a.total_nm(layer), b.total_nm(layer))
 
 
 @st.composite

@@ -13,6 +13,11 @@
   ``max_scan_abs_nm``) is refused and never learned from;
 * a scan of a job not (yet) active is kept: the substrate scan can overtake the
   job command that starts the job (logged at INFO, it is the normal start);
+* a controller that **follows the scans** (``follow_scans``: standalone, no job
+  given) and has no active job takes the job of a substrate scan (layer 0) from
+  its identity label, with an unknown layer count (it answers every scan); a
+  later scan of a job it does not have is refused, once per job with one line
+  saying what is missing (the substrate scan, or the job);
 * after every update the learning state is checkpointed (before the map goes
   out); a controller restored mid-job re-offers its last map once a map reader
   is matched (``tick``), unless a scan of its job reached it first;
@@ -87,21 +92,29 @@ class ControllerJob:
         ``history(job_id) -> JobHistory | None``, used to rebuild a lost checkpoint.
     max_scan_abs_nm : float
         Largest plausible ``|height|`` of a scan (nm).
+    increment_nm : float, optional
+        The job's increment per layer at full scale (nm), checked against every job command
+        (default: the reference's largest increment).
+    follow_scans : bool
+        Without an active job, take the job of a substrate scan (see the module docstring).
     """
 
     role = "controller"
 
     def __init__(self, design: ControllerDesign, config: PrinterConfig, reference: Reference,
-                 first_pulse_width_us: float, law: UpdateLaw, *, fingerprint: str,
+                 first_pulse_width_us: float | np.ndarray, law: UpdateLaw, *, fingerprint: str,
                  store: StateStore | None = None, history: HistorySource | None = None,
-                 max_scan_abs_nm: float = 1e6) -> None:
+                 max_scan_abs_nm: float = 1e6, increment_nm: float | None = None,
+                 follow_scans: bool = False) -> None:
         if not max_scan_abs_nm > 0:
             raise ValueError(f"max_scan_abs_nm must be positive, got {max_scan_abs_nm!r}")
         self.design, self.config, self.reference = design, config, reference
         self.first_pulse_width_us, self.law = first_pulse_width_us, law
         self.fingerprint, self.store, self.history = fingerprint, store, history
         self.max_scan_abs_nm = float(max_scan_abs_nm)
-        self.increment_nm = float(np.asarray(reference.increment_nm).flat[0])
+        self.increment_nm = float(np.max(reference.increment_nm) if increment_nm is None else increment_nm)
+        self.follow_scans = bool(follow_scans)
+        self.told_missing: set[str] = set()
         self.job_id: str | None = None
         self.layers = 0
         self.controller: LayerController | None = None
@@ -240,7 +253,8 @@ class ControllerJob:
 
     def _map(self) -> list[Output]:
         layer, pulse = self.last_map
-        return [MapOut(self.job_id, layer, pulse)] if layer <= self.layers else []
+        # layers 0: a job followed from its scans, layer count unknown (every scan is answered)
+        return [MapOut(self.job_id, layer, pulse)] if not self.layers or layer <= self.layers else []
 
     def on_bad_command(self, reason: str) -> list[Output]:
         """A job command that cannot be parsed."""
@@ -259,6 +273,10 @@ class ControllerJob:
         problem = check_scan(grid.array, self.config.shape, self.max_scan_abs_nm)
         if problem:
             return self._refuse(what, problem, n)
+        if self.follow_scans and self.job_id is None:
+            followed = self._follow(grid, now)
+            if followed is not None:
+                return followed
         if self.job_id is None or grid.job_id != self.job_id:
             # kept: the substrate scan can overtake the job command that starts the job
             self.early_scan = grid
@@ -294,6 +312,26 @@ class ControllerJob:
                             "saturated_fraction": info.saturated_fraction}
         self._checkpoint()
         return self._map() + [Diag(OK, DIAG_CONTROLLER_UPDATE, f"update after layer {n}", self.last_update)]
+
+    def _follow(self, grid: GridMessage, now: float) -> list[Output] | None:
+        """No active job, following the scans: take the job of a substrate scan, or say what is missing."""
+        what = f"scan of job {grid.job_id} layer {grid.layer}"
+        if grid.layer != 0:
+            if grid.job_id in self.told_missing:
+                return [Log("debug", f"ignored {what}: no active job")]
+            self.told_missing.add(grid.job_id)
+            return self._refuse(what, f"no active job, and job {grid.job_id} starts with its substrate scan "
+                                      "(layer 0), which this controller has not seen: play the bag from its start "
+                                      "(msg-tools play BAG --topics .../topography_scan), or give the job "
+                                      f"(-p job_id:={grid.job_id} -p layers:=L, or play .../job_command too)",
+                                grid.layer, level=WARN)
+        ok, out = self.activate(grid.job_id, now)
+        if not ok:
+            return out
+        self.layers = 0
+        return out + [Log(INFO, f"job {grid.job_id}: followed from its substrate scan (no job command); "
+                                "answering every scan, the layer count is unknown (-p layers:=L or "
+                                "job_command sets it)")] + self.on_scan(grid, now)
 
     def _rebuild_for(self, n: int) -> list[Output] | None:
         """A scan beyond what this controller knows: rebuild from the bag if it now reaches layer ``n - 1``."""

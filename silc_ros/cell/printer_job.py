@@ -19,7 +19,12 @@ decides, for every decoded event, what the printer does:
   :data:`DEFER_LIMIT_S`;
 * while it is idle (no job, or no input for :data:`IDLE_READY_S`) it announces
   ``printer/ready`` with its writers' matched-reader counts (the supervisor's
-  start gate).
+  start gate);
+* a printer that **follows the maps** (``follow_maps``: standalone, no job
+  given) and has no active job takes the job of a layer-1 map from its identity
+  label: a fresh substrate (its scan is published first), every layer granted,
+  the layer count unknown; a map of a later layer of a job it does not have is
+  refused with one line saying what is missing.
 
 Every method returns the outputs of :mod:`silc_ros.cell.events`.
 """
@@ -49,6 +54,8 @@ from .messages import (
 IDLE_READY_S = 1.0
 #: A printer restored mid-job re-publishes its latest scan at the latest this long after activation (s).
 DEFER_LIMIT_S = 5.0
+#: Layers granted to a job followed from its maps (no supervisor grants anything; every layer may print).
+FOLLOWED_GRANT = 2**31 - 1
 
 
 def config_fingerprint(config: PrinterConfig) -> str:
@@ -74,12 +81,16 @@ class PrinterJob:
         Durable state of the role (``None``: a restarted printer starts over).
     pid : int
         Process id written to the print log (audit of "printed exactly once").
+    follow_maps : bool
+        Without an active job, take the job of a layer-1 map (see the module docstring).
     """
 
     role = "printer"
 
-    def __init__(self, config: PrinterConfig, *, store: StateStore | None = None, pid: int = 0) -> None:
+    def __init__(self, config: PrinterConfig, *, store: StateStore | None = None, pid: int = 0,
+                 follow_maps: bool = False) -> None:
         self.config = config
+        self.follow_maps = bool(follow_maps)
         self.store = store
         self.pid = int(pid)
         self.fingerprint = config_fingerprint(config)
@@ -193,6 +204,19 @@ class PrinterJob:
         what, n = f"map of job {grid.job_id} layer {grid.layer}", grid.layer
         if not self.accepting:
             return [Log(INFO, f"ignored {what}: the printer is inactive (lifecycle)")]
+        if self.job_id is None and self.follow_maps:
+            if n != 1:
+                return self._refuse(what, f"no active job, and job {grid.job_id} starts with its layer-1 map, "
+                                          "which this printer has not seen: play the bag from its start, or give the "
+                                          f"job (-p job_id:={grid.job_id} -p layers:=L, or play .../job_command too)",
+                                    n)
+            ok, out = self.activate(grid.job_id, now)
+            if not ok:
+                return out
+            self.layers, self.granted = 0, FOLLOWED_GRANT
+            return out + [Log(INFO, f"job {grid.job_id}: followed from its layer-1 map (no job command); every "
+                                    "layer granted, the layer count is unknown")] \
+                + self.publish_latest(republished=False) + self.on_map(grid, now, wall_ns)
         if self.job_id is None:
             return self._refuse(what, "no active job", n)
         if grid.job_id != self.job_id:
@@ -208,7 +232,7 @@ class PrinterJob:
             return self._refuse(what, f"stale: layer {n} is older than the last printed layer {printed}", n, WARN)
         if n > printed + 1:
             return self._refuse(what, f"from the future: the next layer is {printed + 1}", n)
-        if n > self.layers:
+        if self.layers and n > self.layers:          # layers 0: a followed job, layer count unknown
             return self._refuse(what, f"beyond the job's {self.layers} layers", n)
         try:
             check_pulse_width_map(grid.array, self.config.shape, self.config.calibration)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.metrics import LayerMetrics, compute_layer_metrics
-from ..model.references import flat_film
+from ..model.references import Reference, flat_film
 from .messages import JobCommand
 
 
@@ -30,17 +30,28 @@ class CellRecord:
     update_ms: dict[int, float] = field(default_factory=dict)
     duplicates: int = 0
     printer_config: dict = field(default_factory=dict)   # PrinterConfig.as_dict() the printer reported
+    reference: Reference | None = None    # the job's recorded reference (job_reference); None in older bags
+    error_weight: np.ndarray | None = None   # the constrained law's recorded error weight W, if it had one
+    custom_data: dict = field(default_factory=dict)      # the bag's metadata custom_data (job metadata)
 
     @property
     def seed(self) -> int:
         """The printer's recorded random seed."""
         return int(self.printer_config["seed"])
 
+    def job_reference(self) -> Reference:
+        """The job's desired topography: as recorded, else (bags of older versions) the flat film."""
+        if self.reference is not None:
+            return self.reference
+        if 0 not in self.scans:
+            raise ValueError(f"the bag has no substrate scan (layer 0) of job {self.job_id}")
+        return flat_film(self.scans[0].shape, self.increment_nm)
+
     def metrics(self) -> list[LayerMetrics]:
         """Per-layer metrics of layers ``1..max`` recorded (consecutive from the substrate)."""
         if 0 not in self.scans:
             raise ValueError(f"the bag has no substrate scan (layer 0) of job {self.job_id}")
-        reference = flat_film(self.scans[0].shape, self.increment_nm)
+        reference = self.job_reference()
         out, previous, layer = [], self.scans[0], 1
         while layer in self.scans:
             scan = self.scans[layer]

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..model.metrics import LayerMetrics, compute_layer_metrics
-from ..model.references import DEFAULT_INCREMENT_NM, flat_film
+from ..model.references import DEFAULT_INCREMENT_NM, Reference, flat_film
 from .durable_state import scalar
 from .events import CommandOut, Diag, Finished, Output, Say, StateStore, SummaryOut, Transition
 from .messages import (
@@ -57,7 +57,7 @@ EXIT_OK, EXIT_FAILED = 0, 1
 SILENCE_MARGIN_S = 1.0
 #: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
 PRINTER_READERS = {"topography_scan": 2, "topography_image": 0, "diagnostics": 1}
-CONTROLLER_READERS = {"pulse_width_map": 1, "diagnostics": 1}
+CONTROLLER_READERS = {"pulse_width_map": 1, "diagnostics": 1, "job_reference": 0}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,6 +77,7 @@ class SupervisorOptions:
     managed: tuple[str, ...] = ()
     max_scan_abs_nm: float = MAX_SCAN_ABS_NM
     shape: tuple[int, int] | None = None      # the job's grid (rows, cols); None = taken from the first scan
+    reference: Reference | None = None        # the job's desired topography; None = flat film of increment_nm
 
     def __post_init__(self) -> None:
         if self.layers < 1:
@@ -91,10 +92,18 @@ class SupervisorOptions:
             raise ValueError("extra_subscribers must be nonnegative")
         if self.shape is not None and min(self.shape) < 1:
             raise ValueError(f"the grid must be at least 1x1, got {self.shape}")
+        if self.reference is not None and self.shape is not None and self.reference.shape != tuple(self.shape):
+            raise ValueError(f"the reference is {self.reference.shape}, the grid {self.shape}")
 
     def fingerprint(self) -> str:
-        return json.dumps({"layers": self.layers, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run},
-                          sort_keys=True)
+        job = {"layers": self.layers, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run}
+        if self.reference is not None:
+            job["reference_total_nm"] = [float(self.reference.total_nm(n).sum()) for n in (1, self.layers)]
+        return json.dumps(job, sort_keys=True)
+
+    def job_reference(self, shape: tuple[int, int]) -> Reference:
+        """The reference the metrics are computed against (the flat film unless one is given)."""
+        return self.reference if self.reference is not None else flat_film(shape, self.increment_nm)
 
 
 @dataclass(frozen=True)
@@ -172,7 +181,7 @@ class SupervisorJob:
         previous = state["previous_scan_nm"]
         if previous.size:
             self.previous_scan = np.asarray(previous, dtype=np.float32)
-            self.reference = flat_film(self.previous_scan.shape, self.o.increment_nm)
+            self.reference = self.o.job_reference(self.previous_scan.shape)
         self.resumed_from = self.layer - 1
         return bool(scalar(state, "done"))
 
@@ -404,7 +413,7 @@ class SupervisorJob:
             n = self.layer
             scan = self.scans.pop(n)
             if n == 0:
-                self.reference = flat_film(scan.shape, self.o.increment_nm)
+                self.reference = self.o.job_reference(scan.shape)
                 self.previous_scan = scan
             else:
                 m = compute_layer_metrics(self.reference, n, self.previous_scan, scan, self.uncertainty[n],

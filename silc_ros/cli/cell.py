@@ -69,7 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "ROS 2 processes),\nrecord it to an MCAP bag and write the seed A Fig. 4 report.",
         epilog="examples:\n  silc-cell --test 4 --layers 25 --seed 0 --bag out/cell_test4 --force\n"
                "  silc-cell --test 2 --grid 48x48 --namespace cell1 --bag out/c1 --report out/c1.png\n"
-               "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n\n"
+               "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n"
+               "  silc-cell --algorithm silc_mpc_constrained --pattern pad --margin-weight 0.2 --bag out/pad --force\n"
+               "  silc-cell --pattern stopping-staircase --grid 48x48 --bag out/stairs --force\n"
+               "  silc-cell replay out/pad --node controller      # regression: recompute the maps from the bag\n\n"
                "DDS runs on loopback only; SILC_DDS_LOOPBACK=0 opts out (multi-host cells). "
                "ROS_DOMAIN_ID is honoured.")
     p.add_argument("--test", default="4", type=_test_choice,
@@ -89,6 +92,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--r", type=parse_float_list, help="input-change weights r_1..r_N")
     p.add_argument("--terminal", type=float, help="terminal weight P_N")
     p.add_argument("--n-mpc", type=int, help="SILC-MPC horizon (checked against the weights)")
+    p.add_argument("--pattern", default="flat", metavar="PATTERN",
+                   help="desired topography, as silc-sim --pattern: flat, pad, ring, staircase, stopping-staircase, "
+                        "or a .npy / grayscale .png heightmap (full scale = 150 nm per layer, black = no film); "
+                        "recorded in the bag (job_reference) and kept with the job for --resume (default flat)")
+    p.add_argument("--keep-out", metavar="MASK",
+                   help=".npy/.png mask of the grid, nonzero = nothing may be printed there (needs silc_mpc, "
+                        "i.e. --test 4..6, or silc_mpc_constrained)")
+    weights = p.add_mutually_exclusive_group()
+    weights.add_argument("--margin-weight", type=float, metavar="M",
+                         help="silc_mpc_constrained: weight in [0, 1] of the predicted errors off the film (eq. W1)")
+    weights.add_argument("--error-weights", metavar="FILE",
+                         help="silc_mpc_constrained: explicit error weight W(x, y) >= 0, .npy or grayscale .png "
+                              "(white = 1), one value per pixel")
+    p.add_argument("--roughness-weight", type=float, metavar="L",
+                   help="silc_mpc_constrained: weight L >= 0 of the film variance of every predicted error (eq. R1)")
     p.add_argument("--noise-mode", choices=NOISE_MODES, help="printer kernel noise mode")
     p.add_argument("--run-to-run", action="store_true", help="seed B run-to-run mode")
     p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
@@ -190,7 +208,10 @@ def _forward(stream, prefix: str = "", only: str | None = None,
 
 #: Job options stored in ``<bag>/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
-               "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir")
+               "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir",
+               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight")
+#: Files of the job's reference and error weights in ``<bag>/cell/`` (what --resume's nodes read).
+REFERENCE_FILE, WEIGHTS_FILE = "reference.npz", "error_weights.npy"
 CELL_DIR, JOB_FILE = "cell", "job.json"
 NODES = ("printer", "controller", "supervisor")
 
@@ -335,16 +356,17 @@ def ctl_main(argv: Sequence[str]) -> int:
 
 
 def validate_job(args: argparse.Namespace):
-    """The controller design of the job's options, every option checked before any process starts.
+    """``(design, reference, error weights)`` of the job's options, every option checked before any process starts.
 
-    Uses the one design builder (:func:`~silc_ros.laws.design.build_design`) and the printer
+    Uses the one reference builder (:func:`~silc_ros.model.patterns.job_reference`) and the one
+    design builder (:func:`~silc_ros.laws.design.build_design`) of ``silc-sim``, and the printer
     configuration the nodes will build, so a bad combination is one line and exit 2 here, not a
     node failing its ``configure``.
     """
     from ..laws.design import DesignOptions, build_design
     from ..loop.simulator import design_law
+    from ..model.patterns import job_reference, read_error_weights
     from ..model.plant import PrinterConfig
-    from ..model.references import flat_film
     if args.layers < 1:
         raise ValueError("--layers must be at least 1")
     if args.max_restarts < 0 or args.pace < 0 or args.max_retries < 0 or args.layer_timeout <= 0:
@@ -356,15 +378,101 @@ def validate_job(args: argparse.Namespace):
                                **({"noise_mode": args.noise_mode} if args.noise_mode else {}))
     except ValueError as exc:
         raise ValueError(f"--grid {rows}x{cols}: {exc}") from None
+    saved, saved_weights = _saved_file(args, REFERENCE_FILE), _saved_file(args, WEIGHTS_FILE)
+    try:
+        reference = job_reference(saved or args.pattern, config.shape, keep_out=None if saved else args.keep_out)
+        weights = None if args.error_weights is None else read_error_weights(saved_weights or args.error_weights)
+    except OSError as exc:
+        raise ValueError(f"--pattern/--keep-out/--error-weights: {exc}") from None
     options = DesignOptions(preset=None if explicit else args.test, algorithm=args.algorithm,
-                            q=args.q, s=args.s, r=args.r, terminal=args.terminal, n_mpc=args.n_mpc)
-    reference = flat_film(config.shape)
+                            q=args.q, s=args.s, r=args.r, terminal=args.terminal, n_mpc=args.n_mpc,
+                            margin_weight=args.margin_weight, error_weight_map=weights,
+                            roughness_weight=args.roughness_weight or 0.0)
     design = build_design(options, calibration=config.calibration, reference=reference)
     try:
         design_law(design, config)
     except ValueError as exc:
         raise ValueError(f"the law cannot be designed on a {rows}x{cols} grid: {exc}") from None
-    return design
+    return design, reference, weights
+
+
+def _saved_file(args: argparse.Namespace, name: str) -> str | None:
+    """``<bag>/cell/<name>`` of a resumed job that has it (its reference or weights when it started)."""
+    if not args.resume:
+        return None
+    path = Path(args.resume) / CELL_DIR / name
+    return str(path.resolve()) if path.exists() else None
+
+
+def _absolute(path: str | None) -> str | None:
+    return None if path is None else str(Path(path).resolve())
+
+
+def reference_params(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """``(controller, supervisor)`` parameters of the job's reference and error weights.
+
+    A new job passes the pattern as given (files as absolute paths; each node builds the reference
+    with the same function); a resumed job the files saved in ``<bag>/cell/`` when it started.
+    """
+    saved = _saved_file(args, REFERENCE_FILE) if args.pattern != "flat" or args.keep_out else None
+    if saved:
+        pattern, keep_out = saved, None
+    else:
+        file = args.pattern.lower().endswith((".npy", ".png", ".npz"))
+        pattern, keep_out = (_absolute(args.pattern) if file else args.pattern), _absolute(args.keep_out)
+    weights = None if args.error_weights is None else _saved_file(args, WEIGHTS_FILE) or _absolute(args.error_weights)
+    common = [] if pattern == "flat" and keep_out is None else _param("pattern", pattern)
+    if keep_out is not None:
+        common += _param("keep_out", keep_out)
+    controller = list(common)
+    for name, value in (("margin_weight", args.margin_weight), ("roughness_weight", args.roughness_weight),
+                        ("error_weights", weights)):
+        if value is not None:
+            controller += _param(name, value)
+    return controller, common
+
+
+def _save_reference(bag: Path, reference, weights) -> None:
+    """Keep the job's reference (and error weights) in ``<bag>/cell/`` for ``--resume`` (once)."""
+    import numpy as np
+
+    from ..model.patterns import save_reference
+    if not (bag / CELL_DIR / REFERENCE_FILE).exists():
+        save_reference(bag / CELL_DIR / REFERENCE_FILE, reference)
+    if weights is not None and not (bag / CELL_DIR / WEIGHTS_FILE).exists():
+        np.save(bag / CELL_DIR / WEIGHTS_FILE, np.asarray(weights, dtype=float))
+
+
+def job_custom_data(args: argparse.Namespace, design, printer: list[str], controller: list[str]) -> list[str]:
+    """``--custom-data KEY=VALUE`` of the recorder: the job's metadata, so a bag knows its job by itself.
+
+    ``printer_params`` / ``controller_params`` are the nodes' job-defining parameters in the
+    ``-p NAME:=VALUE`` form (paste them after ``--ros-args``); the reference itself is the bag's
+    ``job_reference`` topic.
+    """
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        package_version = version("silc_ros")
+    except PackageNotFoundError:
+        package_version = "unknown"
+    pattern = args.pattern + (f" + keep-out {Path(args.keep_out).name}" if args.keep_out else "")
+    data = {"job_id": args.job_id, "layers": args.layers, "seed": args.seed, "grid": f"{args.grid[0]}x{args.grid[1]}",
+            "test": "" if args.q is not None else preset_key(args.test), "law": design.label or design.algorithm,
+            "pattern": pattern, "namespace": ri.topic_path(args.namespace, "")[:-1] or "/",
+            "printer_params": _node_params_text(printer), "controller_params": _node_params_text(controller),
+            "silc_ros_version": package_version}
+    return [arg for key, value in data.items() for arg in ("--custom-data", f"{key}={value}")]
+
+
+#: Node parameters that depend on the machine or the run, not on the job (left out of the bag's metadata).
+LOCAL_PARAMS = ("state_dir", "history_bag", "autostart", "pattern", "keep_out", "error_weights")
+
+
+def _node_params_text(args: list[str]) -> str:
+    """``-p a:=1 -p b:=2`` of a node's ``-p`` arguments, without :data:`LOCAL_PARAMS` (shell-quoted)."""
+    import shlex
+    items = [args[i + 1] for i in range(len(args) - 1) if args[i] == "-p"]
+    return " ".join(f"-p {shlex.quote(item)}" for item in items if item.partition(":=")[0] not in LOCAL_PARAMS)
 
 
 #: Run options (not part of the job's definition) that ``--resume`` carries over unless given again.
@@ -398,7 +506,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.job_id = ri.check_job_id(args.job_id) if args.job_id else ri.new_job_id()
             bag = part = Path(args.bag or f"out/cell-{args.job_id}")
         apply_run_defaults(args)
-        design = validate_job(args)
+        design, reference, error_weights = validate_job(args)
         job_id = args.job_id
     except ValueError as exc:
         print(f"silc-cell: {exc}", file=sys.stderr)
@@ -442,6 +550,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         ("terminal", args.terminal), ("n_mpc", args.n_mpc)):
         if value is not None:
             controller += _param(name, value)
+    controller_reference, supervisor_reference = reference_params(args)
+    controller += controller_reference
     for item in args.controller_param:
         controller += ["-p", item]
     supervisor = ros_common + _param("layers", args.layers) + _param("rows", rows) + _param("cols", cols) \
@@ -449,7 +559,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
         + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json)) \
-        + ["-p", "managed_nodes:=[printer_node,controller_node]"]
+        + ["-p", "managed_nodes:=[printer_node,controller_node]"] + supervisor_reference
     topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
     py = sys.executable
     commands = {"printer": [py, "-m", "silc_ros.ros.printer_node", *printer],
@@ -489,8 +599,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"silc-cell: job {job_id}: {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
               f"namespace {ns}, ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}; {what}", flush=True)
         # the recorder creates its (empty) part directory itself and refuses a non-empty one
-        rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics],
-                         stdout=subprocess.PIPE)
+        rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics,
+                                      *job_custom_data(args, design, printer, controller)], stdout=subprocess.PIPE)
         _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
         for name in NODES:
             launch(name)
@@ -499,6 +609,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         while True:
             if not job_written and recording.is_set():
                 _write_job_file(bag, args, parts)
+                _save_reference(bag, reference, error_weights)
                 job_written = True
             rc = cell.procs["supervisor"].poll()
             if rc is not None:

@@ -17,6 +17,7 @@ def _namespaces(topics: list[str]) -> list[str]:
 def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job_id: str | None = None) -> CellRecord:
     """Decode the cell topics of one namespace (default: the only one) and job (default: the first)."""
     from msg_tools.bag_reader import deserialize, open_bag_summary, read_bag
+    from msg_tools.metadata import read_custom_data
 
     names = [t.name for t in open_bag_summary(bag).topics]
     if namespace is None:
@@ -26,12 +27,16 @@ def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job
         ns = found[0]
     else:
         ns = ri.topic_path(namespace, "")[:-1]
-    record = CellRecord(namespace=ns)
+    record = CellRecord(namespace=ns, custom_data=_custom_data(bag, read_custom_data))
     topic = {name: ri.topic_path(ns, name) for name in ri.CELL_TOPICS}
+    references = []
     for message in read_bag(bag, topics=[topic[ri.JOB_COMMAND], topic[ri.TOPOGRAPHY_SCAN],
-                                         topic[ri.PULSE_WIDTH_MAP], topic[ri.DIAGNOSTICS]]):
+                                         topic[ri.PULSE_WIDTH_MAP], topic[ri.DIAGNOSTICS],
+                                         topic[ri.JOB_REFERENCE]]):
         msg = deserialize(message)
-        if message.topic == topic[ri.JOB_COMMAND]:
+        if message.topic == topic[ri.JOB_REFERENCE]:
+            references.append(ri.msg_to_reference(msg, record.custom_data.get("pattern", "reference")))
+        elif message.topic == topic[ri.JOB_COMMAND]:
             cmd = ri.parse_command(msg.data)
             if not record.job_id and (job_id is None or cmd.job_id == job_id):
                 record.job_id = cmd.job_id
@@ -54,7 +59,18 @@ def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job
                 record.duplicates += 1
             else:
                 store[grid.layer] = grid.array.copy()
+    for job, reference, weight in references:       # the first one of the job (its content never changes)
+        if job == record.job_id:
+            record.reference, record.error_weight = reference, weight
+            break
     return record
+
+
+def _custom_data(bag: str | os.PathLike[str], read_custom_data) -> dict[str, str]:
+    try:
+        return read_custom_data(bag)
+    except (OSError, ValueError):
+        return {}      # a bare .mcap file or a bag without metadata.yaml (killed recorder)
 
 
 RESUME_PREFIX = "resume_"
@@ -87,6 +103,9 @@ def merged_record(bag: str | os.PathLike[str], namespace: str | None, job_id: st
                     target[layer] = value
         merged.duplicates += record.duplicates
         merged.printer_config = merged.printer_config or record.printer_config
+        if merged.reference is None:
+            merged.reference, merged.error_weight = record.reference, record.error_weight
+        merged.custom_data = merged.custom_data or record.custom_data
         merged.job_id, merged.layers = merged.job_id or record.job_id, merged.layers or record.layers
     if merged is None:
         raise ValueError(f"no recorded part of {bag} has a metadata.yaml or an MCAP file")

@@ -9,16 +9,20 @@ Lifecycle: see :mod:`silc_ros.ros.cell_node` (configure designs the law).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 from typing import Any
+
+import numpy as np
 
 from ..cell.controller_job import ControllerJob, JobHistory
 from ..cell.events import MapOut
 from ..laws.design import DesignOptions, build_design
 from ..laws.presets import ALGORITHMS, PRESETS, ControllerDesign
 from ..loop.simulator import design_law, preprint_pulse_width_us
-from ..model.references import DEFAULT_INCREMENT_NM, flat_film
+from ..model.patterns import read_error_weights, reference_planes
+from ..model.references import DEFAULT_INCREMENT_NM, Reference
 from . import interface as ri
 from .cell_node import CellNode, guarded
 from .params import (
@@ -28,10 +32,12 @@ from .params import (
     JOB_SPECS,
     KERNEL_SPECS,
     LOG_LEVEL_SPEC,
+    REFERENCE_SPECS,
     ParameterError,
     ParamSpec,
     node_main,
     printer_config_from_values,
+    reference_from_values,
     startup_job,
 )
 
@@ -45,9 +51,18 @@ LAW_SPECS = (
     ParamSpec("n_mpc", 0, "int", "layers", "SILC-MPC horizon N_mpc, checked against len(s) (0 = from the weights)"),
     ParamSpec("terminal", -1.0, "float", "", "terminal weight P_N (-1 = the preset's, 0 with explicit weights)"),
     ParamSpec("first_pulse_width_us", -1.0, "float", "µs",
-              "uniform layer-1 pulse width (-1 = preprint_pulse_width_us of this kernel and calibration "
-              "with the default repetitive error: 620.8 µs for the defaults)"),
-    ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm", "desired increment Δg_d per layer (flat film)"),
+              "uniform layer-1 pulse width (-1 = as silc-sim: preprint_pulse_width_us of this kernel and "
+              "calibration with the default repetitive error for the reference's layer-1 increment, 620.8 µs on a "
+              "flat film with the defaults, 0 off a pattern's film)"),
+    ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm",
+              "desired increment Δg_d per layer (of the pattern at full scale)"),
+    ParamSpec("margin_weight", -1.0, "float", "",
+              "silc_mpc_constrained only: weight in [0, 1] of the predicted errors off the film (eq. W1; -1 = none)"),
+    ParamSpec("roughness_weight", 0.0, "float", "",
+              "silc_mpc_constrained only: weight >= 0 of the film variance of every predicted error (eq. R1)"),
+    ParamSpec("error_weights", "", "str", "path",
+              "silc_mpc_constrained only: explicit error weight W(x, y) >= 0, .npy or grayscale .png (white = 1) "
+              "('' = none)"),
     ParamSpec("max_scan_abs_nm", 1e6, "float", "nm",
               "largest plausible |height| in a scan (1 mm); a scan beyond it is refused, not learned from",
               live=True),
@@ -55,16 +70,23 @@ LAW_SPECS = (
               "the job's bag directory (with its resume_<k> parts): a lost or corrupt checkpoint is rebuilt "
               "from its recorded scans ('' = none)"),
 )
-SPECS = LAW_SPECS + GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + JOB_SPECS + (LOG_LEVEL_SPEC, AUTOSTART_SPEC)
+SPECS = LAW_SPECS + REFERENCE_SPECS + GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + JOB_SPECS \
+    + (LOG_LEVEL_SPEC, AUTOSTART_SPEC)
 DESCRIPTION = """\
 Between-layer SILC controller: learns from each topography scan (nm) and publishes the next
 pulse-width map (µs) with NO-SILC, HO-SILC, SILC-MPC or constrained SILC-MPC designed on the
 nominal kernel (the grid, kernel and calibration parameters must match the printer's nominal ones).
-Topics (relative): sub topography_scan, job_command; pub pulse_width_map, diagnostics.
-A lifecycle node: configure (design the law) and activate at start-up unless autostart:=false."""
+Topics (relative): sub topography_scan, job_command; pub pulse_width_map, diagnostics, job_reference
+(the job's reference, transient-local, once per job).
+A lifecycle node: configure (design the law) and activate at start-up unless autostart:=false.
+Standalone without job_id it follows job_command, or else takes the job of the first substrate scan
+(layer 0) it gets, so playing a bag's scans to it recomputes the recorded maps."""
 EXAMPLES = ("--ros-args -r __ns:=/cell1 -p rows:=48 -p cols:=48 -p preset:=test2",
             "--params-file config/controller_node.yaml",
-            "--ros-args -p algorithm:=silc_mpc_constrained -p preset:=test4")
+            "--ros-args -p algorithm:=silc_mpc_constrained -p preset:=test4",
+            "--ros-args -p algorithm:=silc_mpc_constrained -p pattern:=pad -p margin_weight:=0.2",
+            "--ros-args -p preset:=test4   # then: msg-tools play bags/test4_seed0 --topics /topography_scan "
+            "--wait-for-subscribers 1")
 
 
 def design_options_from_values(values: dict[str, Any]) -> DesignOptions:
@@ -73,11 +95,14 @@ def design_options_from_values(values: dict[str, Any]) -> DesignOptions:
     if not explicit and not values["preset"] and not values["algorithm"]:
         raise ParameterError("give a preset or an algorithm with weights q, s, r")
     try:
+        weights = read_error_weights(values["error_weights"]) if values["error_weights"] else None
         return DesignOptions(preset=None if explicit else (values["preset"] or None),
                              algorithm=values["algorithm"] or None, q=values["q"], s=values["s"], r=values["r"],
                              terminal=None if values["terminal"] < 0 else values["terminal"],
-                             n_mpc=values["n_mpc"] or None)
-    except ValueError as exc:
+                             n_mpc=values["n_mpc"] or None,
+                             margin_weight=None if values["margin_weight"] == -1 else values["margin_weight"],
+                             error_weight_map=weights, roughness_weight=values["roughness_weight"])
+    except (OSError, ValueError) as exc:
         raise ParameterError(str(exc)) from None
 
 
@@ -88,6 +113,26 @@ def design_from_values(values: dict[str, Any], config: Any, reference: Any) -> C
         return build_design(options, calibration=config.calibration, reference=reference)
     except ValueError as exc:
         raise ParameterError(str(exc)) from None
+
+
+def first_pulse(config: Any, reference: Reference) -> float | np.ndarray:
+    """The layer-1 pulse width of ``simulate``: the pre-print of the reference's layer-1 increment (µs).
+
+    A number when it is the same everywhere (a flat film), else a map.
+    """
+    pulse = np.asarray(preprint_pulse_width_us(config, reference.increment_at(1)))
+    return float(pulse.flat[0]) if np.all(pulse == pulse.flat[0]) else pulse
+
+
+def digest(array: np.ndarray) -> str:
+    """SHA-256 of an array's dtype, shape and bytes."""
+    arr = np.ascontiguousarray(array)
+    return hashlib.sha256(f"{arr.dtype}{arr.shape}".encode() + arr.tobytes()).hexdigest()
+
+
+def reference_digest(reference: Reference, error_weight: np.ndarray | None = None) -> str:
+    """SHA-256 of the reference's planes (a checkpoint of another reference is refused)."""
+    return digest(reference_planes(reference, error_weight)[1])
 
 
 def bag_history(bag: str, namespace: str) -> Any:
@@ -115,25 +160,41 @@ class ControllerNode(CellNode):
     def build_job(self) -> ControllerJob:
         values = self.param_values
         config = printer_config_from_values(values)
-        try:
-            reference = flat_film(config.shape, values["increment_nm"])
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from None
+        reference = reference_from_values(values, config.shape)
         design = design_from_values(values, config, reference)
         first = values["first_pulse_width_us"]
-        first = preprint_pulse_width_us(config, values["increment_nm"]) if first < 0 else first
-        fingerprint = json.dumps({"design": design.as_dict(), "printer": config.as_dict(), "first": first,
-                                  "increment_nm": values["increment_nm"]}, sort_keys=True)
+        first = first_pulse(config, reference) if first < 0 else first
+        weight = getattr(design, "error_weight_map", None)
+        fingerprint = json.dumps({"design": design.as_dict(), "printer": config.as_dict(),
+                                  "first": first if np.ndim(first) == 0 else digest(first),
+                                  "increment_nm": values["increment_nm"],
+                                  "reference": reference_digest(reference, weight)},
+                                 sort_keys=True)
         history = bag_history(values["history_bag"], self.get_namespace()) if values["history_bag"] else None
         if values["max_scan_abs_nm"] <= 0:
             raise ParameterError(f"max_scan_abs_nm must be positive, got {values['max_scan_abs_nm']!r}")
+        self.error_weight = weight
+        # standalone without a job (no supervisor manages it): follow the job of the first substrate scan
+        follow = values["autostart"] and not values["job_id"]
         return ControllerJob(design, config, reference, first, design_law(design, config), fingerprint=fingerprint,
-                             store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"])
+                             store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"],
+                             increment_nm=values["increment_nm"], follow_scans=follow)
 
     def describe(self) -> str:
         j = self.job
+        first = np.asarray(j.first_pulse_width_us)
+        pulse = f"{first.flat[0]:.6g} µs" if np.all(first == first.flat[0]) else \
+            f"map {first.min():.6g}..{first.max():.6g} µs"
         return (f"controller: {j.design.label or j.design.algorithm}, grid {j.config.rows}x{j.config.cols}, "
-                f"first pulse {j.first_pulse_width_us:.6g} µs")
+                f"pattern {getattr(j.reference, 'name', 'flat film')}, first pulse {pulse}")
+
+    def emit(self, outputs: list) -> None:
+        super().emit(outputs)
+        job_id = self.job.job_id if self.job is not None else None
+        if job_id is not None and job_id != self.reference_job and getattr(self, "reference_pub", None) is not None:
+            # once per job (transient-local): the bag and any late joiner know the job's desired part
+            self.reference_pub.publish(ri.reference_to_msg(self.job.reference, job_id, self.error_weight))
+        self.reference_job = job_id
 
     def apply_live(self, name: str, value: Any) -> str:
         if name == "max_scan_abs_nm":
@@ -144,12 +205,16 @@ class ControllerNode(CellNode):
         return ""
 
     def create_io(self) -> None:
+        from std_msgs.msg import Float64MultiArray
         self.map_pub = self.create_lifecycle_publisher(self._types()["grid"], ri.PULSE_WIDTH_MAP, ri.data_qos())
+        self.reference_pub = self.create_lifecycle_publisher(Float64MultiArray, ri.JOB_REFERENCE, ri.reference_qos())
+        self.reference_job = None
 
     def destroy_io(self) -> None:
-        if getattr(self, "map_pub", None) is not None:
-            self.destroy_lifecycle_publisher(self.map_pub)
-        self.map_pub = None
+        for pub in (getattr(self, "map_pub", None), getattr(self, "reference_pub", None)):
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        self.map_pub = self.reference_pub = None
 
     def subscribe(self) -> list[Any]:
         t, qos = self._types(), ri.data_qos()
@@ -158,7 +223,8 @@ class ControllerNode(CellNode):
 
     def start_timers(self) -> list[Any]:
         return [self.create_timer(0.1, self.on_tick),
-                self.ready_timer({ri.PULSE_WIDTH_MAP: self.map_pub, ri.DIAGNOSTICS: self.diag_pub})]
+                self.ready_timer({ri.PULSE_WIDTH_MAP: self.map_pub, ri.DIAGNOSTICS: self.diag_pub,
+                                  ri.JOB_REFERENCE: self.reference_pub})]
 
     def publish_map(self, out: MapOut) -> None:
         self.map_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer))

@@ -14,7 +14,18 @@ topic               type                            publisher               subs
 ``topography_image`` sensor_msgs/Image 32FC1, nm    printer                 (viewers)
 ``diagnostics``     diagnostic_msgs/DiagnosticArray printer, controller,    supervisor
                                                     supervisor
+``job_reference``   std_msgs/Float64MultiArray, nm  controller              (recorder, replay,
+                                                                            report, viewers)
 ==================  ==============================  ======================  ====================
+
+``job_reference`` is the reference the controller works with (the desired
+increment ``Δg_d``, film and keep-out masks, the layer at which each pixel
+stops growing, and the constrained law's error weight ``W`` when it has one),
+published once per job, transient-local, so every bag records the job's
+desired part: dims ``[{label: "job=<job_id>;reference", size: 1},
+{label: "increment_nm,film,keep_out,stop_layer[,error_weight]", size: P},
+{rows, M}, {cols, N}]`` (float64; ``stop_layer`` is ``inf`` where a pixel never
+stops).
 
 Layout and identity of every map and scan
 -----------------------------------------
@@ -61,7 +72,12 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from msg_tools.arrays import multiarray_to_numpy, numpy_to_float32_multiarray, numpy_to_image
+from msg_tools.arrays import (
+    multiarray_to_numpy,
+    numpy_to_float32_multiarray,
+    numpy_to_float64_multiarray,
+    numpy_to_image,
+)
 
 from ..cell.messages import (  # noqa: F401
     COLS_LABEL,
@@ -92,6 +108,7 @@ from ..cell.messages import (  # noqa: F401
     parse_command,
     parse_identity,
 )
+from ..model.patterns import reference_from_planes, reference_planes
 
 # -- topics --------------------------------------------------------------------------------------
 JOB_COMMAND = "job_command"
@@ -99,7 +116,8 @@ PULSE_WIDTH_MAP = "pulse_width_map"
 TOPOGRAPHY_SCAN = "topography_scan"
 TOPOGRAPHY_IMAGE = "topography_image"
 DIAGNOSTICS = "diagnostics"
-CELL_TOPICS = (JOB_COMMAND, PULSE_WIDTH_MAP, TOPOGRAPHY_SCAN, TOPOGRAPHY_IMAGE, DIAGNOSTICS)
+JOB_REFERENCE = "job_reference"
+CELL_TOPICS = (JOB_COMMAND, PULSE_WIDTH_MAP, TOPOGRAPHY_SCAN, TOPOGRAPHY_IMAGE, DIAGNOSTICS, JOB_REFERENCE)
 
 IMAGE_FRAME_ID = "afm"
 DATA_DEPTH = 10
@@ -151,6 +169,27 @@ def scan_image(scan_nm: np.ndarray, stamp: Any = None) -> Any:
     return msg
 
 
+def reference_to_msg(reference: Any, job_id: str, error_weight: np.ndarray | None = None) -> Any:
+    """``Float64MultiArray`` of a job's reference (see the module docstring), exact to the bit."""
+    names, planes = reference_planes(reference, error_weight)
+    return numpy_to_float64_multiarray(planes[None], [f"job={check_job_id(job_id)};reference", ",".join(names),
+                                                      ROWS_LABEL, COLS_LABEL])
+
+
+def msg_to_reference(msg: Any, name: str = "reference") -> tuple[str, Any, np.ndarray | None]:
+    """``(job_id, reference, error weight or None)`` of a ``job_reference`` message; ``ValueError`` if malformed."""
+    dims = list(msg.layout.dim)
+    if len(dims) != 4 or not dims[0].label.startswith("job=") or not dims[0].label.endswith(";reference"):
+        raise ValueError(f"job_reference layout {[d.label for d in dims]} is not "
+                         "[job=<id>;reference, planes, rows, cols]")
+    job_id = check_job_id(dims[0].label[len("job="):-len(";reference")])
+    planes = multiarray_to_numpy(msg)
+    if planes.shape[0] != 1:
+        raise ValueError(f"job_reference holds {planes.shape[0]} references, expected 1")
+    reference, weight = reference_from_planes(dims[1].label.split(","), planes[0], name)
+    return job_id, reference, weight
+
+
 def label_of(msg: Any) -> str:
     """The identity label of a (possibly malformed) map or scan, ``"?"`` if it has none."""
     try:
@@ -172,6 +211,13 @@ def command_qos() -> Any:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=COMMAND_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def reference_qos() -> Any:
+    """The job reference: reliable, transient-local, keep-last 1 (a late joiner gets the job's reference)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 # -- diagnostics ---------------------------------------------------------------------------------

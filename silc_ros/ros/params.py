@@ -233,6 +233,14 @@ JOB_SPECS = (
     ParamSpec("layers", 0, "int", "layers",
               "layer count of the job given by job_id (0 = taken from job_command)"),
 )
+REFERENCE_SPECS = (
+    ParamSpec("pattern", "flat", "str", "",
+              "desired topography: flat, pad, ring, staircase, stopping_staircase, a .npy / grayscale .png "
+              "heightmap (full scale = increment_nm per layer), or a .npz reference (silc-cell's "
+              "DIR/cell/reference.npz, silc-cell replay's)"),
+    ParamSpec("keep_out", "", "str", "path", ".npy / .png mask of the grid, nonzero = nothing may be printed "
+              "('' = none)"),
+)
 _DEFAULTS = PrinterConfig()
 PLANT_SPECS = (
     ParamSpec("noise_variance", _DEFAULTS.noise_variance, "float", "", "variance of the relative kernel noise Δh_l"),
@@ -328,6 +336,15 @@ def printer_config_from_values(values: dict[str, Any]) -> PrinterConfig:
         raise
     except ValueError as exc:
         raise ParameterError(str(exc)) from None
+
+
+def reference_from_values(values: dict[str, Any], shape: tuple[int, int]) -> Any:
+    """The job's reference of the ``pattern``/``keep_out``/``increment_nm`` parameters (as silc-sim builds it)."""
+    from ..model.patterns import job_reference
+    try:
+        return job_reference(values["pattern"], shape, values["increment_nm"], values["keep_out"] or None)
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f"parameter pattern/keep_out: {exc}") from None
 
 
 def startup_job(values: dict[str, Any]) -> tuple[str, int] | None:

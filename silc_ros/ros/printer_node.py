@@ -36,10 +36,14 @@ Emulated e-jet printer cell: prints one layer per accepted pulse-width map (µs)
 core EjetPrinter and publishes the AFM scan (nm) as Float32MultiArray and 32FC1 Image.
 Topics (relative): sub pulse_width_map, job_command; pub topography_scan, topography_image,
 diagnostics. Bad or out-of-sequence maps are refused with an ERROR diagnostic.
-A lifecycle node: configure (build the printer) and activate at start-up unless autostart:=false."""
+A lifecycle node: configure (build the printer) and activate at start-up unless autostart:=false.
+Standalone without job_id it follows job_command, or else takes the job of the first (layer-1) map
+it gets, so playing a bag's maps to it reprints the recorded job."""
 EXAMPLES = ("--ros-args -r __ns:=/cell1 -p rows:=48 -p cols:=48 -p seed:=3",
             "--params-file config/printer_node.yaml",
-            "--ros-args -p job_id:=job-demo -p layers:=5 -p state_dir:=/tmp/silc-state")
+            "--ros-args -p job_id:=job-demo -p layers:=5 -p state_dir:=/tmp/silc-state",
+            "--ros-args -p seed:=0   # then: msg-tools play bags/test4_seed0 --topics /pulse_width_map "
+            "--wait-for-subscribers 1")
 
 
 class PrinterNode(CellNode):
@@ -53,7 +57,10 @@ class PrinterNode(CellNode):
         startup_job(self.param_values)          # job_id / layers checked at start-up
 
     def build_job(self) -> PrinterJob:
-        return PrinterJob(printer_config_from_values(self.param_values), store=self.store(), pid=self.pid)
+        # standalone without a job (no supervisor manages it): follow the job of the first map played to it
+        follow = self.param_values["autostart"] and not self.param_values["job_id"]
+        return PrinterJob(printer_config_from_values(self.param_values), store=self.store(), pid=self.pid,
+                          follow_maps=follow)
 
     def describe(self) -> str:
         c = self.job.config

@@ -35,11 +35,13 @@ from .cell_node import guarded
 from .params import (
     EXIT_OK,
     LOG_LEVEL_SPEC,
+    REFERENCE_SPECS,
     ParameterError,
     ParamSpec,
     declare_parameters,
     live_parameter_callback,
     node_main,
+    reference_from_values,
     set_log_level,
 )
 
@@ -51,7 +53,8 @@ SPECS = (
     ParamSpec("discovery_timeout_s", 30.0, "float", "s", "wait for printer and controller to appear"),
     ParamSpec("settle_s", 0.3, "float", "s", "extra wait after discovery so every endpoint is matched"),
     ParamSpec("extra_subscribers", 0, "int", "", "further subscribers (recorders) every cell topic must have"),
-    ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm", "desired increment per layer (flat film)"),
+    ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm",
+              "desired increment per layer (of the pattern at full scale)"),
     ParamSpec("run_to_run", False, "bool", "", "seed B run-to-run mode (metrics against the substrate)"),
     ParamSpec("summary_json", "", "str", "path", "also write the summary and per-layer metrics here"),
     ParamSpec("state_dir", "", "str", "path",
@@ -64,6 +67,7 @@ SPECS = (
               "(names relative to its namespace; empty = none)"),
     ParamSpec("rows", 100, "int", "px", "grid rows M of the job's scans (others are refused)"),
     ParamSpec("cols", 100, "int", "px", "grid columns N of the job's scans"),
+    *REFERENCE_SPECS,
     LOG_LEVEL_SPEC,
 )
 DESCRIPTION = """\
@@ -97,7 +101,9 @@ class SupervisorNode(Node):
                 discovery_timeout_s=v["discovery_timeout_s"], settle_s=v["settle_s"],
                 extra_subscribers=v["extra_subscribers"], increment_nm=v["increment_nm"],
                 run_to_run=v["run_to_run"], pace_s=v["pace_s"], managed=tuple(v["managed_nodes"]),
-                shape=(v["rows"], v["cols"]))
+                shape=(v["rows"], v["cols"]),
+                reference=None if v["pattern"] == "flat" and not v["keep_out"]
+                else reference_from_values(v, (v["rows"], v["cols"])))
             self.job = SupervisorJob(options, time.monotonic(),
                                      store=FileStore(v["state_dir"], "supervisor") if v["state_dir"] else None,
                                      namespace=self.get_namespace())
