@@ -4,15 +4,21 @@
 
 Each bag is one 25-layer job on the default 100x100 grid, seed 0, recorded with
 zstd chunk compression (about 1.6 MB each): every scan (layers 0..25), map
-(layers 1..25), image, job command and diagnostic of the cell. Job ids are fixed
-(``ref-test2-seed0``, ``ref-test4-seed0``) so the bags differ between
-regenerations only in timestamps and the measured ``update_ms``.
-``tests/test_replay_bags.py`` reads them with rosbags and replays them.
+(layers 1..25), image, job command, diagnostic and the job's reference
+(``job_reference``), and the job metadata in ``metadata.yaml``'s ``custom_data``.
+The job directory's ``cell/`` (node state, summary, job file) is removed: a bag
+knows its job by itself. Job ids are fixed (``ref-test2-seed0``,
+``ref-test4-seed0``) so the bags differ between regenerations only in
+timestamps and the measured ``update_ms``. ``tests/test_replay_bags.py`` reads
+them with rosbags and replays them (``silc-cell replay``). The bags of the
+previous version (no job metadata, no ``job_reference``) are kept as fixtures in
+``tests/data/old_bags/``.
 """
 from __future__ import annotations
 
 import os
 import random
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -41,6 +47,7 @@ def main() -> int:
                "--grid", GRID, "--bag", str(bag), "--force", "--no-report", "--job-id", job_id]
         print("+", " ".join(cmd), flush=True)
         subprocess.run(cmd, cwd=REPO, env=env, check=True)
+        shutil.rmtree(bag / "cell")
         record = read_cell_bag(bag)
         rows, cols = (int(v) for v in GRID.split("x"))
         sim = simulate(preset(f"test{test}"), PrinterConfig(rows=rows, cols=cols, seed=SEED), LAYERS)

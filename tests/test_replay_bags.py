@@ -1,28 +1,37 @@
-"""Reference bags: read with rosbags, metrics equal ``simulate``; recorded data replayed into fresh nodes."""
+"""Reference bags: read with rosbags, metrics equal ``simulate``; replays of their nodes (``silc-cell replay``).
+
+``bags/`` holds the bags of this version (job metadata in ``custom_data``, the ``job_reference``
+topic); ``tests/data/old_bags/`` the ones the previous version recorded (neither), which the
+replay must still handle.
+"""
 from __future__ import annotations
 
-from pathlib import Path
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from msg_tools.bag_reader import read_bag
-from ros_cell_helpers import REPO, node_cmd, probe, procs, read_with_rosbags, rosbags_grid  # noqa: F401
+from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags, rosbags_grid
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig
-from silc_ros.ros import interface as ri
 from silc_ros.ros.bag_record import read_cell_bag
+from silc_ros.ros.replay import ReplayError, plan_replay
+from silc_ros.testing import assert_bag_replays
 
 BAGS = {"test2": REPO / "bags" / "test2_seed0", "test4": REPO / "bags" / "test4_seed0"}
+OLD_BAGS = {"test2": REPO / "tests" / "data" / "old_bags" / "test2_seed0",
+            "test4": REPO / "tests" / "data" / "old_bags" / "test4_seed0"}
 FIELDS = ("layer_error", "total_error", "roughness_nm", "model_uncertainty")
 STALE = "reference bag does not match the current core model; after a deliberate plant/law change run " \
         "`python bags/regenerate.py` and commit the new bags"
 
 
-@pytest.mark.parametrize("test", sorted(BAGS))
-def test_reference_bag_decodes_and_matches_simulate(test):
-    bag = BAGS[test]
+@pytest.mark.parametrize("bag", [BAGS["test2"], BAGS["test4"], OLD_BAGS["test2"], OLD_BAGS["test4"]],
+                         ids=["test2", "test4", "old-test2", "old-test4"])
+def test_reference_bag_decodes_and_matches_simulate(bag):
+    test = bag.name.split("_")[0]
     messages = read_with_rosbags(bag)
     assert len(messages) > 100
     scans = [rosbags_grid(m) for topic, _, m in messages if topic == "/topography_scan"]
@@ -31,6 +40,12 @@ def test_reference_bag_decodes_and_matches_simulate(test):
     assert sum(f.stat().st_size for f in bag.iterdir()) < 3e6
     record = read_cell_bag(bag)
     assert record.layers == 25 and record.job_id == f"ref-{test}-seed0"
+    if bag in BAGS.values():     # this version's bags know their job by themselves
+        assert record.custom_data["job_id"] == record.job_id and record.custom_data["test"] == test
+        assert record.custom_data["controller_params"].endswith(f"-p preset:={test}")
+        assert [t for t, _, _ in messages].count("/job_reference") == 1 and record.reference is not None
+    else:
+        assert record.custom_data == {} and record.reference is None
     config = PrinterConfig(rows=record.printer_config["rows"], cols=record.printer_config["cols"], seed=record.seed)
     sim = simulate(preset(test), config, 25, keep_maps=True)
     metrics = record.metrics()
@@ -41,63 +56,55 @@ def test_reference_bag_decodes_and_matches_simulate(test):
         np.testing.assert_array_equal(record.maps[layer], sim.pulse_widths_us[layer - 1], err_msg=STALE)
 
 
-def _raw(bag: Path, suffix: str) -> dict[int, bytes]:
-    """Serialized messages of a cell topic by layer (first occurrence)."""
-    from msg_tools.bag_reader import deserialize
-    out: dict[int, bytes] = {}
-    for message in read_bag(bag, topics=[f"/{suffix}"]):
-        out.setdefault(ri.msg_to_grid(deserialize(message)).layer, message.data)
-    return out
+def test_recorded_scans_into_a_fresh_controller_reproduce_the_maps(ros_domain):
+    result = assert_bag_replays(BAGS["test4"], "controller")
+    assert [c.layer for c in result.layers] == list(range(1, 26))
+    assert all(c.max_abs_diff == 0 for c in result.layers)
 
 
-def test_recorded_scans_into_fresh_controller_reproduce_maps(procs, ros_domain, ros_env):  # noqa: F811
-    bag = BAGS["test4"]
-    record = read_cell_bag(bag)
-    scans = _raw(bag, ri.TOPOGRAPHY_SCAN)
-    ctl = procs.start(node_cmd("controller_node", "-p", "preset:=test4", "-p", f"job_id:={record.job_id}",
-                               "-p", "layers:=25"), ros_env)
-    with probe() as p:
-        p.wait_matched(p.scan_pub)
-        # the substrate scan until the layer-1 map comes back (duplicates are answered with the same map)
-        p.retry_until(lambda: p.scan_pub.publish(scans[0]), lambda: p.maps, "layer-1 map")
-        for layer in range(1, 26):
-            p.scan_pub.publish(scans[layer])
-            if layer < 25:
-                p.spin_until(lambda n=layer + 1: any(m.layer == n for m in p.maps), 30, f"map {layer + 1}")
-        p.spin_until(lambda: any(s.name == ri.DIAG_CONTROLLER_UPDATE and s.integer("layer") == 25
-                                 for s in p.statuses), 30, "last update")
-        replayed = {}
-        for m in p.maps:
-            if m.layer in replayed:
-                np.testing.assert_array_equal(replayed[m.layer], m.array)
-            replayed.setdefault(m.layer, m.array)
-        assert sorted(replayed) == list(range(1, 26))   # none beyond the job's 25 layers
-        for layer, array in replayed.items():
-            np.testing.assert_array_equal(array, record.maps[layer], err_msg=f"map {layer}")
-        assert ctl.poll() is None
+def test_recorded_maps_into_a_fresh_printer_reproduce_the_scans(ros_domain):
+    result = assert_bag_replays(BAGS["test2"], "printer")
+    assert [c.layer for c in result.layers] == list(range(26)) and all(c.max_abs_diff == 0 for c in result.layers)
 
 
-def test_recorded_maps_into_fresh_printer_reproduce_scans(procs, ros_domain, ros_env):  # noqa: F811
-    bag = BAGS["test4"]
-    record = read_cell_bag(bag)
-    maps = _raw(bag, ri.PULSE_WIDTH_MAP)
-    printer = procs.start(node_cmd("printer_node", "-p", f"seed:={record.seed}", "-p", f"job_id:={record.job_id}",
-                                   "-p", "layers:=25"), ros_env)
-    with probe() as p:
-        p.wait_matched(p.map_pub)
-        p.wait_matched(p.command_pub)
-        p.retry_until(lambda: p.command("republish", record.job_id, 25, grant=25), lambda: p.scans, "substrate scan")
-        for layer in range(1, 26):
-            p.map_pub.publish(maps[layer])
-            p.spin_until(lambda n=layer: any(s.layer == n for s in p.scans), 30, f"scan {layer}")
-        replayed = {s.layer: s.array for s in reversed(p.scans)}
-        assert sorted(replayed) == list(range(26))
-        for layer, array in replayed.items():
-            np.testing.assert_array_equal(array, record.scans[layer], err_msg=f"scan {layer}: {STALE}")
-        # every layer's diagnostic, not 25 of them: a layer's status can arrive twice (periodic republish)
-        p.spin_until(lambda: {s.integer("layer") for s in p.statuses if s.name == ri.DIAG_PRINTER_LAYER}
-                     >= set(range(1, 26)), 30, "diagnostics")
-        uncertainty = {s.integer("layer"): s.number("model_uncertainty") for s in p.statuses
-                       if s.name == ri.DIAG_PRINTER_LAYER}
-        assert uncertainty == record.model_uncertainty
-        assert printer.poll() is None
+def test_bags_of_the_previous_version_replay(ros_domain):
+    """The printer's configuration is in every bag; the law of an old bag is given."""
+    assert_bag_replays(OLD_BAGS["test4"], "printer")
+    assert_bag_replays(OLD_BAGS["test2"], "controller", law=["preset:=test2"])
+
+
+def test_a_bag_that_does_not_record_its_law_is_refused_with_one_line():
+    with pytest.raises(ReplayError, match="records no controller configuration .* give the law as silc-cell "
+                                          "takes it, e.g. --test 4"):
+        plan_replay(OLD_BAGS["test2"], "controller")
+    proc = subprocess.run(cell_cmd("replay", str(OLD_BAGS["test2"])), cwd=REPO, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith("silc-cell replay: ") and "Traceback" not in proc.stderr
+
+
+def test_replay_with_another_law_fails_at_the_first_diverging_layer(ros_env):
+    """Test 4's law on test 2's scans: map 1 (the pre-print) agrees, map 2 is the first to differ."""
+    proc = subprocess.run(cell_cmd("replay", str(OLD_BAGS["test2"]), "--test", "4", "--tol", "1e-3"), cwd=REPO,
+                          env=ros_env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    rows = [line.split() for line in proc.stdout.splitlines() if line.split()[:1] and line.split()[0].isdigit()]
+    assert [int(r[0]) for r in rows] == list(range(1, 26))
+    assert rows[0][2] == "ok" and float(rows[0][1]) == 0.0
+    assert all(r[2] == "DIFFERS" and float(r[1]) > 1e-3 for r in rows[1:])
+    assert proc.stdout.splitlines()[-1].startswith("FAIL: 24 of 25 pulse-width maps")
+    assert proc.stdout.splitlines()[-1].endswith("first diverging layer: 2")
+
+
+def test_replay_of_a_namespaced_job_directory(ros_env, tmp_path):
+    bag = tmp_path / "cell1"
+    job = subprocess.run(cell_cmd("--test", "2", "--grid", "24x24", "--layers", "6", "--seed", "5", "--namespace",
+                                  "cell1", "--bag", str(bag), "--no-report"), cwd=REPO, env=ros_env,
+                         capture_output=True, text=True, timeout=180)
+    assert job.returncode == 0, job.stdout + job.stderr
+    for node, what in (("controller", "pulse-width maps (layers 1..6)"), ("printer", "scans (layers 0..6)")):
+        proc = subprocess.run([sys.executable, "-m", "silc_ros.cli.cell", "replay", str(bag), "--node", node,
+                               "--namespace", "cell1"], cwd=REPO, env=ros_env, capture_output=True, text=True,
+                              timeout=180)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert f"OK: all {7 if node == 'printer' else 6} {what}" in proc.stdout

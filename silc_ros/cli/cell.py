@@ -49,17 +49,11 @@ from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
 from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record
-from .options import parse_float_list, parse_grid
+from ..ros.replay_config import law_params, param
+from .options import parse_float_list, parse_grid, parse_node_param, parse_test
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
 GRACE_S = 10.0
-
-
-def _node_param(text: str) -> str:
-    name, sep, value = text.partition(":=")
-    if not sep or not name.isidentifier() or not value:
-        raise argparse.ArgumentTypeError(f"{text!r} is not NAME:=VALUE")
-    return text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,10 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
                "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n"
                "  silc-cell --algorithm silc_mpc_constrained --pattern pad --margin-weight 0.2 --bag out/pad --force\n"
                "  silc-cell --pattern stopping-staircase --grid 48x48 --bag out/stairs --force\n"
-               "  silc-cell replay out/pad --node controller      # regression: recompute the maps from the bag\n\n"
+               "  silc-cell replay out/pad --node controller      # regression: recompute the maps from the bag\n"
+               "  silc-cell ctl status                             # job control (silc-cell ctl --help)\n\n"
                "DDS runs on loopback only; SILC_DDS_LOOPBACK=0 opts out (multi-host cells). "
                "ROS_DOMAIN_ID is honoured.")
-    p.add_argument("--test", default="4", type=_test_choice,
+    p.add_argument("--test", default="4", type=parse_test,
                    help="seed A Table 1 preset 1..6 (default 4: SILC-MPC N=2 P_N=1)")
     p.add_argument("--layers", type=int, default=25, help="layers of the job (default 25)")
     p.add_argument("--seed", type=int, default=0, help="printer random seed (default 0)")
@@ -109,10 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="silc_mpc_constrained: weight L >= 0 of the film variance of every predicted error (eq. R1)")
     p.add_argument("--noise-mode", choices=NOISE_MODES, help="printer kernel noise mode")
     p.add_argument("--run-to-run", action="store_true", help="seed B run-to-run mode")
-    p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
+    p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=parse_node_param,
                    help="extra printer_node parameter, repeatable, checked by the node (printer_node --help), "
                         "e.g. interval_halfwidth:=0.25 or kernel_offset:=[...] (25 taps, nm/µm)")
-    p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE", type=_node_param,
+    p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE", type=parse_node_param,
                    help="extra controller_node parameter, repeatable (controller_node --help), "
                         "e.g. first_pulse_width_us:=700.0")
     p.add_argument("--job-id", help="job id (default generated)")
@@ -135,13 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _param(name: str, value: object) -> list[str]:
-    if isinstance(value, bool):
-        text = "true" if value else "false"
-    elif isinstance(value, (list, tuple)):
-        text = "[" + ",".join(repr(float(v)) for v in value) + "]"
-    else:
-        text = str(value)
-    return ["-p", f"{name}:={text}"]
+    return ["-p", param(name, value)]
 
 
 class Cell:
@@ -424,12 +413,7 @@ def reference_params(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     common = [] if pattern == "flat" and keep_out is None else _param("pattern", pattern)
     if keep_out is not None:
         common += _param("keep_out", keep_out)
-    controller = list(common)
-    for name, value in (("margin_weight", args.margin_weight), ("roughness_weight", args.roughness_weight),
-                        ("error_weights", weights)):
-        if value is not None:
-            controller += _param(name, value)
-    return controller, common
+    return common + ([] if weights is None else _param("error_weights", weights)), common
 
 
 def _save_reference(bag: Path, reference, weights) -> None:
@@ -486,17 +470,13 @@ def apply_run_defaults(args: argparse.Namespace, stored: dict | None = None) -> 
             setattr(args, name, (stored or {}).get(name, default))
 
 
-def _test_choice(text: str) -> str:
-    from ..laws.presets import PRESETS
-    if preset_key(text) not in PRESETS:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a seed A test; choose 1..6")
-    return text
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["ctl"]:
         return ctl_main(argv[1:])
+    if argv[:1] == ["replay"]:
+        from .replay import main as replay_main
+        return replay_main(argv[1:])
     args = build_parser().parse_args(argv)
     resume_parts: list[str] | None = None
     try:
@@ -544,16 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         printer += _param("noise_mode", args.noise_mode)
     for item in args.printer_param:
         printer += ["-p", item]
-    controller = ros_common + ["--log-level", args.log_level] + grid + job + managed \
-        + _param("preset", preset_key(args.test)) + _param("history_bag", str(bag.resolve()))
-    for name, value in (("algorithm", args.algorithm), ("q", args.q), ("s", args.s), ("r", args.r),
-                        ("terminal", args.terminal), ("n_mpc", args.n_mpc)):
-        if value is not None:
-            controller += _param(name, value)
     controller_reference, supervisor_reference = reference_params(args)
-    controller += controller_reference
-    for item in args.controller_param:
-        controller += ["-p", item]
+    controller = ros_common + ["--log-level", args.log_level] + grid + job + managed \
+        + _param("history_bag", str(bag.resolve())) + controller_reference \
+        + [arg for item in law_params(vars(args)) for arg in ("-p", item)]
     supervisor = ros_common + _param("layers", args.layers) + _param("rows", rows) + _param("cols", cols) \
         + _param("job_id", job_id) \
         + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \

@@ -36,3 +36,19 @@ def parse_float_list(text: str) -> list[float]:
         return [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+
+
+def parse_node_param(text: str) -> str:
+    """``"NAME:=VALUE"`` as given (``--printer-param``, ``--controller-param``); checked by the node."""
+    name, sep, value = text.partition(":=")
+    if not sep or not name.isidentifier() or not value:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME:=VALUE")
+    return text
+
+
+def parse_test(text: str) -> str:
+    """A seed A Table 1 preset, ``1``..``6`` (or ``test1``..``test6``)."""
+    from ..laws.presets import PRESETS, preset_key
+    if preset_key(text) not in PRESETS:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a seed A test; choose 1..6")
+    return text

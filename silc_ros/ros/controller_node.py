@@ -106,9 +106,8 @@ def design_options_from_values(values: dict[str, Any]) -> DesignOptions:
         raise ParameterError(str(exc)) from None
 
 
-def design_from_values(values: dict[str, Any], config: Any, reference: Any) -> ControllerDesign:
-    """The controller design of the law parameters, for the printer's calibration and the job's reference."""
-    options = design_options_from_values(values)
+def design_from_options(options: DesignOptions, config: Any, reference: Any) -> ControllerDesign:
+    """:func:`~silc_ros.laws.design.build_design` with a :class:`ParameterError` for what it refuses."""
     try:
         return build_design(options, calibration=config.calibration, reference=reference)
     except ValueError as exc:
@@ -161,10 +160,11 @@ class ControllerNode(CellNode):
         values = self.param_values
         config = printer_config_from_values(values)
         reference = reference_from_values(values, config.shape)
-        design = design_from_values(values, config, reference)
+        options = design_options_from_values(values)
+        design = design_from_options(options, config, reference)
         first = values["first_pulse_width_us"]
         first = first_pulse(config, reference) if first < 0 else first
-        weight = getattr(design, "error_weight_map", None)
+        weight = options.error_weight_map      # the given map (a margin weight's map follows from the film)
         fingerprint = json.dumps({"design": design.as_dict(), "printer": config.as_dict(),
                                   "first": first if np.ndim(first) == 0 else digest(first),
                                   "increment_nm": values["increment_nm"],
