@@ -112,3 +112,21 @@ def test_resume_carries_pattern_keep_out_and_constrained_weights(ros_env, tmp_pa
     _assert_cell_equals_simulation(bag, reference, sim, layers)
     stored = json.loads((bag / "cell" / "job.json").read_text())["options"]
     assert stored["pattern"] == "pad" and stored["roughness_weight"] == 2.0 and stored["keep_out"]
+
+
+def test_bad_pattern_options_are_one_line_before_anything_starts(tmp_path):
+    """Refused by silc-cell itself (the same builders as silc-sim): exit 2, one line, no bag directory."""
+    mask = tmp_path / "mask.npy"
+    np.save(mask, np.ones((3, 3)))
+    cases = {("--pattern", "nope"): "unknown pattern 'nope'",
+             ("--pattern", str(tmp_path / "gone.png")): "No such file",
+             ("--margin-weight", "0.2"): "need the silc_mpc_constrained law",
+             ("--pattern", "pad", "--keep-out", str(mask)): "keep-out mask (3, 3) does not match the grid (100, 100)",
+             ("--test", "2", "--pattern", "pad", "--error-weights", str(mask)): "need the silc_mpc_constrained law"}
+    for args, expected in cases.items():
+        bag = tmp_path / "never"
+        proc = subprocess.run(cell_cmd(*args, "--bag", str(bag)), cwd=REPO, capture_output=True, text=True,
+                              timeout=60)
+        assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
+        assert proc.stderr.count("\n") == 1 and expected in proc.stderr, (args, proc.stderr)
+        assert not bag.exists()
