@@ -2,7 +2,7 @@
 
 1. scans → a fresh controller (it takes the job from the substrate scan's identity label),
 2. maps → a fresh printer (it takes the job from the layer-1 map's label),
-3. the whole bag → a fresh printer and controller (the played job commands start and pace them).
+3. the whole job → a fresh printer and controller (every input of the cell: job commands, maps, scans).
 
 Each command line is asserted to appear verbatim in the docs and then run (``shlex.split``, from
 the repository root). What the fresh nodes publish is collected by an in-process node and
@@ -27,7 +27,8 @@ CONTROLLER = ".venv/bin/controller_node --ros-args -p preset:=test4"
 PRINTER = ".venv/bin/printer_node --ros-args -p seed:=0"
 PLAY_SCANS = f".venv/bin/msg-tools play {BAG} --topics /topography_scan --wait-for-subscribers 1"
 PLAY_MAPS = f".venv/bin/msg-tools play {BAG} --topics /pulse_width_map --wait-for-subscribers 1"
-PLAY_ALL = f".venv/bin/msg-tools play {BAG}"
+PLAY_ALL = f".venv/bin/msg-tools play {BAG} --topics /job_command /pulse_width_map /topography_scan " \
+           "--wait-for-subscribers 1"
 # the whole bag: the fresh nodes live in /replay (their outputs), their inputs are the bag's topics
 REPLAY_PRINTER = ".venv/bin/printer_node --ros-args -r __ns:=/replay -r pulse_width_map:=/pulse_width_map " \
                  "-r job_command:=/job_command -p seed:=0"
@@ -72,10 +73,10 @@ class Collector:
         self.spin_until(lambda: all(sub.get_publisher_count() >= 1 for sub in self.subscriptions), 60,
                         "the node's publishers")
 
-    def spin_until(self, done, timeout_s: float, what: str) -> None:
+    def spin_until(self, done, timeout_s: float, what) -> None:
         deadline = time.monotonic() + timeout_s
         while not done():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            assert time.monotonic() < deadline, f"timed out waiting for {what() if callable(what) else what}"
             self.executor.spin_once(timeout_sec=0.05)
 
     def close(self) -> None:
@@ -119,6 +120,15 @@ def procs():
                 proc.wait()
 
 
+def node_output(nodes: list[subprocess.Popen]) -> str:
+    """What the nodes printed so far (stopped first), for a failure message."""
+    out = []
+    for proc in nodes:
+        proc.terminate()
+        out.append(proc.communicate(timeout=20)[0])
+    return "node output:\n" + "\n".join(out)
+
+
 def play(procs: list, line: str, env: dict, collector: Collector) -> str:
     player = start(procs, line, env)
     collector.spin_until(lambda: player.poll() is not None, 120, "msg-tools play")
@@ -160,8 +170,13 @@ def test_maps_into_a_fresh_printer(procs, collector, ros_env):
 
 
 def test_the_whole_bag_into_a_fresh_printer_and_controller(procs, collector, ros_env):
-    """The whole bag is played; the fresh printer takes the played job commands and maps, the fresh
+    """The job's inputs are played; the fresh printer takes the played job commands and maps, the fresh
     controller the played job commands and scans, and each publishes under /replay what it recorded.
+
+    (Every topic, ``msg-tools play BAG``, cannot wait for subscribers: diagnostics, images and the
+    reference have none. Then the nodes must discover the player within the ~2 s the bag records
+    before the job's start; on a loaded machine they sometimes do not and miss the substrate scan,
+    so it is documented, not tested.)
     """
     seen = collector("/replay/pulse_width_map", "/replay/topography_scan", diagnostics="/replay/diagnostics")
     nodes = [start(procs, REPLAY_PRINTER, ros_env), start(procs, REPLAY_CONTROLLER, ros_env)]
@@ -169,7 +184,10 @@ def test_the_whole_bag_into_a_fresh_printer_and_controller(procs, collector, ros
     seen.spin_until(lambda: seen.node.count_subscribers("/job_command") >= len(nodes), 60, "subscribers")
     play(procs, PLAY_ALL, ros_env, seen)
     maps, scans = seen.grids["/replay/pulse_width_map"], seen.grids["/replay/topography_scan"]
-    seen.spin_until(lambda: len(maps) >= 25 and len(scans) >= 26, 60, "maps 1..25 and scans 0..25")
+    seen.spin_until(lambda: len(maps) >= 25 and len(scans) >= 26, 60,
+                    lambda: f"maps 1..25 and scans 0..25; got maps {sorted(maps)}, scans {sorted(scans)}; the nodes "
+                            f"said {[(s.name, s.message) for _, s in seen.statuses if s.level >= ri.WARN]}; "
+                            f"{node_output(procs[:2])}")
     assert sorted(maps) == list(range(1, 26)) and sorted(scans) == list(range(26))
     for store, recorded, what in ((maps, RECORD.maps, "map"), (scans, RECORD.scans, "scan")):
         for layer, copies in store.items():
