@@ -1,4 +1,4 @@
-"""Build-to-build learning (docs/build_to_build.md): law, analysis, campaigns, state."""
+"""Build-to-build learning (docs/build_to_build.md): the h0 learner (B1-B8), the LPV learner (L1-L8), campaigns."""
 from __future__ import annotations
 
 import json
@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from silc_ros.analysis.build_to_build import build_operators, increment_ratios, lti_plant_transfer, predict_errors
 from silc_ros.cli import sim
 from silc_ros.laws.build_to_build import BuildToBuildLearner, BuildToBuildOptions
+from silc_ros.laws.build_to_build_lpv import LpvBuildToBuildOptions
 from silc_ros.laws.design import DesignOptions, build_design
 from silc_ros.laws.presets import preset
 from silc_ros.loop.campaign import CampaignLaw, run_campaign
@@ -85,39 +86,57 @@ def test_mean_total_error_decreases_monotonically_over_builds():
     (the floor of the non-repeatable substrate); the last build is at most a third of the first.
     """
     config = PrinterConfig(rows=32, cols=32, spreading_per_nm=0.0, noise_variance=0.0)
-    campaign = run_campaign(preset("test4"), config, 25, 5, flat_film((32, 32)))
+    campaign = run_campaign(preset("test4"), config, 25, 5, flat_film((32, 32)), BuildToBuildOptions())
     mean_total = campaign.mean_over_layers("total_error")
     assert np.all(np.diff(mean_total) <= 0.1 * mean_total[0]), mean_total
     assert mean_total[-1] < mean_total[0] / 3
 
 
-def test_learner_does_not_chase_the_non_repeatable_noise():
-    """Default printer, flat film: the corrections converge (1/k steps), the figures stay at the baseline's."""
+def _noise_campaign(design, options, memory):
+    """Default printer, flat film, 6 builds: the step of the learner's ``memory`` after every build, the
+    figures averaged over the layers of builds 2-6, with learning and without (the same builds' noise)."""
     config = PrinterConfig(rows=32, cols=32)
     reference = flat_film((32, 32))
-    design = preset("test4")
-    campaign = CampaignLaw(design, config, reference, 25)
+    campaign = CampaignLaw(design, config, reference, 25, options)
     steps, learned, baseline = [], [], []
-    previous = campaign.learner.next_correction.copy()
+    previous = getattr(campaign.learner, memory).copy()
     for build in range(6):
         build_config = config.with_(build=build)
         learned.append(simulate(campaign, build_config, 25, reference=reference,
                                 first_pulse_width_us=campaign.first_pulse_width_us(build_config, reference)))
         baseline.append(simulate(design, build_config, 25, reference=reference))
-        steps.append(np.linalg.norm(campaign.learner.next_correction - previous))
-        previous = campaign.learner.next_correction.copy()
+        steps.append(np.linalg.norm(getattr(campaign.learner, memory) - previous))
+        previous = getattr(campaign.learner, memory).copy()
+    figures = {name: (np.mean([run.series(name).mean() for run in learned[1:]]),
+                      np.mean([run.series(name).mean() for run in baseline[1:]]))
+               for name in ("total_error", "roughness_nm")}
+    return steps, figures
+
+
+def test_learner_does_not_chase_the_non_repeatable_noise():
+    """h0 learner: the corrections converge (1/k steps), the figures stay within 5 % of the baseline's."""
+    steps, figures = _noise_campaign(preset("test4"), BuildToBuildOptions(), "next_correction")
     assert steps[-1] < steps[1] < steps[0] and steps[-1] < 0.35 * steps[0], steps      # a floor, not oscillation
-    for name in ("total_error", "roughness_nm"):
-        with_learning = np.mean([run.series(name).mean() for run in learned[1:]])
-        without = np.mean([run.series(name).mean() for run in baseline[1:]])
+    for name, (with_learning, without) in figures.items():
         assert with_learning <= 1.05 * without, (name, with_learning, without)
 
 
-def test_first_build_is_simulate_bit_for_bit():
+def test_lpv_learner_does_not_chase_the_non_repeatable_noise():
+    """LPV learner: after the first feed-forward (step 1) the steps shrink to a floor; figures within 5 %."""
+    design = build_design(DesignOptions(preset="test4", algorithm="silc_mpc_constrained"),
+                          reference=flat_film((32, 32)))
+    steps, figures = _noise_campaign(design, LpvBuildToBuildOptions(), "next_feed_forward")
+    assert steps[-1] < 0.5 * steps[1] and max(steps[2:]) < steps[1], steps
+    for name, (with_learning, without) in figures.items():
+        assert with_learning <= 1.05 * without, (name, with_learning, without)
+
+
+@pytest.mark.parametrize("options", [LpvBuildToBuildOptions(), BuildToBuildOptions()], ids=["lpv", "h0"])
+def test_first_build_is_simulate_bit_for_bit(options):
     reference = pattern_reference("pad", SHAPE)
     design = build_design(DesignOptions(preset="test4"), reference=reference)
     config = PrinterConfig(rows=SHAPE[0], cols=SHAPE[1], seed=3)
-    campaign = run_campaign(design, config, 6, 2, reference, keep_maps=True)
+    campaign = run_campaign(design, config, 6, 2, reference, options, keep_maps=True)
     plain = simulate(design, config, 6, reference=reference, keep_maps=True)
     first = campaign.builds[0]
     for a, b in zip(first.pulse_widths_us + first.scans_nm, plain.pulse_widths_us + plain.scans_nm):
@@ -223,10 +242,20 @@ def test_silc_sim_builds(tmp_path, capsys):
     (campaigns,) = payload["campaigns"].values()
     builds = campaigns[0]["builds"]
     assert [b["config"]["printer"].get("build", 0) for b in builds] == [0, 1] and len(builds[1]["layers"]) == 4
+    assert campaigns[0]["config"]["design"]["build_to_build"]["model"] == "lpv"
     assert "build 2" in capsys.readouterr().out
+    assert sim.main(["--test", "4", "--builds", "2", "--grid", "16x16", "--layers", "3", "--quiet", "--b2b-model",
+                     "h0", "--b2b-input-weight", "0.1", "--json", str(out)]) == 0
+    (campaigns,) = json.loads(out.read_text())["campaigns"].values()
+    assert campaigns[0]["config"]["design"]["build_to_build"]["input_weight"] == 0.1
     for argv, message in ((["--builds", "0"], "--builds must be at least 1"),
-                          (["--builds", "2", "--b2b-gain", "-1"], "gain must be > 0"),
-                          (["--builds", "2", "--b2b-input-weight", "0"], "input weight must be > 0")):
+                          (["--builds", "2", "--b2b-model", "h0", "--b2b-gain", "-1"], "gain must be > 0"),
+                          (["--builds", "2", "--b2b-gain", "1.5"], "gain of the LPV learner must be in (0, 1]"),
+                          (["--builds", "2", "--b2b-input-weight", "0"], "input weight must be > 0"),
+                          (["--builds", "2", "--b2b-roughness-weight", "-1"], "roughness weight must be >= 0"),
+                          (["--builds", "2", "--b2b-iterations", "0"], "iterations must be an integer >= 1"),
+                          (["--builds", "2", "--b2b-model", "h0", "--b2b-roughness-weight", "3"],
+                           "--b2b-roughness-weight needs --b2b-model lpv")):
         with pytest.raises(SystemExit) as exit_info:
             sim.main(argv)
         assert exit_info.value.code == 2

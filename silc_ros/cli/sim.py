@@ -9,7 +9,8 @@ Examples
              --terminal 1 --pattern pad --margin-weight 0.5     # weight margin errors half as much as film
     silc-sim --controller silc_mpc_constrained ... --pattern pad --roughness-weight 2   # film variance in the cost
     silc-sim --test 4 --builds 5 --seeds 0-4 --quiet     # a campaign: 5 builds, learning from build to build
-    silc-sim --test 4 --builds 3 --b2b-input-weight 0.1 --json out/campaign.json
+    silc-sim --test 4 --builds 5 --pattern pad --b2b-roughness-weight 20   # smoother film, more total error
+    silc-sim --test 4 --builds 3 --b2b-model h0 --b2b-input-weight 0.1 --json out/campaign.json
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..laws.build_to_build import BuildToBuildOptions
+from ..laws.build_to_build_lpv import LpvBuildToBuildOptions
 from ..laws.design import DesignOptions, build_design
 from ..laws.presets import ALGORITHMS
 from ..loop.campaign import CampaignResult, run_campaign
@@ -79,14 +81,25 @@ def build_parser() -> argparse.ArgumentParser:
     campaign = parser.add_argument_group("campaign (build-to-build learning, docs/build_to_build.md)")
     campaign.add_argument("--builds", type=int, metavar="K",
                           help="print the same part K times on fresh substrates; from build 2 on every layer gets "
-                               "the feed-forward correction learned from the previous builds (eq. B1-B6)")
-    b2b_defaults = BuildToBuildOptions()
-    campaign.add_argument("--b2b-input-weight", type=float, default=b2b_defaults.input_weight, metavar="S",
-                          help="input weight s_b > 0 of the build-domain cost (B4), dimensionless (µm); larger = "
-                               "smaller corrections (default %(default)s)")
+                               "what the learner learned from the previous builds")
+    lpv, h0 = LpvBuildToBuildOptions(), BuildToBuildOptions()
+    campaign.add_argument("--b2b-model", choices=("lpv", "h0"), default="lpv",
+                          help="the learner: lpv (default) = a feed-forward learned with the nominal LPV kernels of "
+                               "the recorded scans, the law acting on the deviation from it (eq. L1-L8); h0 = a "
+                               "correction through the nominal h0 closed loop (eq. B1-B6)")
+    campaign.add_argument("--b2b-input-weight", type=float, metavar="S",
+                          help=f"input weight > 0 of the build-domain cost, dimensionless (µm): mu of (L4) "
+                               f"(default {lpv.input_weight:g}) or s_b of (B4) (default {h0.input_weight:g}); "
+                               "larger = smaller steps")
+    campaign.add_argument("--b2b-roughness-weight", type=float, metavar="L",
+                          help=f"lpv only: weight lambda >= 0 of n_film x (film roughness)^2 against the squared "
+                               f"total error in (L4) (default {lpv.roughness_weight:g}); larger = smoother film, "
+                               "more total error")
+    campaign.add_argument("--b2b-iterations", type=int, metavar="N",
+                          help=f"lpv only: solver iterations of (L5) after each build (default {lpv.iterations})")
     campaign.add_argument("--b2b-gain", type=float, metavar="G",
-                          help="constant estimator gain of (B5), > 0 (1 = learn from the last build only, > 2 "
-                               "diverges); default 1/k, the mean over all builds")
+                          help="constant estimator gain (L3: in (0, 1]; B5: > 0, > 2 diverges); default 1/k, the "
+                               "mean over all builds")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
     plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
@@ -192,7 +205,7 @@ def campaign_rows(label: str, campaigns: list[CampaignResult]) -> list[dict]:
 
 
 def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, reference: Reference,
-               options: BuildToBuildOptions) -> int:
+               options: LpvBuildToBuildOptions | BuildToBuildOptions) -> int:
     """``--builds K``: one campaign per law and seed; a table per build."""
     campaigns: dict[str, list[CampaignResult]] = {}
     for design in designs:
@@ -217,6 +230,18 @@ def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, re
     return 0
 
 
+def build_to_build_options(args: argparse.Namespace) -> LpvBuildToBuildOptions | BuildToBuildOptions:
+    """The learner of ``--b2b-model`` with the weights given (the model's defaults for the rest)."""
+    given = {"input_weight": args.b2b_input_weight, "gain": args.b2b_gain}
+    lpv_only = {"roughness_weight": args.b2b_roughness_weight, "iterations": args.b2b_iterations}
+    if args.b2b_model == "h0":
+        extra = [f"--b2b-{name.replace('_', '-')}" for name, value in lpv_only.items() if value is not None]
+        if extra:
+            raise ValueError(f"{', '.join(extra)} needs --b2b-model lpv")
+        return BuildToBuildOptions(**{k: v for k, v in given.items() if v is not None or k == "gain"})
+    return LpvBuildToBuildOptions(**{k: v for k, v in {**given, **lpv_only}.items() if v is not None or k == "gain"})
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -235,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError("--builds must be at least 1")
             if args.plot:
                 raise ValueError("--plot draws one build; use benchmarks/compare_builds.py for figures over builds")
-            b2b = BuildToBuildOptions(input_weight=args.b2b_input_weight, gain=args.b2b_gain)
+            b2b = build_to_build_options(args)
     except (ValueError, OSError) as error:
         parser.error(str(error))
     if args.builds is not None:

@@ -330,7 +330,36 @@ class BuildToBuildLearner:
         return sum(v.nbytes for v in self.state().values())
 
 
-class CorrectedLaw:
+class InnerLawDelegate:
+    """The inner law's state and diagnostics (constrained SILC-MPC) for the controller and checkpoints.
+
+    A wrapper with an inner ``law`` attribute gets :class:`~silc_ros.laws.protocols.StatefulLaw`'s
+    members from it (``None`` diagnostics for a linear inner law).
+    """
+
+    law: object
+
+    @property
+    def last_iterations(self) -> int | None:
+        return self.law.last_iterations if isinstance(self.law, StatefulLaw) else None
+
+    @property
+    def last_residual(self) -> float | None:
+        return self.law.last_residual if isinstance(self.law, StatefulLaw) else None
+
+    def reset(self) -> None:
+        if isinstance(self.law, StatefulLaw):
+            self.law.reset()
+
+    def warm_start_state(self) -> dict | None:
+        return self.law.warm_start_state() if isinstance(self.law, StatefulLaw) else None
+
+    def restore_warm_start(self, state: dict | None) -> None:
+        if isinstance(self.law, StatefulLaw):
+            self.law.restore_warm_start(state)
+
+
+class CorrectedLaw(InnerLawDelegate):
     """A layer-to-layer law with the build-to-build correction added before its bounds (B1).
 
     Implements the :class:`~silc_ros.laws.protocols.UpdateLaw` interface the
@@ -366,23 +395,3 @@ class CorrectedLaw:
         if layer >= self.learner.layers:
             return proposal
         return self.learner.corrected_input(layer + 1, proposal, self.bounds)
-
-    # the inner law's state and diagnostics (constrained SILC-MPC), for the controller and checkpoints
-    @property
-    def last_iterations(self) -> int | None:
-        return self.law.last_iterations if isinstance(self.law, StatefulLaw) else None
-
-    @property
-    def last_residual(self) -> float | None:
-        return self.law.last_residual if isinstance(self.law, StatefulLaw) else None
-
-    def reset(self) -> None:
-        if isinstance(self.law, StatefulLaw):
-            self.law.reset()
-
-    def warm_start_state(self) -> dict | None:
-        return self.law.warm_start_state() if isinstance(self.law, StatefulLaw) else None
-
-    def restore_warm_start(self, state: dict | None) -> None:
-        if isinstance(self.law, StatefulLaw):
-            self.law.restore_warm_start(state)

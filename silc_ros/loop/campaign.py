@@ -4,9 +4,15 @@ Each build is one :func:`~silc_ros.loop.simulator.simulate` job, message for
 message (float32 maps and scans, the same controller), on the printer of
 ``config.with_(build=b)``: a fresh substrate and fresh per-layer noise every
 build, the repeatable model error the same. The layer-to-layer law is wrapped
-in :class:`~silc_ros.laws.build_to_build.CorrectedLaw`, whose learner keeps
-the build-to-build memory (eq. B3-B6 of ``docs/build_to_build.md``); layer 1
-of every build is the pre-print plus the learned correction.
+by the learner that keeps the build-to-build memory:
+
+- default, :class:`~silc_ros.laws.build_to_build_lpv.LpvBuildToBuildOptions`: the
+  nominal LPV learner (eq. L1-L8 of ``docs/build_to_build.md``); from build 2 on a
+  learned feed-forward with the law acting on the deviation from its expected trajectory;
+- :class:`~silc_ros.laws.build_to_build.BuildToBuildOptions`: the ``h0`` learner
+  (eq. B1-B8), a correction added to the law's proposal before its bounds.
+
+Build 1 of a campaign is a lone job's build, bit for bit.
 
 The cell's campaign (``silc-cell --builds K``) must reproduce these per-build,
 per-layer metrics to float32 rounding: its controller holds the same learner
@@ -29,6 +35,7 @@ from typing import Callable
 import numpy as np
 
 from ..laws.build_to_build import BuildToBuildLearner, BuildToBuildOptions, CorrectedLaw, law_bounds
+from ..laws.build_to_build_lpv import FeedForwardLaw, LpvBuildToBuildLearner, LpvBuildToBuildOptions
 from ..laws.presets import ControllerDesign
 from ..model.kernels import kernel_transfer
 from ..model.metrics import LayerMetrics
@@ -51,12 +58,19 @@ class CampaignLaw:
         Part of every build.
     layers : int
         Layers per build.
-    options : BuildToBuildOptions
-        Weights of the build-domain cost.
+    options : LpvBuildToBuildOptions or BuildToBuildOptions, optional
+        The learner and the weights of its build-domain cost (default: the LPV learner's defaults).
+
+    Attributes
+    ----------
+    learner : LpvBuildToBuildLearner or BuildToBuildLearner
+        The memory: ``state()`` / ``restore()`` (plain arrays), ``builds_done``, ``layer``.
+    law : FeedForwardLaw or CorrectedLaw
+        The :class:`~silc_ros.laws.protocols.UpdateLaw` the controller calls.
     """
 
     def __init__(self, design: ControllerDesign, config: PrinterConfig, reference: Reference, layers: int,
-                 options: BuildToBuildOptions | None = None) -> None:
+                 options: LpvBuildToBuildOptions | BuildToBuildOptions | None = None) -> None:
         if config.run_to_run:
             raise ValueError("build-to-build campaigns print whole builds; run_to_run is seed B's one-layer mode")
         transfer = kernel_transfer(config.kernel, config.shape)
@@ -64,8 +78,14 @@ class CampaignLaw:
         self.design = design
         self.algorithm = design.algorithm
         self.label = f"{design.label or design.algorithm} + build-to-build"
-        self.learner = BuildToBuildLearner(inner, transfer, config.shape, layers, options)
-        self.law = CorrectedLaw(inner, self.learner, law_bounds(inner, config.shape, config.calibration))
+        bounds = law_bounds(inner, config.shape, config.calibration)
+        options = LpvBuildToBuildOptions() if options is None else options
+        if isinstance(options, BuildToBuildOptions):
+            self.learner = BuildToBuildLearner(inner, transfer, config.shape, layers, options)
+            self.law = CorrectedLaw(inner, self.learner, bounds)
+        else:
+            self.learner = LpvBuildToBuildLearner(inner, config, reference, layers, bounds, options)
+            self.law = FeedForwardLaw(self.learner)
 
     def build_law(self, transfer: np.ndarray) -> CorrectedLaw:
         return self.law
@@ -74,7 +94,7 @@ class CampaignLaw:
         return {**self.design.as_dict(), "build_to_build": self.learner.options.as_dict()}
 
     def first_pulse_width_us(self, config: PrinterConfig, reference: Reference) -> np.ndarray:
-        """Begin a build: layer 1's pulse widths, the pre-print plus the learned correction (µs)."""
+        """Begin a build: layer 1's pulse widths (µs), the pre-print in build 1, then what the learner learned."""
         calibration = config.calibration
         preprint = np.broadcast_to(preprint_pulse_width_us(config, reference.increment_at(1)), config.shape)
         return calibration.pulse_width_us(self.law.first_input(calibration.input_um(preprint)))
@@ -100,7 +120,8 @@ class CampaignResult:
 
 
 def run_campaign(design: ControllerDesign, config: PrinterConfig | None = None, layers: int = 25, builds: int = 5,
-                 reference: Reference | None = None, options: BuildToBuildOptions | None = None,
+                 reference: Reference | None = None,
+                 options: LpvBuildToBuildOptions | BuildToBuildOptions | None = None,
                  keep_maps: bool = False,
                  progress: Callable[[int, LayerMetrics, UpdateInfo], None] | None = None) -> CampaignResult:
     """Print ``builds`` builds of ``reference`` under ``design`` with build-to-build learning.
@@ -115,8 +136,8 @@ def run_campaign(design: ControllerDesign, config: PrinterConfig | None = None, 
         Layers per build, builds.
     reference : Reference, optional
         Default: the flat film.
-    options : BuildToBuildOptions, optional
-        Weights of the build-domain cost.
+    options : LpvBuildToBuildOptions or BuildToBuildOptions, optional
+        The learner and its weights (default: the LPV learner).
     keep_maps : bool
         Keep every build's pulse-width maps and scans.
     progress : callable, optional
