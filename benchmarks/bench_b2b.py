@@ -1,14 +1,20 @@
 """Speed and memory of the build-to-build step (benchmark, not a test).
 
-At 100 x 100, 25 layers, test 4 weights: the controller's whole update per layer
-with and without the build-to-build wrapper (eq. B1-B6 of docs/build_to_build.md:
-one record of the layer's error spectrum, the next build's correction spectra
-updated in place, one inverse FFT for the next layer's correction), medians of
-interleaved rounds measured in one run; the learner's state in bytes after 1 and
-after 4 builds (it must not grow with the number of builds) and its one-off
-design time (the per-frequency solve of (B4)).
+At 100 x 100, 25 layers, test 4 weights, pad: the controller's whole update per layer
+with and without the build-to-build wrapper, builds interleaved, medians measured in
+one run, for both learners of docs/build_to_build.md:
 
-Run: ``.venv/bin/python benchmarks/bench_b2b.py [--size 100] [--rounds 5]``
+- ``lpv`` (default): per layer, after the scan, the nominal LPV kernels of the scan,
+  one convolution, the running sum of (L2) and, from build 2 on, the deviation law (L7);
+  after the last layer of a build, (L3) and the iterations of (L5) (the update of layer
+  25 carries them, so it is reported on its own);
+- ``h0``: eq. B5-B6, one record of the error spectrum, the next build's correction
+  spectra in place, one inverse FFT.
+
+Also the learner's state in bytes after build 1 and after the last build (it must not
+grow with the number of builds) and the one-off design time.
+
+Run: ``.venv/bin/python benchmarks/bench_b2b.py [--size 100] [--rounds 4]``
 """
 from __future__ import annotations
 
@@ -22,6 +28,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from silc_ros.laws.build_to_build import BuildToBuildOptions  # noqa: E402
+from silc_ros.laws.build_to_build_lpv import LpvBuildToBuildOptions  # noqa: E402
 from silc_ros.laws.presets import preset  # noqa: E402
 from silc_ros.loop.campaign import CampaignLaw  # noqa: E402
 from silc_ros.loop.simulator import simulate  # noqa: E402
@@ -38,30 +46,44 @@ def main(argv=None):
     config = PrinterConfig(rows=args.size, cols=args.size)
     reference = square_pad(config.shape)
     design = preset("test4")
-    begin = time.perf_counter()
-    campaign = CampaignLaw(design, config, reference, args.layers)
-    design_s = time.perf_counter() - begin
-    plain, learned, sizes = [], [], []
+    campaigns, design_ms = {}, {}
+    for name, options in (("lpv", LpvBuildToBuildOptions()), ("h0", BuildToBuildOptions())):
+        begin = time.perf_counter()
+        campaigns[name] = CampaignLaw(design, config, reference, args.layers, options)
+        design_ms[name] = 1e3 * (time.perf_counter() - begin)
+    plain = []
+    per_layer = {name: [] for name in campaigns}
+    closing = {name: [] for name in campaigns}
+    sizes = {name: [] for name in campaigns}
     for build in range(args.rounds):
         build_config = config.with_(build=build)
         plain += simulate(design, build_config, args.layers, reference=reference).series("update_ms").tolist()
-        run = simulate(campaign, build_config, args.layers, reference=reference,
-                       first_pulse_width_us=campaign.first_pulse_width_us(build_config, reference))
-        learned += run.series("update_ms").tolist()
-        sizes.append(campaign.learner.memory_bytes)
-    base, with_b2b = statistics.median(plain), statistics.median(learned)
-    print(f"grid {args.size} x {args.size}, {args.layers} layers, {args.rounds} builds per law, test 4 (silc_mpc)\n")
-    print("| what | value |\n|---|---|")
-    print(f"| controller update, within-build law only, median | {base:.3f} ms |")
-    print(f"| controller update with the build-to-build step, median | {with_b2b:.3f} ms |")
-    print(f"| **added by the build-to-build step, median** | **{with_b2b - base:.3f} ms** (target <= 5 ms) |")
-    print(f"| with the step, p90 / max | {np.percentile(learned, 90):.3f} / {max(learned):.3f} ms |")
-    print(f"| learner state after build 1 / build {args.rounds} | "
-          f"{sizes[0] / 2**20:.2f} / {sizes[-1] / 2**20:.2f} MiB |")
-    print(f"| learner design (K of B4, once per campaign) | {design_s * 1e3:.0f} ms, "
-          f"{campaign.learner._gain_by_column.nbytes / 2**20:.1f} MiB |")
-    print(f"\nratio added / target = {(with_b2b - base) / 5.0:.2f}; state growth over builds = "
-          f"{sizes[-1] / sizes[0]:.2f}x")
+        for name, campaign in campaigns.items():
+            run = simulate(campaign, build_config, args.layers, reference=reference,
+                           first_pulse_width_us=campaign.first_pulse_width_us(build_config, reference))
+            times = run.series("update_ms")
+            per_layer[name] += times[:-1].tolist()
+            closing[name].append(float(times[-1]))
+            sizes[name].append(campaign.learner.memory_bytes)
+    base = statistics.median(plain)
+    print(f"grid {args.size} x {args.size}, {args.layers} layers, {args.rounds} builds per law, test 4 (silc_mpc), "
+          "pad\n")
+    print(f"controller update, within-build law only, median: {base:.3f} ms\n")
+    print("| learner | added per layer (layers 1..L-1), median | p90 / max | update after layer L (median) "
+          "| added per layer, mean over the build incl. layer L | state after build 1 / last | design |")
+    print("|---|---|---|---|---|---|---|")
+    for name in campaigns:
+        times = np.array(per_layer[name])
+        mean_added = (times.sum() + sum(closing[name])) / (len(times) + len(closing[name])) - base
+        print(f"| {name} | **{statistics.median(times) - base:.2f} ms** | {np.percentile(times, 90):.2f} / "
+              f"{times.max():.2f} ms | {statistics.median(closing[name]):.1f} ms | {mean_added:.2f} ms | "
+              f"{sizes[name][0] / 2**20:.2f} / {sizes[name][-1] / 2**20:.2f} MiB | {design_ms[name]:.0f} ms |")
+    lpv = campaigns["lpv"].learner.last_solution
+    print(f"\nlpv: (L5) {lpv.iterations} iterations, natural residual (L8) {lpv.residual:.2e} after the last build")
+    for name in campaigns:
+        added = statistics.median(per_layer[name]) - base
+        print(f"ratio {name}: added per layer / 5 ms target = {added / 5.0:.2f}; "
+              f"state growth over builds = {sizes[name][-1] / sizes[name][0]:.2f}x")
 
 
 if __name__ == "__main__":

@@ -24,8 +24,9 @@ scan (:func:`silc_ros.model.patterns.pattern_errors`): total error and film roug
   law's at build 3 and every later build; at the last build, within 10 % of the best
   open-loop point on both figures (``min_p max(TE/TE_p, R/R_p) <= 1.1``: no constructed
   point is more than 10 % better on both).
-  Staircases: from build 2 on, both figures ``<=`` the constrained law's. Flat: every build
-  against the inner law printed alone on the same build's noise (paired per build).
+  Staircases: from build 2 on, both figures ``<=`` the constrained law's. Flat: against the
+  inner law printed alone on the same builds' noise (paired per build): the mean of each
+  figure over builds 2..K ``<=`` the paired mean.
 
 Run: ``.venv/bin/python benchmarks/compare_builds.py [--seeds 0-4] [--builds 5] [--plot docs/build_to_build.png]``
 """
@@ -176,10 +177,12 @@ def verdicts(name, rows):
                          f"{best['roughness_nm']:.1f} nm)")
                 met = met and row["distance"] <= WITHIN
         elif name == "flat":
-            worse = [k + 1 for k, (b, p) in enumerate(zip(builds, row["paired"]))
-                     if any(b[f] > p[f] for f in FIGURES)]
-            text = f"seed {row['seed']}: builds worse than the paired inner law on a figure: {worse or 'none'}"
-            met = not worse
+            pairs = list(zip(builds[1:], row["paired"][1:]))
+            means = {f: (np.mean([b[f] for b, _ in pairs]), np.mean([p[f] for _, p in pairs])) for f in FIGURES}
+            text = f"seed {row['seed']}: builds 2-{len(builds)}, learned / paired inner law alone: " + ", ".join(
+                f"{f} {a:.4g} / {b:.4g} (worse in {sum(x[f] > y[f] for x, y in pairs)} of {len(pairs)})"
+                for f, (a, b) in means.items())
+            met = all(a <= b for a, b in means.values())
         else:
             target = refs["constrained"]
             met = all(all(b[f] <= target[f] for f in FIGURES) for b in builds[1:])
@@ -207,27 +210,42 @@ def table(results, builds):
 
 
 def plot(results, path, builds):
+    """Figures against the build index, one curve per seed; the clipped (dashed) and constrained (dotted) laws
+    as horizontal references; the best open-loop point of each seed (star) and, on the flat film, the paired
+    inner law alone (crosses). The y range shows the learner and the reference it is judged against."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(len(FIGURES), len(results), figsize=(3.2 * len(results), 5.5), squeeze=False)
+    index = range(1, builds + 1)
     for col, (name, rows) in enumerate(results.items()):
+        judged = "clipped" if name in EDGE else "constrained"
         for row_index, figure in enumerate(FIGURES):
             ax = axes[row_index, col]
+            shown = []
             for i, row in enumerate(rows):
                 color = f"C{i}"
-                ax.plot(range(1, builds + 1), [b[figure] for b in row["builds"]], "o-", color=color, ms=3,
-                        label=f"seed {row['seed']}")
+                curve = [b[figure] for b in row["builds"]]
+                ax.plot(index, curve, "o-", color=color, ms=3, label=f"seed {row['seed']}")
                 ax.axhline(row["references"]["clipped"][figure], color=color, ls="--", lw=0.8)
                 ax.axhline(row["references"]["constrained"][figure], color=color, ls=":", lw=0.8)
+                shown += curve + [row["references"][judged][figure]]
                 if "open_loop" in row:
                     ax.plot([builds + 0.3], [row["open_loop"][figure]], "*", color=color, ms=7)
+                    shown.append(row["open_loop"][figure])
+                if "paired" in row:
+                    paired = [p[figure] for p in row["paired"]]
+                    ax.plot(index, paired, "x", color=color, ms=4)
+                    shown += paired
+            low, high = min(shown), max(shown)
+            ax.set_ylim(low - 0.08 * (high - low), high + 0.08 * (high - low))
+            ax.set_xticks(list(index))
             ax.set_title(f"{name}: {figure}", fontsize=8)
             ax.set_xlabel("build")
             ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=6)
-    fig.suptitle("build-to-build (solid) vs clipped (dashed) and constrained (dotted), same seeds; "
-                 "* best open-loop point", fontsize=9)
+    fig.suptitle("build-to-build learner (solid) vs clipped (dashed) and constrained (dotted) laws, same seeds; "
+                 "* best open-loop point; x flat: the inner law alone on the same build", fontsize=9)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

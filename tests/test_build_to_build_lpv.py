@@ -191,6 +191,6 @@ def test_lpv_input_is_always_feasible(seed, keep_out, weight):
 
 def test_lpv_options_refuse_bad_values():
     for kwargs in ({"roughness_weight": -1}, {"input_weight": 0}, {"gain": 0}, {"gain": 1.5}, {"iterations": 0},
-                   {"iterations": 2.5}, {"roughness_weight": np.nan}):
+                   {"iterations": 2.5}, {"roughness_weight": np.nan}, {"kernels": "h0"}):
         with pytest.raises(ValueError):
             LpvBuildToBuildOptions(**kwargs)

@@ -69,6 +69,9 @@ from ..model.plant import EjetPrinter, PrinterConfig
 from ..model.references import Reference
 from .build_to_build import COST_UNIT_NM, InnerLawDelegate, law_filters
 
+#: Where the model's kernels come from: every layer's scan, or the build's final scan.
+KERNEL_SOURCES = ("layers", "final")
+
 
 @dataclass(frozen=True, kw_only=True)
 class LpvBuildToBuildOptions:
@@ -86,12 +89,17 @@ class LpvBuildToBuildOptions:
         the mean over builds (the non-repeatable part averages out).
     iterations : int
         Iterations of (L5) after each build (warm-started from ``F^k``).
+    kernels : str
+        Where (L2) takes the kernels: ``"layers"`` (default), ``H_l = h(s_{l-1})`` of every layer's
+        scan (one kernel map per layer); ``"final"``, ``H_l = h(s_L)`` for every layer, the kernels of
+        the build's final scan (one kernel map per build, as (S2) of ``benchmarks/edge_tradeoff.py``).
     """
 
     roughness_weight: float = 11.0
     input_weight: float = 1e-3
     gain: float | None = None
     iterations: int = 40
+    kernels: str = "layers"
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.roughness_weight) and self.roughness_weight >= 0):
@@ -104,6 +112,8 @@ class LpvBuildToBuildOptions:
         if isinstance(self.iterations, bool) or not isinstance(self.iterations, (int, np.integer)) \
                 or self.iterations < 1:
             raise ValueError(f"build-to-build solver iterations must be an integer >= 1, got {self.iterations!r}")
+        if self.kernels not in KERNEL_SOURCES:
+            raise ValueError(f"build-to-build kernels must be one of {', '.join(KERNEL_SOURCES)}, got {self.kernels!r}")
 
     model = "lpv"
 
@@ -113,7 +123,8 @@ class LpvBuildToBuildOptions:
 
     def as_dict(self) -> dict:
         return {"model": self.model, "roughness_weight": self.roughness_weight, "input_weight": self.input_weight,
-                "gain": "1/k" if self.gain is None else self.gain, "iterations": int(self.iterations)}
+                "gain": "1/k" if self.gain is None else self.gain, "iterations": int(self.iterations),
+                "kernels": self.kernels}
 
 
 class DropletKernels:
@@ -132,23 +143,38 @@ class DropletKernels:
                                 scan_noise_nm=0.0, calibration=config.calibration)
         self._printer = EjetPrinter(nominal)
         self.offsets = kernel_offsets(np.asarray(config.kernel))
+        self.reach = max(max(abs(a), abs(b)) for a, b in self.offsets)
 
     def at(self, topography_nm: np.ndarray) -> np.ndarray:
         """``h(g)`` (nm per µm), shape ``(K, M, N)``: tap ``k`` of the droplet at each pixel."""
         return self._printer.lpv_kernels(np.asarray(topography_nm, dtype=float))
 
     def forward(self, kernels: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """``Σ_(m,n) h^(m,n)(· - (m,n)) x(m,n)``: the heights of inputs ``x`` printed through ``kernels``."""
-        out = np.zeros(x.shape)
+        """``Σ_(m,n) h^(m,n)(· - (m,n)) x(m,n)``: the heights of inputs ``x`` printed through ``kernels``.
+
+        Accumulated on a wrap-padded grid and folded back (periodic), as the printer's ``np.roll`` sum.
+        """
+        rows, cols = x.shape
+        reach = self.reach
+        padded = np.zeros((rows + 2 * reach, cols + 2 * reach))
+        product = np.empty(x.shape)
         for (a, b), tap in zip(self.offsets, kernels):
-            out += np.roll(tap * x, (a, b), axis=(0, 1))
-        return out
+            np.multiply(tap, x, out=product)
+            padded[reach + a:reach + a + rows, reach + b:reach + b + cols] += product
+        padded[rows:rows + reach] += padded[:reach]
+        padded[reach:2 * reach] += padded[rows + reach:]
+        padded[:, cols:cols + reach] += padded[:, :reach]
+        padded[:, reach:2 * reach] += padded[:, cols + reach:]
+        return padded[reach:reach + rows, reach:reach + cols].copy()
 
     def adjoint(self, kernels: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The adjoint of :meth:`forward`."""
+        """The adjoint of :meth:`forward`: ``Σ_k h_k(m, n) y(m + a_k, n + b_k)``."""
+        rows, cols = y.shape
+        reach = self.reach
+        padded = np.pad(y, reach, mode="wrap")
         out = np.zeros(y.shape)
         for (a, b), tap in zip(self.offsets, kernels):
-            out += tap * np.roll(y, (-a, -b), axis=(0, 1))
+            out += tap * padded[reach + a:reach + a + rows, reach + b:reach + b + cols]
         return out
 
 
@@ -333,9 +359,11 @@ class LpvBuildToBuildLearner:
             self.substrate = scan - np.asarray(self.reference.increment_at(1), float) \
                 + grid.inverse(layer_error_spectrum)
             self.previous_scan = self.substrate
-        kernels = self.model.at(self.previous_scan)                # H_l = h(s_{l-1})
-        self.model_deposit += self.model.forward(kernels, applied)
-        self.combined_kernels += self.share[layer - 1] * kernels
+        if self.options.kernels == "layers":
+            kernels = self.model.at(self.previous_scan)                # H_l = h(s_{l-1})
+            self.model_deposit += self.model.forward(kernels, applied)
+            kernels *= self.share[layer - 1]
+            self.combined_kernels += kernels
         self.applied_total += applied
         if layer == self.layers:
             proposal = self.feed_forward_input(layer) if self.learning else self.law.next_input(
@@ -366,6 +394,9 @@ class LpvBuildToBuildLearner:
     def _close_build(self, final_scan: np.ndarray) -> None:
         """(L3) and (L5) after the last layer: the next build's feed-forward and predicted final."""
         gain = self.options.gain_at(self.builds_done)
+        if self.options.kernels == "final":                            # H_l = h(s_L): H̃ = h(s_L), Σ φ_l = 1
+            self.combined_kernels = self.model.at(final_scan)
+            self.model_deposit = self.model.forward(self.combined_kernels, self.applied_total)
         deposit = self.model_deposit
         unexplained = final_scan - self.substrate - deposit
         theta = float(np.sum(unexplained * deposit) / max(float(np.sum(deposit * deposit)), 1e-300))

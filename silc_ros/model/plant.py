@@ -204,21 +204,38 @@ class EjetPrinter:
 
     # -- the model ----------------------------------------------------------------------------
     def _neighbour_stack(self, field_map: np.ndarray) -> np.ndarray:
-        """``stack[k][m, n] = field_map[m + a_k, n + b_k]`` (periodic)."""
-        return np.stack([np.roll(field_map, (-a, -b), axis=(0, 1)) for a, b in self._offsets])
+        """``stack[k][m, n] = field_map[m + a_k, n + b_k]`` (periodic), sliced from one wrap-padded copy."""
+        rows, cols = field_map.shape
+        reach = max(max(abs(a), abs(b)) for a, b in self._offsets)
+        padded = np.pad(field_map, reach, mode="wrap")
+        stack = np.empty((len(self._offsets), rows, cols))
+        for k, (a, b) in enumerate(self._offsets):
+            stack[k] = padded[reach + a:reach + a + rows, reach + b:reach + b + cols]
+        return stack
 
     def lpv_kernels(self, topography_nm: np.ndarray) -> np.ndarray:
-        """Per-droplet kernels ``h(g)``, shape ``(K, M, N)``: tap ``k`` of the droplet at ``(m, n)``."""
+        """Per-droplet kernels ``h(g)``, shape ``(K, M, N)``: tap ``k`` of the droplet at ``(m, n)``.
+
+        ``h0 · exp(-κ ρ tanh((g(m+a, n+b) - g(m, n)) / ρ))`` normalised to the tap sum of ``h0``
+        (computed in place in one ``K x M x N`` array).
+        """
         kappa = self.config.spreading_per_nm
         taps = self._taps[:, None, None]
         if kappa == 0:
             return np.broadcast_to(taps, (len(self._taps),) + topography_nm.shape).copy()
         saturation = self.config.spreading_saturation_nm
-        rise = self._neighbour_stack(topography_nm) - topography_nm
+        rise = self._neighbour_stack(topography_nm)
+        rise -= topography_nm
         if saturation > 0:
-            rise = saturation * np.tanh(rise / saturation)
-        weights = taps * np.exp(np.clip(-kappa * rise, -50.0, 50.0))
-        return weights * (self._taps.sum() / weights.sum(axis=0))
+            rise /= saturation
+            np.tanh(rise, out=rise)
+            rise *= saturation
+        rise *= -kappa
+        np.clip(rise, -50.0, 50.0, out=rise)
+        weights = np.exp(rise, out=rise)
+        weights *= taps
+        weights *= self._taps.sum() / weights.sum(axis=0)
+        return weights
 
     def model_uncertainty(self, kernels: np.ndarray) -> float:
         """Mean over droplets of ``‖h(g) - h0‖_F / ‖h0‖_F`` (seed A Fig. 4d)."""
