@@ -11,8 +11,10 @@ one run, for both learners of docs/build_to_build.md:
 - ``h0``: eq. B5-B6, one record of the error spectrum, the next build's correction
   spectra in place, one inverse FFT.
 
-Also the learner's state in bytes after build 1 and after the last build (it must not
-grow with the number of builds) and the one-off design time.
+The box is shared (2 cores, other jobs): next to the controller's wall-clock ``update_ms``
+the law call is also timed in CPU time of this process (``time.process_time``), which
+waiting for a core does not inflate. Also the learner's state in bytes after build 1 and
+after the last build (it must not grow with the number of builds) and the one-off design time.
 
 Run: ``.venv/bin/python benchmarks/bench_b2b.py [--size 100] [--rounds 4]``
 """
@@ -37,6 +39,30 @@ from silc_ros.model.patterns import square_pad  # noqa: E402
 from silc_ros.model.plant import PrinterConfig  # noqa: E402
 
 
+class CpuTimed:
+    """A design whose law's ``next_input`` calls are timed in CPU time (ms), the rest delegated."""
+
+    def __init__(self, design):
+        self.design, self.cpu_ms = design, []
+
+    def build_law(self, transfer):
+        law, log = self.design.build_law(transfer), self.cpu_ms
+
+        class Law:
+            def __getattr__(self, name):
+                return getattr(law, name)
+
+            def next_input(self, *args):
+                begin = time.process_time()
+                out = law.next_input(*args)
+                log.append(1e3 * (time.process_time() - begin))
+                return out
+        return Law()
+
+    def __getattr__(self, name):
+        return getattr(self.design, name)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--size", type=int, default=100)
@@ -51,15 +77,16 @@ def main(argv=None):
         begin = time.perf_counter()
         campaigns[name] = CampaignLaw(design, config, reference, args.layers, options)
         design_ms[name] = 1e3 * (time.perf_counter() - begin)
-    plain = []
+    plain, plain_timed = [], CpuTimed(design)
+    timed = {name: CpuTimed(campaign) for name, campaign in campaigns.items()}
     per_layer = {name: [] for name in campaigns}
     closing = {name: [] for name in campaigns}
     sizes = {name: [] for name in campaigns}
     for build in range(args.rounds):
         build_config = config.with_(build=build)
-        plain += simulate(design, build_config, args.layers, reference=reference).series("update_ms").tolist()
+        plain += simulate(plain_timed, build_config, args.layers, reference=reference).series("update_ms").tolist()
         for name, campaign in campaigns.items():
-            run = simulate(campaign, build_config, args.layers, reference=reference,
+            run = simulate(timed[name], build_config, args.layers, reference=reference,
                            first_pulse_width_us=campaign.first_pulse_width_us(build_config, reference))
             times = run.series("update_ms")
             per_layer[name] += times[:-1].tolist()
@@ -78,6 +105,14 @@ def main(argv=None):
         print(f"| {name} | **{statistics.median(times) - base:.2f} ms** | {np.percentile(times, 90):.2f} / "
               f"{times.max():.2f} ms | {statistics.median(closing[name]):.1f} ms | {mean_added:.2f} ms | "
               f"{sizes[name][0] / 2**20:.2f} / {sizes[name][-1] / 2**20:.2f} MiB | {design_ms[name]:.0f} ms |")
+    cpu_base = statistics.median(plain_timed.cpu_ms)
+    print("\nCPU time of the law call (this process only), median over layers 1..L-1 / after layer L:\n")
+    print(f"| law | median | added by the learner | after layer L |\n|---|---|---|---|\n"
+          f"| within-build law only | {cpu_base:.2f} ms | – | – |")
+    for name in campaigns:
+        cpu = np.array(timed[name].cpu_ms).reshape(args.rounds, args.layers)
+        print(f"| {name} | {np.median(cpu[:, :-1]):.2f} ms | **{np.median(cpu[:, :-1]) - cpu_base:.2f} ms** | "
+              f"{np.median(cpu[:, -1]):.1f} ms |")
     lpv = campaigns["lpv"].learner.last_solution
     print(f"\nlpv: (L5) {lpv.iterations} iterations, natural residual (L8) {lpv.residual:.2e} after the last build")
     for name in campaigns:
