@@ -28,7 +28,8 @@ DEPENDENCY_KEYS = {
     "hypothesis": "python3-hypothesis", "pytest": "python3-pytest", "rosbags": "python3-rosbags",
     "websockets": "python3-websockets", "foxglove": "python3-foxglove-sdk", "numba": "python3-numba",
 }
-LOCAL_TEST_MODULES = {"conftest", "fault_helpers", "lifted_cost", "msg_tools_helpers", "ros_cell_helpers", "timing"}
+LOCAL_TEST_MODULES = {"conftest", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
+                      "ros_cell_helpers", "timing"}
 
 
 def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:

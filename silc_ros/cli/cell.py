@@ -275,11 +275,25 @@ def merged_record(bag: Path, namespace: str):
     return merged
 
 
+def _part_pictures(record) -> dict:
+    """The part's pictures of a recorded job for ``write_report``: its scans, ``g_d(L)``, the pitch."""
+    from ..model.references import flat_film
+    printed = [layer for layer in record.scans if layer >= 1]
+    if 0 not in record.scans or not printed:
+        return {}
+    reference = flat_film(record.scans[0].shape, record.increment_nm)
+    last = 1 if record.run_to_run else max(printed)
+    return {"scans_nm": record.scans, "desired_nm": reference.total_nm(last),
+            "pitch_um": float(record.printer_config.get("pitch_um", 1.0)),
+            "part_label": f"part: job {record.job_id}, seed {record.printer_config.get('seed', '?')}"}
+
+
 def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: Path) -> None:
     from ..model.metrics import LayerMetrics
     from ..report import write_report
     try:
-        metrics = merged_record(bag, namespace).metrics()
+        record = merged_record(bag, namespace)
+        metrics = record.metrics()
         source = "bag"
         if summary.exists():   # layers lost with a killed recorder: the supervisor measured them live
             live = [LayerMetrics(**m) for m in json.loads(summary.read_text()).get("metrics", [])]
@@ -287,7 +301,7 @@ def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: 
                 metrics, source = live, "supervisor summary (some layers are missing from the bag)"
         if not metrics:
             raise ValueError("no printed layer recorded")
-        png = write_report(metrics, report, title)
+        png = write_report(metrics, report, title, **_part_pictures(record))
         print(f"silc-cell: report ({len(metrics)} layers, from the {source}): {png}", flush=True)
     except (ValueError, OSError, KeyError, TypeError) as exc:
         print(f"silc-cell: no report: {exc}", file=sys.stderr)

@@ -86,7 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="AFM measurement noise std, nm (default %(default)s)")
     out = parser.add_argument_group("output")
     out.add_argument("--json", type=Path, help="write {config, layers: [...]} (compare: one entry per run)")
-    out.add_argument("--plot", type=Path, help="PNG with seed A Fig. 4 panels (a)-(d)")
+    out.add_argument("--plot", type=Path,
+                     help="PNG report: seed A Fig. 4 panels (a)-(d) of every run, and pictures of the (first) run's "
+                          "part: heightmaps of the first, a middle and the last layer (nm), the total-error map, a "
+                          "cross-section against the reference, the reference of a pattern, a 3-D view")
     out.add_argument("--quiet", action="store_true", help="no progress line per layer")
     return parser
 
@@ -182,7 +185,8 @@ def main(argv: list[str] | None = None) -> int:
             name = label if len(seeds) == 1 else f"{label} seed {seed}"
             show = None if args.quiet else (lambda m, i, name=name: print(progress_line(name, m, i), flush=True))
             runs.setdefault(label, []).append(simulate(design, base.with_(seed=seed), args.layers,
-                                                              reference=reference, progress=show))
+                                                              reference=reference, progress=show,
+                                                              keep_maps=bool(args.plot) and seed == seeds[0]))
     rows = [summary_row(label, results) for label, results in runs.items()]
     print()
     print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.layers} layers, grid {args.grid[0]}x{args.grid[1]}:")
@@ -195,9 +199,15 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps(payload, indent=1))
         print(f"wrote {args.json}")
     if args.plot:
-        from ..report.plots import plot_fig4  # matplotlib only when drawing
-        plot_fig4({label: results[0].metrics for label, results in runs.items()}, args.plot,
-                  f"seed {seeds[0]}, {args.grid[0]}x{args.grid[1]} grid")
+        from ..report import write_report  # matplotlib only when drawing
+        label, results = next(iter(runs.items()))     # the part's pictures show the first run
+        first = results[0]
+        scans = {0: first.initial_scan_nm, **{m.layer: s for m, s in zip(first.metrics, first.scans_nm)}}
+        write_report({name: r[0].metrics for name, r in runs.items()}, args.plot,
+                     f"seed {seeds[0]}, {args.grid[0]}x{args.grid[1]} grid", scans_nm=scans,
+                     desired_nm=reference.total_nm(1 if base.run_to_run else args.layers), pitch_um=base.pitch_um,
+                     part_label=f"part: {label}, seed {seeds[0]}" + (f" (pattern {args.pattern})"
+                                                                     if args.pattern != "flat" else ""))
         print(f"wrote {args.plot}")
     return 0
 

@@ -1,17 +1,52 @@
-"""Pictures of a job: seed A Fig. 4 panels from per-layer metrics (matplotlib, Agg).
+"""Pictures of a job: seed A Fig. 4 panels and the part itself (heightmaps, error map, cross-section, 3-D).
 
-matplotlib is imported only when a picture is drawn.
+The data come in as plain arrays (metrics, scans per layer, the desired
+height, the pitch), so the cell (from its bag), the simulator (from memory)
+and later campaigns draw the same report. matplotlib is imported only when a
+picture is drawn.
 """
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
 
 from ..model.metrics import LayerMetrics
+from .part import PartPictures
+
+__all__ = ["PartPictures", "write_report"]
 
 
-def write_report(metrics: list[LayerMetrics], png: str | os.PathLike[str], title: str = "",
-                 label: str = "cell") -> Path:
-    """Four panels of seed A Fig. 4 (layer error, total error, roughness, model uncertainty) as PNG."""
-    from .plots import plot_fig4  # matplotlib (Agg) only when a report is drawn
-    return plot_fig4({label: metrics}, png, title)
+def write_report(metrics: Sequence[LayerMetrics] | Mapping[str, Sequence[LayerMetrics]],
+                 png: str | os.PathLike[str], title: str = "", label: str = "cell", *,
+                 scans_nm: Mapping[int, np.ndarray] | None = None, desired_nm: np.ndarray | None = None,
+                 pitch_um: float = 1.0, part_label: str = "") -> Path:
+    """Write the PNG report of a job and return its path.
+
+    Parameters
+    ----------
+    metrics
+        Per-layer metrics of one run (labelled ``label``), or ``{label: metrics}`` of several runs
+        drawn together in the Fig. 4 panels (a)-(d).
+    png
+        Output path.
+    title
+        Figure title.
+    scans_nm
+        Layer → AFM scan (nm, ``M × N``; layer 0 the substrate). Adds the part's pictures: the
+        first, a middle and the last layer as heightmaps, the total-error map, a cross-section,
+        the reference of a patterned job and a 3-D view.
+    desired_nm
+        ``g_d(L)``, the desired total height after the last scanned layer (nm, ``M × N``).
+    pitch_um
+        Pixel pitch (µm) of the map axes.
+    part_label
+        What the pictured run is (shown in the title; e.g. the first run of a comparison).
+    """
+    from .plots import render_report  # matplotlib (Agg) only when a report is drawn
+
+    runs = dict(metrics) if isinstance(metrics, Mapping) else {label: list(metrics)}
+    part = None if scans_nm is None else PartPictures(scans_nm, desired_nm, pitch_um, part_label)
+    return render_report(runs, png, title, part=part).path

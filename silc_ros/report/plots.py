@@ -1,15 +1,25 @@
-"""Figures: seed A Fig. 4 panels (layer error, total error, roughness, model uncertainty vs layer)."""
+"""Figures: seed A Fig. 4 panels and pictures of the part (heightmaps, error map, cross-section, 3-D view).
+
+Every panel is drawn from plain data: per-layer :class:`LayerMetrics` and a
+:class:`~silc_ros.report.part.PartPictures` (scans, desired height, pitch).
+Maps have axes in µm (the pitch) and colour bars in nm; the heightmaps share
+one colour scale, so the growth from the first to the last layer reads off the
+colours.
+"""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from ..model.metrics import LayerMetrics  # noqa: E402
+from .part import PartPictures  # noqa: E402
 
 FIG4_PANELS = (
     ("layer_error", "(a) normalised layer error ‖Δe_l‖/‖Δg_d‖"),
@@ -17,6 +27,38 @@ FIG4_PANELS = (
     ("roughness_nm", "(c) roughness: std of total height over the film (nm)"),
     ("model_uncertainty", "(d) model uncertainty mean ‖h(g_l)−h0‖_F/‖h0‖_F"),
 )
+HEIGHT_CMAP = "viridis"
+ERROR_CMAP = "RdBu_r"
+DPI = 100
+#: Grid cells per axis drawn in the 3-D view at most (a 1000 × 1000 scan is decimated to 60 × 60).
+SURFACE_CELLS = 60
+
+
+@dataclass(frozen=True)
+class RenderedReport:
+    """A written report: its path, image size and where each panel is.
+
+    ``panels`` maps a panel name to its axes box ``(x0, y0, x1, y1)`` in image
+    pixels (origin top-left), e.g. ``layer_25``, ``error``, ``profile``,
+    ``reference``, ``surface``, ``fig4_layer_error``.
+    """
+
+    path: Path
+    size_px: tuple[int, int]                 # (height, width)
+    panels: dict[str, tuple[int, int, int, int]]
+
+
+def draw_fig4(axes: Sequence[Any], runs: Mapping[str, Sequence[LayerMetrics]]) -> None:
+    """The four panels of seed A Fig. 4 on ``axes`` (one line per run)."""
+    for ax, (field, label) in zip(axes, FIG4_PANELS):
+        for name, metrics in runs.items():
+            ax.plot([m.layer for m in metrics], [getattr(m, field) for m in metrics], marker=".", label=name)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("layer l")
+        ax.grid(True, alpha=0.3)
+        if field in ("layer_error", "total_error", "roughness_nm"):
+            ax.set_yscale("log")
+    axes[0].legend(fontsize=7)
 
 
 def plot_fig4(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "") -> Path:
@@ -24,17 +66,135 @@ def plot_fig4(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, titl
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
-    for ax, (field, label) in zip(axes.ravel(), FIG4_PANELS):
-        for name, metrics in runs.items():
-            ax.plot([m.layer for m in metrics], [getattr(m, field) for m in metrics], marker=".", label=name)
-        ax.set_title(label, fontsize=10)
-        ax.set_xlabel("layer l")
-        ax.grid(True, alpha=0.3)
-        if field in ("layer_error", "total_error", "roughness_nm"):
-            ax.set_yscale("log")
-    axes[0, 0].legend(fontsize=8)
+    draw_fig4(axes.ravel(), runs)
     if title:
         fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _map_axes(ax: Any, title: str) -> None:
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("y (µm)")
+
+
+def _draw_part(fig: Any, grid: Any, part: PartPictures) -> dict[str, Any]:
+    """Rows 2-3 of the report: heightmaps, error map, cross-section, reference, 3-D view."""
+    axes: dict[str, Any] = {}
+    low, high = part.height_range_nm()
+    extent = part.extent_um()
+    shown = part.shown_layers()
+    images = []
+    for column in range(3):
+        ax = fig.add_subplot(grid[1, column])
+        if column >= len(shown):
+            ax.axis("off")
+            continue
+        layer = shown[column]
+        images.append(ax.imshow(part.scans_nm[layer], cmap=HEIGHT_CMAP, vmin=low, vmax=high, extent=extent,
+                                interpolation="nearest"))
+        _map_axes(ax, f"printed topography s_{layer}, layer {layer}")
+        axes[f"layer_{layer}"] = ax
+    last = axes[f"layer_{part.last_layer}"]
+    row_y = (part.profile_row + 0.5) * part.pitch_um
+    last.axhline(row_y, color="white", linestyle="--", linewidth=0.8)
+    fig.colorbar(images[0], ax=[axes[f"layer_{layer}"] for layer in shown], label="height (nm)", shrink=0.9)
+
+    error = part.error_nm()
+    ax = fig.add_subplot(grid[1, 3])
+    if error is None:
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no reference: no error map", ha="center", va="center", transform=ax.transAxes)
+    else:
+        span = part.error_range_nm()
+        im = ax.imshow(error, cmap=ERROR_CMAP, vmin=-span, vmax=span, extent=extent, interpolation="nearest")
+        _map_axes(ax, f"total error e_{part.last_layer} = g_d({part.last_layer}) − s_{part.last_layer}")
+        fig.colorbar(im, ax=ax, label="g_d − s (nm)", shrink=0.9, extend="both")
+        axes["error"] = ax
+
+    ax = fig.add_subplot(grid[2, 0:2])
+    x = part.profile_x_um()
+    row = part.profile_row
+    for layer in shown:
+        ax.plot(x, part.scans_nm[layer][row], label=f"printed s_{layer}", linewidth=1.0)
+    if part.desired_nm is not None:
+        ax.plot(x, part.desired_nm[row], "k--", label=f"reference g_d({part.last_layer})", linewidth=1.2)
+    ax.set_title(f"cross-section at y = {row_y:.1f} µm (dashed line on layer {part.last_layer})", fontsize=9)
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("height (nm)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    axes["profile"] = ax
+
+    surface_cols = slice(3, 4) if part.patterned else slice(2, 4)
+    if part.patterned:
+        ax = fig.add_subplot(grid[2, 2])
+        im = ax.imshow(part.desired_nm, cmap=HEIGHT_CMAP, vmin=low, vmax=high, extent=extent,
+                       interpolation="nearest")
+        _map_axes(ax, f"reference g_d({part.last_layer})")
+        fig.colorbar(im, ax=ax, label="height (nm)", shrink=0.9)
+        axes["reference"] = ax
+    ax = fig.add_subplot(grid[2, surface_cols], projection="3d")
+    _draw_surface(ax, part)
+    axes["surface"] = ax
+    return axes
+
+
+def _draw_surface(ax: Any, part: PartPictures) -> None:
+    """The final part as a surface coloured by its own height range (decimated to :data:`SURFACE_CELLS` per axis)."""
+    rows, cols = part.shape
+    z = part.scans_nm[part.last_layer]
+    low, high = float(z.min()), float(z.max())
+    step_r, step_c = max(1, -(-rows // SURFACE_CELLS)), max(1, -(-cols // SURFACE_CELLS))
+    y_um, x_um = np.mgrid[0:rows, 0:cols] * part.pitch_um
+    ax.plot_surface(x_um[::step_r, ::step_c], y_um[::step_r, ::step_c], z[::step_r, ::step_c], cmap=HEIGHT_CMAP,
+                    vmin=low, vmax=high, linewidth=0, antialiased=False, rstride=1, cstride=1)
+    ax.set_box_aspect((cols, rows, 0.4 * max(rows, cols)))
+    ax.set_xlabel("x (µm)", fontsize=8)
+    ax.set_ylabel("y (µm)", fontsize=8)
+    ax.set_zlabel("height (nm)", fontsize=8)
+    ax.set_title(f"final part, layer {part.last_layer} (3-D, height exaggerated)", fontsize=9)
+    ax.tick_params(labelsize=7)
+
+
+def _box_px(ax: Any, height_px: int) -> tuple[int, int, int, int]:
+    box = ax.get_window_extent()
+    return (int(round(box.x0)), int(round(height_px - box.y1)), int(round(box.x1)), int(round(height_px - box.y0)))
+
+
+def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "", *,
+                  part: PartPictures | None = None, dpi: int = DPI) -> RenderedReport:
+    """Draw the report PNG: seed A Fig. 4 panels, and the part's pictures when ``part`` is given.
+
+    Layout with a part: row 1 the Fig. 4 panels (a)-(d); row 2 the printed
+    topography of the first, a middle and the last layer (one colour scale, one
+    colour bar in nm) and the total-error map ``g_d(L) − s_L``; row 3 a
+    cross-section through the middle row against the reference, the reference
+    itself for a patterned job, and a 3-D view of the final part.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if part is None:
+        fig = plt.figure(figsize=(11, 8), dpi=dpi, layout="constrained")
+        grid = fig.add_gridspec(2, 2)
+        fig4 = [fig.add_subplot(grid[i, j]) for i in range(2) for j in range(2)]
+        axes: dict[str, Any] = {}
+    else:
+        # a fixed layout: constrained layout would double the drawing time (ticks are measured twice)
+        fig = plt.figure(figsize=(17, 13), dpi=dpi)
+        grid = fig.add_gridspec(3, 4, height_ratios=(0.8, 1.0, 1.0), left=0.05, right=0.96, bottom=0.05,
+                                top=0.92, wspace=0.38, hspace=0.32)
+        fig4 = [fig.add_subplot(grid[0, j]) for j in range(4)]
+        axes = _draw_part(fig, grid, part)
+    draw_fig4(fig4, runs)
+    axes.update({f"fig4_{field}": ax for ax, (field, _) in zip(fig4, FIG4_PANELS)})
+    heading = title if part is None or not part.label else f"{title}\n{part.label}" if title else part.label
+    if heading:
+        fig.suptitle(heading)
+    fig.savefig(path, dpi=dpi)
+    width, height = (int(round(v)) for v in fig.get_size_inches() * dpi)
+    panels = {name: _box_px(ax, height) for name, ax in axes.items()}
+    plt.close(fig)
+    return RenderedReport(path, (height, width), panels)
