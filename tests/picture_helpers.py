@@ -41,3 +41,25 @@ def panel_cells(rgb: np.ndarray, box: tuple[int, int, int, int], shape: tuple[in
     np.add.at(total, (rows[:, None], cols[None, :]), positions)
     np.add.at(count, (rows[:, None], cols[None, :]), 1)
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]`` of the runs of True in a 1-D boolean array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(np.int8), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def map_boxes(rgb: np.ndarray, cmap: str, tolerance: float = 0.03) -> list[tuple[int, int, int, int]]:
+    """Boxes ``(x0, y0, x1, y1)`` of the regions drawn in ``cmap`` (a map and its colour bar), widest first.
+
+    Column runs where many pixels are colormap colours, then the row runs within each (maps in a
+    grid of panels give one box each).
+    """
+    _, distance = colormap_positions(rgb, cmap)
+    on = distance < tolerance
+    boxes = []
+    for x0, x1 in _runs(on.mean(axis=0) > 0.25):
+        for y0, y1 in _runs(on[:, x0:x1].mean(axis=1) > 0.5):
+            if y1 - y0 > 4:
+                boxes.append((int(x0), int(y0), int(x1), int(y1)))
+    return sorted(boxes, key=lambda b: b[2] - b[0], reverse=True)

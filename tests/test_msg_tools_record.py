@@ -109,9 +109,9 @@ def test_record_zstd_read_back_info_and_export(procs, ros_env, tmp_path):
     csv = tmp_path / "img.csv"
     assert run_cli(ros_env, "export", str(bag), "--topic", "/test/image", "--to", "csv",
                    "-o", str(csv)).returncode == 0
-    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
-    assert rows.shape == (COUNT, 1 + 20)
-    np.testing.assert_array_equal(rows[2, 1:], expected_image(2).ravel())
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)       # one row per pixel: log_time_ns, row, col, value
+    assert rows.shape == (COUNT * 20, 4)
+    np.testing.assert_array_equal(rows[2 * 20:3 * 20, 3], expected_image(2).ravel())
     png_dir = tmp_path / "png"
     res = run_cli(ros_env, "export", str(bag), "--topic", "/test/image", "--to", "png",
                   "-o", str(png_dir))
