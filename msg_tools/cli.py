@@ -1,11 +1,11 @@
-"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, list, hz, export)."""
+"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, list, hz, export, foxglove)."""
 from __future__ import annotations
 
 import argparse
 import sys
 from typing import Sequence
 
-from . import echo, export, hz, info, play, record, topics
+from . import echo, export, foxglove, hz, info, play, record, topics
 
 DESCRIPTION = """\
 Echo, record, play and inspect ROS 2 topics and rosbag2 MCAP bags without ros2cli.
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     topics.add_parser(sub)
     hz.add_parser(sub)
     export.add_parser(sub)
+    foxglove.add_parser(sub)
     return parser
 
 

@@ -63,3 +63,20 @@ def map_boxes(rgb: np.ndarray, cmap: str, tolerance: float = 0.03) -> list[tuple
             if y1 - y0 > 4:
                 boxes.append((int(x0), int(y0), int(x1), int(y1)))
     return sorted(boxes, key=lambda b: b[2] - b[0], reverse=True)
+
+
+def decode_grid(file_descriptor_set: bytes, payload: bytes) -> tuple[np.ndarray, object]:
+    """``(cells, message)`` of a protobuf ``foxglove.Grid``, decoded as a client does: from its schema.
+
+    ``file_descriptor_set`` is the channel's schema (the bytes of a ``FileDescriptorSet``); the
+    cells are the first float32 field, shaped ``(rows, column_count)``.
+    """
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for proto in descriptor_pb2.FileDescriptorSet.FromString(file_descriptor_set).file:
+        pool.Add(proto)
+    grid = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.Grid")).FromString(payload)
+    assert grid.cell_stride == 4 and grid.row_stride == 4 * grid.column_count
+    cells = np.frombuffer(grid.data, dtype="<f4").reshape(-1, grid.column_count)
+    return cells, grid

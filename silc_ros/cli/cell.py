@@ -108,6 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", help="write the supervisor's JSON summary here")
     p.add_argument("--log-level", default="warn", choices=("debug", "info", "warn", "error"),
                    help="ROS log level of printer and controller (default warn)")
+    p.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+                   help="also serve the cell live to Foxglove (msg-tools foxglove on ws://127.0.0.1:PORT, default "
+                        "8765; layout: share/silc_ros/config/foxglove_layout.json, or <bag>/cell/ for this cell). "
+                        "The job starts once the bridge is subscribed to every cell topic, so every layer reaches "
+                        "it; a bridge that exits (port taken) stops the job")
     return p
 
 
@@ -307,6 +312,44 @@ def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: 
         print(f"silc-cell: no report: {exc}", file=sys.stderr)
 
 
+FOXGLOVE_UNITS = {ri.TOPOGRAPHY_SCAN: "nm", ri.TOPOGRAPHY_IMAGE: "nm", ri.PULSE_WIDTH_MAP: "us"}
+FOXGLOVE_LAYOUT = "foxglove_layout.json"
+
+
+def foxglove_layout_json(namespace: str) -> str:
+    """The Foxglove layout of the cell in ``namespace`` (``config/foxglove_layout.json`` is the root one's)."""
+    from msg_tools.foxglove import field_name, grid_topic, status_key, values_topic
+
+    from ..report.foxglove_layout import CellTopics, cell_layout
+    diagnostics = ri.topic_path(namespace, ri.DIAGNOSTICS)
+    return cell_layout(CellTopics(
+        grid=grid_topic(ri.topic_path(namespace, ri.TOPOGRAPHY_SCAN)),
+        image=ri.topic_path(namespace, ri.TOPOGRAPHY_IMAGE), values=values_topic(diagnostics),
+        diagnostics=diagnostics, job_command=ri.topic_path(namespace, ri.JOB_COMMAND),
+        metrics=status_key(ri.DIAG_SUPERVISOR_METRICS), progress=status_key(ri.DIAG_SUPERVISOR_PROGRESS),
+        grid_field=field_name(FOXGLOVE_UNITS[ri.TOPOGRAPHY_SCAN])))
+
+
+def _start_foxglove(cell: Cell, port: int, namespace: str, bag: Path, recording: threading.Event) -> None:
+    """The Foxglove bridge as one more child serving the cell's topics (scans, images in nm; maps in µs).
+
+    The cell's layout goes to ``<bag>/cell/foxglove_layout.json`` once the recorder has made the bag.
+    """
+    layout = bag / CELL_DIR / FOXGLOVE_LAYOUT
+
+    def write_layout() -> None:
+        if recording.wait(timeout=60):
+            layout.parent.mkdir(parents=True, exist_ok=True)
+            layout.write_text(foxglove_layout_json(namespace))
+            print(f"silc-cell: Foxglove layout of this cell: {layout}", flush=True)
+    threading.Thread(target=write_layout, daemon=True).start()
+    command = [sys.executable, "-m", "msg_tools.cli", "foxglove", "--port", str(port),
+               *(f"--unit={ri.topic_path(namespace, topic)}={unit}" for topic, unit in FOXGLOVE_UNITS.items()),
+               *(ri.topic_path(namespace, topic) for topic in ri.CELL_TOPICS)]
+    proc = cell.start("foxglove", command, stdout=subprocess.PIPE)
+    _forward(proc.stdout, "silc-cell: ", only="foxglove: serving")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from ..laws.presets import preset
@@ -368,7 +411,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for item in args.controller_param:
         controller += ["-p", item]
     supervisor = ros_common + _param("layers", args.layers) + _param("job_id", job_id) \
-        + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \
+        + _param("extra_subscribers", 1 + (args.foxglove is not None)) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
         + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json))
     topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
@@ -413,6 +456,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics],
                          stdout=subprocess.PIPE)
         _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
+        if args.foxglove is not None:
+            _start_foxglove(cell, args.foxglove, args.namespace, bag, recording)
         for name in NODES:
             launch(name)
         parts = (resume_parts or []) + [str(part.relative_to(bag)) if part != bag else "."]
@@ -427,10 +472,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     continue
                 code = rc
                 break
-            for name in ("recorder", "printer", "controller"):
-                rc = cell.procs[name].poll()
+            for name in ("recorder", "printer", "controller", "foxglove"):
+                rc = cell.procs[name].poll() if name in cell.procs else None
                 if rc is not None and not interrupted:
-                    if name != "recorder" and respawn(name, rc):
+                    if name not in ("recorder", "foxglove") and respawn(name, rc):
                         continue
                     print(f"silc-cell: {name} exited early with code {rc}; stopping the job", file=sys.stderr)
                     interrupted.append(f"{name} exit")
@@ -440,7 +485,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             _write_job_file(bag, args, parts)
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
-        cell.stop(["recorder"])
+        cell.stop(["recorder", "foxglove"])
         if interrupted and interrupted[0].startswith("SIG"):
             code = EXIT_INTERRUPTED
         elif interrupted:          # a node died under the supervisor and could not be restarted
