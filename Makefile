@@ -38,6 +38,8 @@ bench: setup
 	$(PY) benchmarks/bench_constrained.py
 	$(PY) benchmarks/bench_rmc.py
 	$(PY) benchmarks/bench_cell.py
+	$(PY) benchmarks/bench_report.py
+	$(PY) benchmarks/bench_foxglove.py
 
 ## 50 consecutive cell jobs: no hang, no leaked process, flat fds and memory
 soak: setup

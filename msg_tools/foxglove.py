@@ -167,8 +167,13 @@ class _Topic:
     def __init__(self, name: str, type_name: str, raw: Any, grid: Any = None, values: Any = None) -> None:
         self.name, self.type_name, self.raw, self.grid, self.values = name, type_name, raw, grid, values
         self.msg_class = get_message_class(type_name)
+        self.channels = [c for c in (raw, grid, values) if c is not None]
         self.pending: tuple[bytes, int] | None = None
         self.next_due = 0.0
+
+    def has_sinks(self) -> bool:
+        """Whether any client listens to the topic or one of its derived channels."""
+        return any(channel.has_sinks() for channel in self.channels)
 
 
 class FoxgloveBridge:
@@ -234,6 +239,8 @@ class FoxgloveBridge:
     # -- messages ----------------------------------------------------------------------------------------
     def on_message(self, entry: _Topic, data: bytes) -> None:
         """DDS callback: small payloads at once, large ones into the topic's latest-only mailbox."""
+        if not entry.has_sinks():              # no viewer subscribed to this topic or its derived channel
+            return
         now = time.time_ns()
         if len(data) < self.options.large_bytes:
             self.forward(entry, data, now)
@@ -246,8 +253,9 @@ class FoxgloveBridge:
 
     def forward(self, entry: _Topic, data: bytes, log_time_ns: int) -> None:
         """Log the raw CDR payload and its derived messages."""
-        entry.raw.log(data, log_time=log_time_ns)
-        self.forwarded += 1
+        if entry.raw.has_sinks():
+            entry.raw.log(data, log_time=log_time_ns)
+            self.forwarded += 1
         if entry.grid is not None and entry.grid.has_sinks():
             self._log_grid(entry, data, log_time_ns)
         elif entry.values is not None and entry.values.has_sinks():

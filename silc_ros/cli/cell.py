@@ -290,7 +290,7 @@ def _part_pictures(record) -> dict:
     last = 1 if record.run_to_run else max(printed)
     return {"scans_nm": record.scans, "desired_nm": reference.total_nm(last),
             "pitch_um": float(record.printer_config.get("pitch_um", 1.0)),
-            "part_label": f"part: job {record.job_id}, seed {record.printer_config.get('seed', '?')}"}
+            "part_label": f"the part: AFM scans of {len(printed)} layers recorded in the bag"}
 
 
 def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: Path) -> None:
