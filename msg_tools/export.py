@@ -161,9 +161,6 @@ class PngOptions:
             return None
         return (0.0, shape[1] * self.pitch_um, shape[0] * self.pitch_um, 0.0)
 
-    @property
-    def axis_unit(self) -> str:
-        return "µm" if self.pitch_um is not None else "px"
 
 
 def file_stem(topic: str, message: ArrayMessage, index: int) -> str:
@@ -190,8 +187,8 @@ def draw_message(ax: Any, message: ArrayMessage, options: PngOptions, value_rang
     low, high = value_range if value_range is not None else (float(np.min(grid)), float(np.max(grid)))
     image = ax.imshow(grid, cmap=HEIGHTMAP_CMAP, vmin=low, vmax=high if high > low else low + 1,
                       extent=options.extent(grid.shape), interpolation="nearest")
-    ax.set_xlabel(f"col ({options.axis_unit})")
-    ax.set_ylabel(f"row ({options.axis_unit})")
+    ax.set_xlabel("x (µm)" if options.pitch_um is not None else "col (px)")
+    ax.set_ylabel("y (µm)" if options.pitch_um is not None else "row (px)")
     return image
 
 
@@ -237,7 +234,7 @@ def export_png(data: ExportedTopic, out: Path, grid: bool, options: PngOptions |
         image = draw_message(ax, message, options, options.value_range)
         if image is not None:
             fig.colorbar(image, ax=ax, label=options.colorbar_label)
-        ax.set_title(_title(data.topic, message, f"t={int(t)} ns"), fontsize=8)
+        ax.set_title(f"{_title(data.topic, message)}\nlog time {int(t)} ns", fontsize=8)
         stem = file_stem(data.topic, message, i)
         if stem in used:                      # the same identity again (a re-published layer)
             stem = f"{stem}_{i:05d}"
