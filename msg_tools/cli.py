@@ -1,4 +1,4 @@
-"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, pub, list, hz, export).
+"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, pub, list, hz, export, foxglove).
 
 Each verb module registers itself with one ``add_parser(subparsers)`` line in
 :func:`build_parser`.
@@ -9,7 +9,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from . import echo, export, hz, info, lifecycle, play, pub, record, topics
+from . import echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
 from .runtime import RosArgsError, split_ros_args
 
 DESCRIPTION = """\
@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     hz.add_parser(sub)
     export.add_parser(sub)
     lifecycle.add_parser(sub)
+    foxglove.add_parser(sub)
     return parser
 
 
