@@ -104,7 +104,8 @@ def add_parser(subparsers: Any) -> None:
                               formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
     nodes = sub.add_parser("nodes", help="list the managed nodes in the graph")
-    nodes.add_argument("--wait", type=float, default=1.0, help="discovery time, s (default 1)")
+    nodes.add_argument("--wait", type=float, default=2.0,
+                       help="discovery time, s (default 2; there is no daemon that already knows the graph)")
     for name, text in (("get", "print the node's current state"), ("list", "list the transitions available now"),
                        ("set", "trigger a transition")):
         q = sub.add_parser(name, help=text)

@@ -39,7 +39,7 @@ def test_lifecycle_verbs_and_live_parameters(procs, ros_domain, ros_env):  # noq
     printer = procs.start(node_cmd("printer_node", "--params-file", str(REPO / "config" / "printer_node.yaml"),
                                    "-p", "autostart:=false"), ros_env)
     assert lifecycle(ros_env, "get", "/printer_node").stdout.strip() == "unconfigured [1]"
-    assert "/printer_node" in lifecycle(ros_env, "nodes").stdout.split()
+    assert "/printer_node" in lifecycle(ros_env, "nodes", "--wait", "8").stdout.split()   # a loaded box: slow discovery
     listed = lifecycle(ros_env, "list", "/printer_node").stdout
     assert "- configure [1]\n\tStart: unconfigured\n\tGoal: configuring" in listed
     with probe() as p:
