@@ -8,9 +8,22 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .bag_reader import open_bag_summary, read_bag
-from .qos import adapted_qos
+from .qos import RECORD_DEPTH, adapted_qos
 from .runtime import StopFlag, ros_node
 from .typesupport import get_message_class
+
+# Publishers keep the last min(messages of the topic, MAX_DEPTH) samples (at least
+# RECORD_DEPTH), and wait for reliable subscribers' acknowledgements after every half
+# depth of messages, so no unacknowledged sample is ever replaced: --rate 0 is lossless.
+# (Acknowledgements follow the writer's heartbeats, about every few seconds in Fast DDS,
+# hence a deep history rather than frequent waits.)
+MAX_DEPTH = 10_000
+ACK_WAIT_S = 10.0
+
+
+def publisher_depth(message_count: int) -> int:
+    """Keep-last depth of the publisher of a topic with ``message_count`` recorded messages."""
+    return max(RECORD_DEPTH, min(message_count, MAX_DEPTH))
 
 
 @dataclass
@@ -63,26 +76,62 @@ def _wait_for_subscribers(publishers: dict[str, Any], count: int, timeout_s: flo
     return []
 
 
+def remap_arguments(remap: dict[str, str]) -> list[str]:
+    """ROS arguments (``-r FROM:=TO`` each) that make rcl remap the player's publishers.
+
+    This is rclpy's current form (``rclpy.init(args=[..., '--ros-args', '-r',
+    'FROM:=TO'])``), as ``ros2 bag play --remap`` passes its remaps to the
+    player node; nothing deprecated, nothing printed.
+    """
+    return [arg for source, target in remap.items() for arg in ("-r", f"{source}:={target}")]
+
+
+def playable_topics(topics: list[Any]) -> tuple[list[Any], list[str]]:
+    """Split topics into those ``play`` publishes and the skipped ones (with the reason).
+
+    Service-event topics (``.../_service_event``) are not republished, as
+    ``ros2 bag play`` does not without ``--publish-service-requests``; a type
+    that cannot be imported here is skipped.
+    """
+    playable, skipped = [], []
+    for topic in topics:
+        if topic.name.endswith("/_service_event"):
+            skipped.append(f"{topic.name} (service events)")
+            continue
+        try:
+            get_message_class(topic.type)
+        except ValueError:
+            skipped.append(f"{topic.name} ({topic.type or 'no type'}: cannot import)")
+            continue
+        playable.append(topic)
+    return playable, skipped
+
+
 def run_play(options: PlayOptions) -> int:
     """Play the bag; exit 1 when the subscriber wait times out, 0 otherwise."""
     summary = open_bag_summary(options.bag)
     qos_by_topic = ({t.name: t.offered_qos_profiles for t in summary.metadata.topics}
                     if summary.metadata else {})
-    selected = [t for t in summary.topics if options.topics is None or t.name in options.topics]
+    wanted = [t for t in summary.topics if options.topics is None or t.name in options.topics]
+    selected, skipped = playable_topics(wanted)
+    if skipped:
+        print(f"play: skipping {len(skipped)} topic(s): {', '.join(sorted(skipped))}",
+              file=sys.stderr)
     if not selected:
         print(f"play: no matching topics in {options.bag}", file=sys.stderr)
         return 1
     if not summary.complete:
         print("play: bag is INCOMPLETE; playing the readable part "
               f"(run `msg-tools reindex {options.bag}`)", file=sys.stderr)
-    with ros_node("msg_tools_player") as (node, flag):
+    with ros_node("msg_tools_player", remap_arguments(options.remap)) as (node, flag):
         publishers: dict[str, Any] = {}
         outputs: dict[str, str] = {}
         for topic in selected:
-            out = options.remap.get(topic.name, topic.name)
-            outputs[topic.name] = out
-            publishers[out] = node.create_publisher(
-                get_message_class(topic.type), out, adapted_qos(qos_by_topic.get(topic.name)))
+            publisher = node.create_publisher(
+                get_message_class(topic.type), topic.name,
+                adapted_qos(qos_by_topic.get(topic.name), depth=publisher_depth(topic.message_count)))
+            outputs[topic.name] = publisher.topic_name   # after rcl applied the remap rules
+            publishers[publisher.topic_name] = publisher
         if options.wait_for_subscribers > 0:
             missing = _wait_for_subscribers(publishers, options.wait_for_subscribers,
                                             options.wait_timeout_s, flag)
@@ -95,6 +144,7 @@ def run_play(options: PlayOptions) -> int:
               f"{options.rate:g}{' (as fast as possible)' if options.rate <= 0 else ''}",
               flush=True)
         published = 0
+        unacked: dict[str, int] = {}
         while not flag.stopped:
             start_wall = time.monotonic()
             first_log: int | None = None
@@ -108,8 +158,15 @@ def run_play(options: PlayOptions) -> int:
                                  / options.rate, flag)
                     if flag.stopped:
                         break
-                publishers[outputs[message.topic]].publish(message.data)
+                publisher = publishers[outputs[message.topic]]
+                publisher.publish(message.data)
                 published += 1
+                unacked[publisher.topic_name] = unacked.get(publisher.topic_name, 0) + 1
+                if unacked[publisher.topic_name] >= publisher.qos_profile.depth // 2:
+                    # Keep-last history: let reliable readers catch up before older samples
+                    # could be overwritten (what makes --rate 0 lossless).
+                    publisher.wait_for_all_acked(_duration(ACK_WAIT_S))
+                    unacked[publisher.topic_name] = 0
             if not options.loop:
                 break
         for publisher in publishers.values():
@@ -129,10 +186,14 @@ def add_parser(subparsers: Any) -> None:
         "play", help="publish the messages of a bag with the recorded timing",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=("Publish the recorded serialized bytes (no re-encoding) on their topics,\n"
-                     "spaced like the recorded receive times divided by --rate. Publishers are\n"
-                     "reliable keep-last 100 (transient-local if the recorded publishers were).\n"
-                     "Use --wait-for-subscribers so subscribers that are still starting do not\n"
-                     "miss the first messages (exit code 1 if they do not appear in time)."),
+                     "spaced like the recorded receive times divided by --rate (0: as fast as\n"
+                     "possible). Publishers are reliable keep-last max(100, messages of the topic\n"
+                     "up to 10000), transient-local if the recorded publishers were, and wait for\n"
+                     "reliable subscribers to acknowledge every half depth, so a reliable\n"
+                     "subscriber gets every message even at --rate 0. Split bags play file after\n"
+                     "file. Service-event topics and types that cannot be imported are skipped\n"
+                     "(one warning). Use --wait-for-subscribers so subscribers that are still\n"
+                     "starting do not miss the first messages (exit code 1 if they do not appear)."),
         epilog="examples:\n  msg-tools play bags/run1 --rate 2\n"
                "  msg-tools play bags/run1 --topics /a --remap /a:=/replay/a "
                "--wait-for-subscribers 1 --wait-timeout 10")
