@@ -61,8 +61,12 @@ def test_pad_with_the_constrained_law_equals_silc_sim(ros_env, tmp_path):
     options = DesignOptions(preset="test4", algorithm="silc_mpc_constrained", margin_weight=0.2)
     reference, sim = _simulation(options, "pad", layers, seed)
     _assert_cell_equals_simulation(bag, reference, sim, layers)
-    custom = merged_record(bag, None).custom_data
+    record = merged_record(bag, None)
+    custom = record.custom_data
     assert custom["pattern"] == "pad" and "margin weight 0.2" in custom["law"]
+    # the report's part pictures draw the recorded reference beside the result
+    from silc_ros.cli.cell import _part_pictures
+    np.testing.assert_array_equal(_part_pictures(record)["desired_nm"], reference.total_nm(layers))
     assert "-p algorithm:=silc_mpc_constrained" in custom["controller_params"]
     assert "-p margin_weight:=0.2" in custom["controller_params"]
 

@@ -273,15 +273,16 @@ def _complete_parts(bag: Path) -> None:
 
 def _part_pictures(record) -> dict:
     """The part's pictures of a recorded job for ``write_report``: its scans, ``g_d(L)``, the pitch."""
-    from ..model.references import flat_film
     printed = [layer for layer in record.scans if layer >= 1]
     if 0 not in record.scans or not printed:
         return {}
-    reference = flat_film(record.scans[0].shape, record.increment_nm)
+    reference = record.job_reference()       # the recorded reference (a pattern), or the flat film
     last = 1 if record.run_to_run else max(printed)
+    pattern = record.custom_data.get("pattern", "flat")
     return {"scans_nm": record.scans, "desired_nm": reference.total_nm(last),
             "pitch_um": float(record.printer_config.get("pitch_um", 1.0)),
-            "part_label": f"the part: AFM scans of {len(printed)} layers recorded in the bag"}
+            "part_label": f"the part: AFM scans of {len(printed)} layers recorded in the bag"
+                          + ("" if pattern == "flat" else f" (pattern {pattern})")}
 
 
 def _write_report(bag: Path, report: Path, namespace: str, title: str, summary: Path) -> None:
