@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import argparse
+import fcntl
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -14,6 +16,28 @@ from .runtime import ros_node, spin_until
 from .typesupport import get_message_class
 
 RESCAN_PERIOD_S = 0.5
+
+
+def hold_recording_lock(mcap_path: str | os.PathLike[str]) -> int:
+    """Take an exclusive ``flock`` on the MCAP file being written; the kernel drops it when the recorder dies."""
+    fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def recorder_alive(mcap_path: str | os.PathLike[str]) -> bool:
+    """Whether a live ``msg-tools record`` still writes ``mcap_path`` (then it must not be reindexed)."""
+    try:
+        fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
 
 
 @dataclass
@@ -82,6 +106,7 @@ def run_record(options: RecordOptions) -> int:
     except BagExistsError as exc:
         print(f"record: {exc}", file=sys.stderr)
         return 2
+    lock = hold_recording_lock(writer.mcap_path)
     try:
         with ros_node("msg_tools_recorder") as (node, flag):
             recorder = Recorder(node, writer, options)
@@ -94,6 +119,7 @@ def run_record(options: RecordOptions) -> int:
             spin_until(node, flag)
     finally:
         writer.close()
+        os.close(lock)
     print(f"record: wrote {writer.message_count} messages on {len(writer.topics)} topics "
           f"to {writer.bag_dir}", flush=True)
     return 0

@@ -33,6 +33,7 @@ DDS stays on loopback (``msg_tools/data/fastdds_loopback.xml``); set
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import signal
@@ -45,6 +46,7 @@ from typing import Sequence
 
 from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
+from ..cell.jobdir import JobLock, JobLocked, holder_pid
 from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
@@ -52,7 +54,27 @@ from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record
 from .options import parse_float_list, parse_grid
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
+#: Exit codes of the supervisor that are the job's outcome (any other exit is a crash and is restarted).
+SUPERVISOR_OUTCOMES = (0, EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED)
 GRACE_S = 10.0
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGTERM):
+    """A ``preexec_fn`` making the child get ``sig`` when this process dies (Linux ``PR_SET_PDEATHSIG``).
+
+    Runs in the child between fork and exec, so it also covers SIGKILL of ``silc-cell``; if the
+    parent died before the call, the child exits at once. ``prctl`` is looked up here, in the
+    parent, so the child only calls it.
+    """
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(EXIT_FAILED)
+    return preexec
 
 
 def _node_param(text: str) -> str:
@@ -133,10 +155,11 @@ class Cell:
         self.env = env
         self.procs: dict[str, subprocess.Popen] = {}
         self.stop_requested = ""
+        self.preexec = die_with_parent(signal.SIGTERM)   # SIGTERM: the recorder finalises the bag
 
     def start(self, name: str, cmd: list[str], stdout=None) -> subprocess.Popen:
         proc = subprocess.Popen(cmd, env=self.env, stdout=stdout, stdin=subprocess.DEVNULL,
-                                start_new_session=True, text=stdout is not None)
+                                start_new_session=True, text=stdout is not None, preexec_fn=self.preexec)
         self.procs[name] = proc
         return proc
 
@@ -244,12 +267,15 @@ def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Pa
 def _complete_parts(bag: Path) -> None:
     """Reindex every part of the job whose recorder was killed (no summary/footer)."""
     from msg_tools.bag_reader import find_mcap_file, has_footer
+    from msg_tools.record import recorder_alive
     from msg_tools.reindex import reindex
     for part in bag_parts(bag):
         try:
             mcap = find_mcap_file(part)
         except (FileNotFoundError, OSError):
             continue
+        if mcap.is_file() and recorder_alive(mcap):
+            raise JobLocked(part, 0)
         if mcap.is_file() and not has_footer(mcap):
             result = reindex(part)
             print(f"silc-cell: {part} was incomplete (recorder killed); reindexed: {result.message_count} "
@@ -403,6 +429,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"silc-cell: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS
+    holder = holder_pid(bag)
+    if holder:
+        print(f"silc-cell: {JobLocked(bag, max(holder, 0))}", file=sys.stderr)
+        return EXIT_BAD_ARGS
     if resume_parts is None:
         try:
             prepare_bag_dir(bag, force=args.force)
@@ -410,8 +440,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"silc-cell: bag directory {bag} exists and is not empty (use --force to overwrite)",
                   file=sys.stderr)
             return EXIT_BAD_ARGS
-    else:
-        _complete_parts(bag)
+    try:
+        lock = JobLock(bag)                   # held until this process ends (released by the kernel)
+    except JobLocked as exc:
+        print(f"silc-cell: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    if resume_parts is not None:
+        try:
+            _complete_parts(bag)
+        except JobLocked as exc:
+            lock.release()
+            print(f"silc-cell: {exc} (its recorder is still writing; nothing was reindexed)", file=sys.stderr)
+            return EXIT_BAD_ARGS
     report = None if args.no_report else Path(args.report) if args.report else bag / "report.png"
     summary_json = Path(args.summary_json).resolve() if args.summary_json else \
         (bag / CELL_DIR / "summary.json").resolve()
@@ -502,7 +542,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 job_written = True
             rc = cell.procs["supervisor"].poll()
             if rc is not None:
-                if rc < 0 and respawn("supervisor", rc):
+                if rc not in SUPERVISOR_OUTCOMES and respawn("supervisor", rc):
                     continue
                 code = rc
                 break
@@ -537,6 +577,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     finally:
         cell.kill_all()
+        lock.release()
         for sig, old in previous.items():
             signal.signal(sig, old)
 

@@ -18,6 +18,7 @@ import math
 import os
 import signal
 import sys
+import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -28,6 +29,8 @@ from ..model.kernels import DEFAULT_KERNEL_SUM_NM_PER_UM, gaussian_kernel
 from ..model.plant import NOISE_MODES, PrinterConfig
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: A node that ends on an unexpected exception (a bug, not bad input) exits with this code (EX_SOFTWARE).
+EXIT_INTERNAL = 70
 
 
 class ParameterError(ValueError):
@@ -463,7 +466,12 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
         except ParameterError as exc:
             print(f"{prog}: parameter error: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETERS
-        spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)))
+        try:
+            spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)))
+        except Exception:  # noqa: BLE001 - a crash is a bug: its traceback, and a code silc-cell restarts on
+            traceback.print_exc()
+            print(f"{prog}: internal error; exiting with code {EXIT_INTERNAL}", file=sys.stderr, flush=True)
+            return EXIT_INTERNAL
         code = int(getattr(node, "exit_code", EXIT_OK))
         if flag.stopped and not getattr(node, "done", False):
             if hasattr(node, "on_interrupt"):

@@ -28,6 +28,7 @@ from rclpy.node import Node
 
 from ..cell.durable_state import FileStore
 from ..cell.events import CommandOut, Diag, Finished, Say, SummaryOut, Transition
+from ..cell.jobdir import better_summary
 from ..cell.supervisor_job import GraphView, SupervisorJob, SupervisorOptions
 from ..model.references import DEFAULT_INCREMENT_NM
 from . import interface as ri
@@ -155,6 +156,15 @@ class SupervisorNode(Node):
         path = self.param_values["summary_json"]
         if path:
             target = Path(path)
+            try:
+                old = json.loads(target.read_text()) if target.exists() else None
+            except (OSError, ValueError):
+                old = None
+            if not better_summary(old, out.summary):
+                print(f"[supervisor] kept {target}: it records a better outcome of job {self.job_id} "
+                      f"({old.get('outcome')}, {old.get('completed_layers')} layers) than this run's "
+                      f"{out.outcome}", file=sys.stderr, flush=True)
+                return
             target.parent.mkdir(parents=True, exist_ok=True)
             tmp = target.with_name(f".{target.name}.tmp")
             tmp.write_text(json.dumps(dict(out.summary), indent=2))

@@ -1,0 +1,116 @@
+"""The launcher's own faults: ``silc-cell`` SIGKILLed takes its children with it; a node that exits with an
+error (not by a signal) is restarted like a killed one; one cell per job directory (an OS lock), and a bag
+whose recorder is alive is never reindexed.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, wait_until
+from msg_tools.bag_reader import find_mcap_file, has_footer
+from msg_tools_helpers import cli_cmd
+from ros_cell_helpers import REPO, cell_cmd, descendants
+
+LAYERS = 8
+FAULT_INJECT = REPO / "tests" / "fault_inject"
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie waiting for its reaper has ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_sigkill_of_silc_cell_ends_its_children_and_the_job_resumes(ros_env, tmp_path):
+    bag = tmp_path / "bag"
+    children: list[int] = []
+    ended: list[float] = []
+
+    def on_line(run: CellRun, line: str) -> None:
+        if not children and run.layers_seen and run.layers_seen[-1] >= 3:
+            children.extend(descendants(run.proc.pid) - {run.proc.pid})
+            os.kill(run.proc.pid, signal.SIGKILL)
+            killed_at = time.monotonic()
+            while any(alive(pid) for pid in children) and time.monotonic() - killed_at < 10:
+                time.sleep(0.01)
+            ended.append(time.monotonic() - killed_at)
+
+    run = CellRun(ros_env, *cell_args(bag, LAYERS, 5, "--pace", "0.3"), on_line=on_line)
+    run.proc.wait(timeout=120)
+    wait_until(lambda: bool(ended), 30, "the children to end")
+    survivors = [pid for pid in children if alive(pid)]
+    run.kill()
+    assert len(children) == 4, children                       # recorder, printer, controller, supervisor
+    assert not survivors and ended[0] <= 2.0, f"children alive {ended[0]:.2f} s after the SIGKILL: {survivors}"
+    print(f"silc-cell SIGKILLed after layer 3: its 4 children ended {ended[0]:.2f} s later")
+    # SIGTERM from the kernel (PR_SET_PDEATHSIG) let the recorder finalise its bag
+    assert has_footer(find_mcap_file(bag)), "the bag was not finalised"
+    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", "2")
+    assert resumed.wait(timeout=120) == 0, f"stdout:\n{resumed.stdout}\nstderr:\n{resumed.stderr}"
+    assert "reindexed" not in resumed.stdout
+    assert_job_equals_simulation(bag, LAYERS, 5)
+    summary = json.loads((bag / "cell" / "summary.json").read_text())
+    assert summary["outcome"] == "done" and summary["completed_layers"] == LAYERS
+
+
+@pytest.mark.parametrize("target,code", [("printer", 1), ("supervisor", 70)])
+def test_node_exiting_with_an_error_is_restarted(target, code, ros_env, tmp_path):
+    bag, trigger = tmp_path / "bag", tmp_path / "exit-now"
+    env = dict(ros_env, PYTHONPATH=f"{FAULT_INJECT}{os.pathsep}{ros_env['PYTHONPATH']}",
+               SILC_FAULT_EXIT_TARGET=f"silc_ros.ros.{target}_node", SILC_FAULT_EXIT_FILE=str(trigger),
+               SILC_FAULT_EXIT_CODE=str(code))
+
+    def on_line(run: CellRun, line: str) -> None:
+        if not trigger.with_suffix(".claimed").exists() and run.layers_seen and run.layers_seen[-1] >= 3:
+            trigger.touch()
+
+    run = CellRun(env, *cell_args(bag, LAYERS, 6, "--pace", "0.15"), on_line=on_line)
+    assert run.wait(timeout=150) == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
+    assert (tmp_path / "exit-now.claimed").exists(), "the fault was never injected"
+    assert f"{target}_node exited with code {code}; restarting it" in run.stderr, run.stderr
+    assert_job_equals_simulation(bag, LAYERS, 6)
+
+
+def test_one_cell_per_job_directory(ros_env, tmp_path):
+    bag = tmp_path / "bag"
+    second: list[subprocess.CompletedProcess] = []
+
+    def on_line(run: CellRun, line: str) -> None:
+        if not second and run.layers_seen:
+            for args in (["--resume", str(bag)], cell_args(bag, LAYERS, 8, "--force")):
+                second.append(subprocess.run(cell_cmd(*args), cwd=REPO, env=ros_env, capture_output=True,
+                                             text=True, timeout=60))
+
+    run = CellRun(ros_env, *cell_args(bag, LAYERS, 8, "--pace", "0.2"), on_line=on_line)
+    assert run.wait(timeout=150) == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
+    assert len(second) == 2
+    for res in second:         # refused with one line naming the running cell, nothing touched
+        assert res.returncode == 2, res.stdout + res.stderr
+        assert res.stderr.strip() == f"silc-cell: job directory {bag} is in use by a running cell " \
+                                     f"(pid {run.proc.pid}); wait for it to end or stop it first", res.stderr
+    assert_job_equals_simulation(bag, LAYERS, 8)    # the first cell's job is intact
+    # a part whose recorder is alive (a recorder left from elsewhere) is never reindexed
+    part = bag / "resume_1"
+    recorder = subprocess.Popen(cli_cmd("record", "-o", str(part), "/nothing"), cwd=REPO, env=ros_env,
+                                stdout=subprocess.PIPE, text=True)
+    try:
+        assert "record: recording" in recorder.stdout.readline()
+        res = subprocess.run(cell_cmd("--resume", str(bag)), cwd=REPO, env=ros_env, capture_output=True,
+                             text=True, timeout=60)
+        assert res.returncode == 2 and "its recorder is still writing; nothing was reindexed" in res.stderr, \
+            res.stdout + res.stderr
+        assert not list(part.glob("*.orig")) and not has_footer(find_mcap_file(part))
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        recorder.wait(timeout=30)
+    summary = json.loads((bag / "cell" / "summary.json").read_text())
+    assert summary["outcome"] == "done"
