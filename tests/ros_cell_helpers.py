@@ -29,7 +29,7 @@ from msg_tools_helpers import Processes, procs  # noqa: F401  (fixture re-export
 from silc_ros.cell.controller_job import ControllerJob
 from silc_ros.cell.durable_state import MemoryStore
 from silc_ros.cell.events import CommandOut, Diag, Finished, Log, MapOut, Say, ScanOut, SummaryOut
-from silc_ros.cell.messages import GridMessage, Status
+from silc_ros.cell.messages import GridMessage, Status, scan_image_digest
 from silc_ros.cell.printer_job import PrinterJob
 from silc_ros.cell.supervisor_job import GraphView, SupervisorJob, SupervisorOptions
 from silc_ros.laws.presets import preset
@@ -201,14 +201,20 @@ class Envelope:
     seq: int
     dest: str = field(compare=False)
     payload: Any = field(compare=False)
+    key: Any = field(compare=False, default=None)    # the DDS sample it is (copies share it)
 
 
 class MemoryCell:
-    """Printer, controller and supervisor protocols of one job, wired in memory."""
+    """Printer, controller and supervisor protocols of one job, and a recorder, wired in memory.
+
+    The recorder gets a copy of every scan, image, map and diagnostic (through the same channel, so
+    it can lag or miss them) and reports the sample keys it "wrote" to the supervisor, as
+    ``msg-tools record --status-topic`` does; ``recorder=False`` leaves it out.
+    """
 
     def __init__(self, *, rows: int = 12, cols: int = 12, seed: int = 3, layers: int = 5, job_id: str = "job-mem",
                  layer_timeout_s: float = 2.0, max_retries: int = 3, discovery_timeout_s: float = 30.0,
-                 pace_s: float = 0.0, test: str = "test4") -> None:
+                 pace_s: float = 0.0, test: str = "test4", recorder: bool = True) -> None:
         self.config = PrinterConfig(rows=rows, cols=cols, seed=seed)
         self.design = preset(test)
         self.reference = flat_film(self.config.shape)
@@ -216,7 +222,10 @@ class MemoryCell:
         self.first = preprint_pulse_width_us(self.config)
         self.options = SupervisorOptions(job_id=job_id, layers=layers, layer_timeout_s=layer_timeout_s,
                                          max_retries=max_retries, discovery_timeout_s=discovery_timeout_s,
-                                         settle_s=0.0, pace_s=pace_s, shape=(rows, cols))
+                                         settle_s=0.0, pace_s=pace_s, shape=(rows, cols),
+                                         require_recorded=recorder)
+        self.recorder = recorder
+        self.bag: list[tuple[str, Any]] = []          # what the recorder wrote: (role, content)
         self.stores = {role: MemoryStore(role) for role in ("printer", "controller", "supervisor")}
         self.now = 0.0
         self.queue: list[Envelope] = []
@@ -266,19 +275,25 @@ class MemoryCell:
             self.post(role, self.latest_command)
 
     # -- routing -----------------------------------------------------------------------------
-    def post(self, dest: str, payload: Any, delay: float = 0.0) -> None:
-        heapq.heappush(self.queue, Envelope(self.now + delay, next(self._seq), dest, payload))
+    def post(self, dest: str, payload: Any, delay: float = 0.0, key: Any = None) -> None:
+        heapq.heappush(self.queue, Envelope(self.now + delay, next(self._seq), dest, payload, key))
+
+    def publish(self, payload: Any, *dests: str) -> None:
+        """One sample to several readers (and to the recorder), all copies with the same key."""
+        key = next(self._seq)
+        for dest in dests + (("recorder",) if self.recorder else ()):
+            self.post(dest, payload, key=key)
 
     def route(self, source: str, outputs: list) -> None:
         for out in outputs:
             if isinstance(out, ScanOut):
                 self.scans_out.setdefault(out.layer, []).append(out.array.copy())
                 grid = GridMessage(out.job_id, out.layer, out.array.copy())
-                self.post("controller", grid)
-                self.post("supervisor", grid)
+                self.publish(("scan", grid), "controller", "supervisor")
+                self.publish(("image", scan_image_digest(out.array)), "supervisor")
             elif isinstance(out, MapOut):
                 self.maps_out.setdefault(out.layer, []).append(out.array.copy())
-                self.post("printer", GridMessage(out.job_id, out.layer, out.array.copy()))
+                self.publish(("map", GridMessage(out.job_id, out.layer, out.array.copy())), "printer", "supervisor")
             elif isinstance(out, CommandOut):
                 self.latest_command = out.command
                 self.post("printer", out.command)
@@ -286,7 +301,8 @@ class MemoryCell:
             elif isinstance(out, Diag):
                 self.diags.append((source, out))
                 values = {k: _format(v) for k, v in out.values.items()}
-                self.post("supervisor", Status(out.level, out.name, out.message, f"/{source}_node", values))
+                self.publish(("diagnostics", Status(out.level, out.name, out.message, f"/{source}_node", values)),
+                             "supervisor")
             elif isinstance(out, Say):
                 self.said.append(out)
             elif isinstance(out, Log):
@@ -297,17 +313,24 @@ class MemoryCell:
                 self.finished = out
 
     def deliver(self, envelope: Envelope) -> None:
-        role, payload, now = envelope.dest, envelope.payload, self.now
+        role, payload, now, key = envelope.dest, envelope.payload, self.now, envelope.key
+        kind, content = payload if isinstance(payload, tuple) else ("command", payload)
+        if role == "recorder":
+            self.bag.append((kind, content))
+            self.post("supervisor", ("recorded", {kind: [key]}))      # the recorder's status report
+            return
         if role == "printer":
-            out = self.printer.on_map(payload, now) if isinstance(payload, GridMessage) \
-                else self.printer.on_command(payload, now)
+            out = self.printer.on_map(content, now) if kind == "map" else self.printer.on_command(content, now)
         elif role == "controller":
-            out = self.controller.on_scan(payload, now) if isinstance(payload, GridMessage) \
-                else self.controller.on_command(payload, now)
+            out = self.controller.on_scan(content, now) if kind == "scan" \
+                else self.controller.on_command(content, now)
         else:
             before = len(self.supervisor.metrics)
-            out = self.supervisor.on_scan(payload, now) if isinstance(payload, GridMessage) \
-                else self.supervisor.on_statuses([payload], now)
+            job = self.supervisor
+            out = {"scan": lambda: job.on_scan(content, now, key), "map": lambda: job.on_map(content, now, key),
+                   "image": lambda: job.on_image(content, now, key),
+                   "diagnostics": lambda: job.on_statuses([content], now, key),
+                   "recorded": lambda: job.on_recorded(content, now)}[kind]()
             if len(self.supervisor.metrics) > before:
                 self.last_progress = now
         self.route(role, out)
@@ -335,11 +358,11 @@ class MemoryCell:
                 self.now = max(self.now, envelope.at)
                 fate = adversary(envelope) if adversary is not None else "deliver"
                 if fate == "delay":
-                    self.post(envelope.dest, envelope.payload, 1.5 * self.options.layer_timeout_s)
+                    self.post(envelope.dest, envelope.payload, 1.5 * self.options.layer_timeout_s, envelope.key)
                 elif fate != "drop":
                     self.deliver(envelope)
                     if fate == "duplicate":
-                        self.post(envelope.dest, envelope.payload, 0.05)
+                        self.post(envelope.dest, envelope.payload, 0.05, envelope.key)
             else:
                 self.now = next_tick
                 self.tick()
@@ -353,6 +376,19 @@ class MemoryCell:
     def print_log(self) -> list[int]:
         state = self.stores["printer"].load(self.options.job_id)
         return [] if state is None else [int(v) for v in state["print_log"].reshape(-1, 3)[:, 0]]
+
+    def bag_identities(self) -> set[tuple[str, int]]:
+        """What the recorder holds, as (kind, layer): scans, images (by content), maps, per-layer diagnostics."""
+        digests = {scan_image_digest(c.array): c.layer for k, c in self.bag if k == "scan"}
+        out = set()
+        for kind, content in self.bag:
+            if kind in ("scan", "map"):
+                out.add((kind, content.layer))
+            elif kind == "image" and content in digests:
+                out.add(("image", digests[content]))
+            elif kind == "diagnostics" and content.name in ("printer/layer", "controller/update"):
+                out.add((content.name.split("/")[0], int(content.values["layer"])))
+        return out
 
     def simulation(self):
         return simulate(self.design, self.config, self.options.layers, keep_maps=True)

@@ -6,8 +6,13 @@ delays (past the timeouts) and reorders messages, advances time, and kills any
 role at any step (rebuilt from its durable state, as a restarted process).
 After every step: no layer printed twice, none skipped, and a job that is not
 progressing ends within the configured timeouts. When the adversary stops, the
-job ends: done with the scans of an uninterrupted ``simulate()`` bit for bit, or
-aborted with a reason.
+job ends: done with the scans of an uninterrupted ``simulate()`` bit for bit and
+every layer's scan, image, map and printer diagnostic in the (memory) recorder's
+bag, or aborted with a reason.
+
+Liveness (:class:`TransientFaultCell`): with only transient faults (a bounded number of drops,
+delays shorter than the retry budget and kills that are restored; duplicates and reordering
+free) the job must end ``done``; an abort, even with a reason, is a failure.
 """
 from __future__ import annotations
 
@@ -21,9 +26,8 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 from ros_cell_helpers import MemoryCell
 
 LAYERS, TIMEOUT, RETRIES, DISCOVERY = 4, 2.0, 2, 6.0
-#: Longest a job may go without progress before it must have ended: a supervisor restart's discovery
-#: (ready announcements come after 1 s idle), then every retry of one layer, plus tick granularity.
-BOUND_S = DISCOVERY + (RETRIES + 1) * TIMEOUT + 2.0
+#: The longest a job may go without progress before it must have ended (``bound_s``): a supervisor
+#: restart's discovery (ready announcements come after 1 s idle), every retry of one layer, tick granularity.
 
 
 @functools.lru_cache(maxsize=None)
@@ -32,11 +36,24 @@ def reference_scans() -> tuple[np.ndarray, ...]:
 
 
 class AdversarialCell(RuleBasedStateMachine):
+    retries = RETRIES
+    faults = float("inf")          # drops, delays and kills the adversary may make in one example
+    pace_s = 0.0                   # time between grants (a longer job gives the adversary more to hit)
+
     @initialize()
     def start(self) -> None:
-        self.cell = MemoryCell(layers=LAYERS, layer_timeout_s=TIMEOUT, max_retries=RETRIES,
-                               discovery_timeout_s=DISCOVERY)
+        self.cell = MemoryCell(layers=LAYERS, layer_timeout_s=TIMEOUT, max_retries=self.retries,
+                               discovery_timeout_s=DISCOVERY, pace_s=self.pace_s)
         self.disturbed = 0.0
+        self.faults_left = self.faults
+        self.bound_s = DISCOVERY + (self.retries + 1) * TIMEOUT + self.pace_s + 2.0
+
+    def _fault(self) -> bool:
+        """Spend one fault of the budget; False once it is spent."""
+        if self.faults_left <= 0:
+            return False
+        self.faults_left -= 1
+        return True
 
     def _pick(self, index: int):
         return self.cell.queue[index % len(self.cell.queue)]
@@ -48,20 +65,22 @@ class AdversarialCell(RuleBasedStateMachine):
         self.cell.queue.remove(envelope)
         self.cell.deliver(envelope)
 
-    @precondition(lambda self: self.cell.queue)
+    @precondition(lambda self: self.cell.queue and self.faults_left > 0)
     @rule(index=st.integers(0, 1000))
     def drop(self, index: int) -> None:
+        self._fault()
         self.cell.queue.remove(self._pick(index))
 
     @precondition(lambda self: self.cell.queue)
     @rule(index=st.integers(0, 1000))
     def duplicate(self, index: int) -> None:
         envelope = self._pick(index)
-        self.cell.post(envelope.dest, envelope.payload)
+        self.cell.post(envelope.dest, envelope.payload, key=envelope.key)
 
-    @precondition(lambda self: self.cell.queue)
+    @precondition(lambda self: self.cell.queue and self.faults_left > 0)
     @rule(index=st.integers(0, 1000), delay=st.sampled_from([0.5, TIMEOUT * 1.5, TIMEOUT * 4]))
     def delay(self, index: int, delay: float) -> None:
+        self._fault()
         envelope = self._pick(index)
         envelope.at += delay
 
@@ -72,10 +91,16 @@ class AdversarialCell(RuleBasedStateMachine):
     @rule(dt=st.sampled_from([0.05, 0.3, 1.0, TIMEOUT + 0.1]), data=st.data())
     def advance_through_a_faulty_channel(self, dt: float, data) -> None:
         fates = st.sampled_from(["deliver", "deliver", "deliver", "drop", "duplicate", "delay"])
-        self.cell.advance(dt, adversary=lambda envelope: data.draw(fates))
 
+        def fate(envelope) -> str:
+            chosen = data.draw(fates)
+            return chosen if chosen in ("deliver", "duplicate") or self._fault() else "deliver"
+        self.cell.advance(dt, adversary=fate)
+
+    @precondition(lambda self: self.faults_left > 0)
     @rule(role=st.sampled_from(["printer", "controller", "supervisor"]))
     def kill(self, role: str) -> None:
+        self._fault()
         self.cell.kill(role)
         if role == "supervisor":
             self.disturbed = self.cell.now
@@ -89,11 +114,11 @@ class AdversarialCell(RuleBasedStateMachine):
     def ends_within_the_timeouts(self) -> None:
         if self.cell.finished is None:
             since = self.cell.now - max(self.cell.last_progress, self.disturbed)
-            assert since <= BOUND_S, f"no progress and no end for {since:.1f} s"
+            assert since <= self.bound_s, f"no progress and no end for {since:.1f} s"
 
     def teardown(self) -> None:
         cell = self.cell
-        cell.run(cell.now + 10 * BOUND_S)       # the adversary is gone: the job must end
+        cell.run(cell.now + 10 * self.bound_s)       # the adversary is gone: the job must end
         assert cell.finished is not None, "the job never ended"
         log = cell.print_log()
         assert log == list(range(1, len(log) + 1))
@@ -103,11 +128,29 @@ class AdversarialCell(RuleBasedStateMachine):
                 for sent in cell.scans_out[layer]:
                     np.testing.assert_array_equal(sent, scan, err_msg=f"scan of layer {layer}")
             assert cell.summaries[-1].outcome == "done"
+            needs = {need for n in range(LAYERS + 1) for need in cell.supervisor.bag_needs(n)}
+            assert needs <= cell.bag_identities(), f"done, but the bag lacks {sorted(needs - cell.bag_identities())}"
         else:
             assert cell.supervisor.failure, "aborted without a reason"
             assert cell.summaries[-1].outcome == "failed"
 
 
+class TransientFaultCell(AdversarialCell):
+    """Liveness: at most ``faults`` drops / delays / kills, each costing at most one retry of a generous budget."""
+
+    retries = 8
+    faults = 4
+    pace_s = 1.0
+
+    def teardown(self) -> None:
+        super().teardown()
+        assert self.cell.finished.exit_code == 0, \
+            f"only transient faults, yet the job ended {self.cell.summaries[-1].outcome}: {self.cell.supervisor.failure}"
+
+
 AdversarialCell.TestCase.settings = settings(max_examples=60, stateful_step_count=40, deadline=None,
                                              suppress_health_check=[HealthCheck.too_slow])
+TransientFaultCell.TestCase.settings = settings(max_examples=40, stateful_step_count=40, deadline=None,
+                                                suppress_health_check=[HealthCheck.too_slow])
 test_adversarial_cell = AdversarialCell.TestCase
+test_transient_faults_end_done = TransientFaultCell.TestCase

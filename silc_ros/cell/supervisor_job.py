@@ -17,6 +17,14 @@
    previous grant. A missing piece after ``layer_timeout_s`` gets a
    ``republish`` request (printing is idempotent), at most ``max_retries`` per
    layer, then the job aborts naming what is missing and which node vanished.
+   With ``require_recorded`` (a recorder reports what it wrote, :meth:`on_recorded`)
+   layer ``n`` completes only once the bag holds all of :meth:`bag_needs`: its
+   scan and image, both diagnostics of it and the map of layer ``n + 1``. Samples
+   are identified by their DDS key (source timestamp, publication sequence
+   number), which the supervisor sees on the messages it receives itself, so a
+   lagging recorder (or one that missed a restarted node's first messages) gets
+   the same ``republish`` requests; a bag that cannot be completed fails the job,
+   never ``done``.
 4. ``stop`` and the summary.
 
 Job control: :meth:`pause` (no new grant after the layer in progress; timeouts
@@ -28,7 +36,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -38,6 +46,8 @@ from .durable_state import scalar
 from .events import CommandOut, Diag, Finished, Output, Say, StateStore, SummaryOut, Transition
 from .messages import (
     DIAG_CONTROLLER_READY,
+    DIAG_CONTROLLER_UPDATE,
+    DIAG_PRINTER_LAYER,
     DIAG_PRINTER_READY,
     DIAG_SUPERVISOR_METRICS,
     DIAG_SUPERVISOR_PROGRESS,
@@ -48,6 +58,7 @@ from .messages import (
     JobCommand,
     Status,
     collect_layer_reports,
+    scan_image_digest,
 )
 from .printer_job import IDLE_READY_S
 from .scans import MAX_SCAN_ABS_NM, check_scan
@@ -56,8 +67,15 @@ EXIT_OK, EXIT_FAILED = 0, 1
 #: A node heard of less recently than ``IDLE_READY_S`` plus this (s) counts as vanished in timeout reports.
 SILENCE_MARGIN_S = 1.0
 #: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
-PRINTER_READERS = {"topography_scan": 2, "topography_image": 0, "diagnostics": 1}
-CONTROLLER_READERS = {"pulse_width_map": 1, "diagnostics": 1}
+PRINTER_READERS = {"topography_scan": 2, "topography_image": 1, "diagnostics": 1}
+CONTROLLER_READERS = {"pulse_width_map": 2, "diagnostics": 1}
+#: What the recorder reports, by topic role: ``on_recorded({"scan": [key, ...], ...})``.
+RECORDED_ROLES = ("scan", "image", "map", "diagnostics")
+#: Recorded sample keys not (yet) matched to a message of the job, kept per role (the oldest are forgotten).
+UNMATCHED_KEYS = 4096
+#: How each identity of the bag's record is named in messages.
+WHAT = {"scan": "scan", "image": "image", "map": "map", "printer": "printer diagnostic",
+        "controller": "controller diagnostic"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,6 +95,7 @@ class SupervisorOptions:
     managed: tuple[str, ...] = ()
     max_scan_abs_nm: float = MAX_SCAN_ABS_NM
     shape: tuple[int, int] | None = None      # the job's grid (rows, cols); None = taken from the first scan
+    require_recorded: bool = False            # a layer completes only once the recorder reports it has it all
 
     def __post_init__(self) -> None:
         if self.layers < 1:
@@ -153,6 +172,12 @@ class SupervisorJob:
         self.resumed_from: int | None = None
         self.last_heard: dict[str, float] = {}
         self.nodes = {name: _Managed() for name in options.managed}
+        # what the recorder holds: samples (role, key) -> identities (kind, layer); keys it reported
+        self.sample_ids: dict[tuple[str, Any], list[tuple[str, int]]] = {}
+        self.recorded: dict[str, dict[Any, None]] = {role: {} for role in RECORDED_ROLES}
+        self.in_bag: set[tuple[str, int]] = set()
+        self.scan_digests: dict[str, int] = {}
+        self.pending_images: dict[str, list[Any]] = {}
         self.already_done = self._restore()
 
     # -- durable state -----------------------------------------------------------------------
@@ -211,8 +236,11 @@ class SupervisorJob:
     def on_bad_scan(self, reason: str, now: float) -> list[Output]:
         return [Say(f"ignored a malformed scan: {reason}", stderr=True)]
 
-    def on_scan(self, grid: GridMessage, now: float) -> list[Output]:
-        """A scan: kept (first plausible one per layer of this job) until its layer completes."""
+    def on_scan(self, grid: GridMessage, now: float, key: Any = None) -> list[Output]:
+        """A scan: kept (first plausible one per layer of this job) until its layer completes.
+
+        ``key`` identifies the DDS sample (the recorder reports the keys it wrote).
+        """
         if grid.job_id != self.job_id:
             return []
         self.last_heard["printer"] = now
@@ -220,18 +248,66 @@ class SupervisorJob:
         problem = check_scan(grid.array, shape, self.o.max_scan_abs_nm)
         if problem:
             return [Say(f"ignored the scan of job {grid.job_id} layer {grid.layer}: {problem}", stderr=True)]
+        self._register("scan", key, ("scan", grid.layer))
+        if grid.layer not in self.scan_digests.values():
+            digest = scan_image_digest(grid.array)
+            self.scan_digests[digest] = grid.layer
+            for image_key in self.pending_images.pop(digest, []):
+                self._register("image", image_key, ("image", grid.layer))
         if grid.layer >= self.layer and grid.layer not in self.scans and self.phase in ("running", "discovery"):
             self.scans[grid.layer] = np.array(grid.array, dtype=np.float32)
-            return self.advance(now)
-        return []
+        return self.advance(now)
 
-    def on_statuses(self, statuses: list[Status], now: float) -> list[Output]:
-        """Diagnostics of the cell: per-layer reports, readiness, errors to report."""
+    def on_map(self, grid: GridMessage, now: float, key: Any = None) -> list[Output]:
+        """A map of the job (only its identity matters here: is it in the bag?)."""
+        if grid.job_id == self.job_id:
+            self._register("map", key, ("map", grid.layer))
+        return self.advance(now)
+
+    def on_image(self, digest: str, now: float, key: Any = None) -> list[Output]:
+        """A ``topography_image`` (``digest``: :func:`~silc_ros.cell.messages.image_fields_digest`)."""
+        layer = self.scan_digests.get(digest)
+        if layer is None:
+            self.pending_images.setdefault(digest, []).append(key)
+            while len(self.pending_images) > UNMATCHED_KEYS:
+                self.pending_images.pop(next(iter(self.pending_images)))
+            return []
+        self._register("image", key, ("image", layer))
+        return self.advance(now)
+
+    def on_recorded(self, recorded: Mapping[str, Sequence[Any]], now: float) -> list[Output]:
+        """The recorder wrote these samples (keys by topic role of :data:`RECORDED_ROLES`)."""
+        for role, keys in recorded.items():
+            if role not in self.recorded:
+                continue
+            for key in keys:
+                identities = self.sample_ids.get((role, key))
+                if identities is not None:
+                    self.in_bag.update(identities)
+                    continue
+                unmatched = self.recorded[role]
+                unmatched[key] = None
+                if len(unmatched) > UNMATCHED_KEYS:
+                    unmatched.pop(next(iter(unmatched)))
+        return self.advance(now)
+
+    def _register(self, role: str, key: Any, identity: tuple[str, int]) -> None:
+        if key is None:
+            return
+        self.sample_ids.setdefault((role, key), []).append(identity)
+        if key in self.recorded[role]:        # the recorder's report came first
+            self.in_bag.add(identity)
+
+    def on_statuses(self, statuses: list[Status], now: float, key: Any = None) -> list[Output]:
+        """Diagnostics of the cell: per-layer reports, readiness, errors to report (``key``: the sample)."""
         out: list[Output] = []
         for status in statuses:
             role = status.name.split("/", 1)[0]
             if role in ("printer", "controller"):
                 self.last_heard[role] = now
+            if status.name in (DIAG_PRINTER_LAYER, DIAG_CONTROLLER_UPDATE) and \
+                    status.values.get("job") == self.job_id and status.integer("layer") >= 0:
+                self._register("diagnostics", key, (role, status.integer("layer")))
         for status in collect_layer_reports(statuses, self.job_id, self.uncertainty, self.update_ms):
             if status.name in (DIAG_PRINTER_READY, DIAG_CONTROLLER_READY):
                 self.ready[status.name] = status
@@ -389,12 +465,25 @@ class SupervisorJob:
         self.deadline = now + self.o.layer_timeout_s
         return [self.send("grant")]
 
+    def bag_needs(self, n: int) -> list[tuple[str, int]]:
+        """What the bag must hold once layer ``n`` completes: its scan and image, the printer's and the
+        controller's diagnostics of it, and the map of the next layer (computed from its scan)."""
+        needs = [("scan", n), ("image", n)]
+        if n >= 1:
+            needs += [("printer", n), ("controller", n)]
+        if n < self.layers:
+            needs.append(("map", n + 1))
+        return needs
+
     def _missing(self, n: int) -> list[str]:
         missing = [] if n in self.scans else ["scan"]
         if n >= 1 and n not in self.uncertainty:
             missing.append("printer diagnostic")
         if n >= 1 and n not in self.update_ms:
             missing.append("controller diagnostic")
+        if self.o.require_recorded and not missing:
+            missing += [f"recorded {WHAT[kind]} {layer}" for kind, layer in self.bag_needs(n)
+                        if (kind, layer) not in self.in_bag]
         return missing
 
     def advance(self, now: float) -> list[Output]:

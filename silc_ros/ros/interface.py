@@ -78,6 +78,7 @@ from ..cell.messages import (  # noqa: F401
     DIAG_SUPERVISOR_PROGRESS,
     DIAG_SUPERVISOR_SUMMARY,
     ERROR,
+    IMAGE_FRAME_ID,
     OK,
     ROWS_LABEL,
     WARN,
@@ -88,6 +89,7 @@ from ..cell.messages import (  # noqa: F401
     collect_layer_reports,
     format_value,
     identity_label,
+    image_fields_digest,
     new_job_id,
     parse_command,
     parse_identity,
@@ -101,7 +103,6 @@ TOPOGRAPHY_IMAGE = "topography_image"
 DIAGNOSTICS = "diagnostics"
 CELL_TOPICS = (JOB_COMMAND, PULSE_WIDTH_MAP, TOPOGRAPHY_SCAN, TOPOGRAPHY_IMAGE, DIAGNOSTICS)
 
-IMAGE_FRAME_ID = "afm"
 DATA_DEPTH = 10
 COMMAND_DEPTH = 10
 
@@ -149,6 +150,23 @@ def scan_image(scan_nm: np.ndarray, stamp: Any = None) -> Any:
     if stamp is not None:
         msg.header.stamp = stamp
     return msg
+
+
+def image_digest(msg: Any) -> str:
+    """:func:`~silc_ros.cell.messages.image_fields_digest` of a received ``sensor_msgs/Image``."""
+    return image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
+                               msg.is_bigendian, bytes(msg.data))
+
+
+def sample_key(info: Any) -> tuple[int, int] | None:
+    """The identity of one DDS sample in rclpy's message info: (source timestamp ns, publication sequence number).
+
+    The same sample has the same key in every reader (the recorder reports the keys it wrote).
+    """
+    if not isinstance(info, dict):
+        return None
+    stamp, seq = info.get("source_timestamp"), info.get("publication_sequence_number")
+    return None if stamp is None or seq is None else (int(stamp), int(seq))
 
 
 def label_of(msg: Any) -> str:
