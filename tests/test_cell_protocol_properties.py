@@ -144,8 +144,8 @@ class TransientFaultCell(AdversarialCell):
 
     def teardown(self) -> None:
         super().teardown()
-        assert self.cell.finished.exit_code == 0, \
-            f"only transient faults, yet the job ended {self.cell.summaries[-1].outcome}: {self.cell.supervisor.failure}"
+        outcome, failure = self.cell.summaries[-1].outcome, self.cell.supervisor.failure
+        assert self.cell.finished.exit_code == 0, f"only transient faults, yet the job ended {outcome}: {failure}"
 
 
 AdversarialCell.TestCase.settings = settings(max_examples=60, stateful_step_count=40, deadline=None,
