@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import argparse
 import fcntl
+import hashlib
+import hmac
+import json
 import os
 import sys
 import time
@@ -51,6 +54,58 @@ class RecordOptions:
     force: bool = False
     chunk_size: int = DEFAULT_CHUNK_SIZE
     include_hidden: bool = False
+    status_topic: str = ""
+    status_key_env: str = ""
+
+
+STATUS_PERIOD_S = 0.02
+
+
+def status_auth(key: bytes, fields: dict) -> str:
+    """HMAC-SHA256 (hex, 32 digits) of a status' fields other than ``auth`` (canonical JSON)."""
+    text = json.dumps({k: v for k, v in fields.items() if k != "auth"}, sort_keys=True, separators=(",", ":"))
+    return hmac.new(key, text.encode(), hashlib.sha256).hexdigest()[:32]
+
+
+class RecordStatus:
+    """``--status-topic``: acknowledgements of what the recorder wrote, for a supervisor that must know.
+
+    ``std_msgs/String`` JSON ``{"seq": k, "messages": total, "recorded": {topic: [[source_timestamp_ns,
+    publication_sequence_number], ...]}}`` listing every sample written since the previous status
+    (sent at most every :data:`STATUS_PERIOD_S`, at once when the topic was quiet). A sample has the
+    same key in every reader, so a subscriber can tell which of the messages it received are in
+    the bag. With ``--status-key-env VAR`` the status carries ``auth``, :func:`status_auth` with the
+    key in ``$VAR``.
+    """
+
+    def __init__(self, node: Any, topic: str, key: bytes | None) -> None:
+        from std_msgs.msg import String
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.msg_class, self.key = String, key
+        self.pub = node.create_publisher(String, topic, qos)
+        self.pending: dict[str, list[list[int]]] = {}
+        self.seq = self.messages = 0
+        self.last_sent = 0.0
+
+    def wrote(self, topic: str, info: Any) -> None:
+        self.messages += 1
+        if isinstance(info, dict) and info.get("publication_sequence_number") is not None:
+            self.pending.setdefault(topic, []).append([int(info.get("source_timestamp") or 0),
+                                                       int(info["publication_sequence_number"])])
+        if time.monotonic() - self.last_sent >= STATUS_PERIOD_S:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        self.seq += 1
+        fields = {"seq": self.seq, "messages": self.messages, "recorded": self.pending}
+        if self.key is not None:
+            fields["auth"] = status_auth(self.key, fields)
+        self.pub.publish(self.msg_class(data=json.dumps(fields)))
+        self.pending, self.last_sent = {}, time.monotonic()
 
 
 class Recorder:
@@ -62,6 +117,7 @@ class Recorder:
         self.options = options
         self._subscriptions: dict[str, Any] = {}
         self._wanted = set(options.topics)
+        self.status: RecordStatus | None = None
 
     def scan(self) -> None:
         """Subscribe to every wanted topic that is now visible in the graph."""
@@ -89,6 +145,8 @@ class Recorder:
             now = time.time_ns()
             source = info.get("source_timestamp") if isinstance(info, dict) else None
             self.writer.write(topic, data, now, int(source) if source else now)
+            if self.status is not None:
+                self.status.wrote(topic, info)
 
         self._subscriptions[topic] = self.node.create_subscription(
             msg_class, topic, on_message, recording_qos(), raw=True)
@@ -110,6 +168,10 @@ def run_record(options: RecordOptions) -> int:
     try:
         with ros_node("msg_tools_recorder") as (node, flag):
             recorder = Recorder(node, writer, options)
+            if options.status_topic:
+                key = os.environ.get(options.status_key_env, "") if options.status_key_env else ""
+                recorder.status = RecordStatus(node, options.status_topic, key.encode() if key else None)
+                node.create_timer(STATUS_PERIOD_S * 2.5, recorder.status.flush)
             what = "all topics" if options.all_topics else " ".join(options.topics)
             print(f"record: recording {what} to {writer.mcap_path} "
                   f"(compression {options.compression})", flush=True)
@@ -151,6 +213,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, metavar="BYTES",
                    help="close and write a chunk after this many bytes (default 256 KiB); "
                         "a pending chunk is also written at least every second")
+    p.add_argument("--status-topic", default="", metavar="TOPIC",
+                   help="publish what was written (std_msgs/String JSON: per topic the source timestamp and "
+                        "publication sequence number of every sample written since the last status)")
+    p.add_argument("--status-key-env", default="", metavar="VAR",
+                   help="sign every status (field auth, HMAC-SHA256) with the key in environment variable VAR")
     p.set_defaults(func=lambda a: run_record(RecordOptions(
         output=a.output, topics=a.topics, all_topics=a.all_topics, compression=a.compression,
-        force=a.force, chunk_size=a.chunk_size, include_hidden=a.include_hidden)))
+        force=a.force, chunk_size=a.chunk_size, include_hidden=a.include_hidden,
+        status_topic=a.status_topic, status_key_env=a.status_key_env)))

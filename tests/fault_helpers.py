@@ -118,11 +118,13 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
     Returns counts for the fault table (scans per layer, duplicates, printers that printed).
     """
     from ros_cell_helpers import read_with_rosbags, rosbags_grid
+    from silc_ros.cell.messages import GridMessage, Status, image_fields_digest, parse_label, scan_image_digest
     from silc_ros.cli.cell import bag_parts, merged_record
     from silc_ros.laws.presets import preset
     from silc_ros.loop.simulator import simulate
     from silc_ros.model.plant import PrinterConfig
     from silc_ros.ros import interface as ri
+    from silc_ros.ros.bag_record import part_key
 
     log = print_log(bag)
     assert sorted(log[:, 0].tolist()) == list(range(1, layers + 1)), f"print log layers {log[:, 0].tolist()}"
@@ -133,30 +135,77 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
     for layer in range(1, layers + 1):
         np.testing.assert_array_equal(record.maps[layer], sim.pulse_widths_us[layer - 1], err_msg=f"map {layer}")
         np.testing.assert_array_equal(record.scans[layer], sim.scans_nm[layer - 1], err_msg=f"scan {layer}")
-    # the independent reader: every scan of a layer (re-publications included) is the same array
+    # the independent reader: every genuine scan of a layer (re-publications included) is the same array, and
+    # the bag holds every layer's map, scan, image and printer diagnostic (messages not signed with the run's
+    # key, i.e. from other participants, are left out)
     scans: dict[int, list[np.ndarray]] = {}
     printed: dict[int, int] = {}
+    held: set[tuple[str, int]] = set()
+    images: set[str] = set()
     for part in bag_parts(bag):
         if not (part / "metadata.yaml").exists():
             continue
+        key = part_key(bag, part)
         for topic, _type, msg in read_with_rosbags(part):
-            if topic == "/topography_scan":
-                _job, layer, array = rosbags_grid(msg)
-                scans.setdefault(layer, []).append(array)
+            if topic in ("/topography_scan", "/pulse_width_map"):
+                try:
+                    job, layer, auth = parse_label(msg.layout.dim[0].label)
+                    _job, _layer, array = rosbags_grid(msg)
+                except (ValueError, IndexError, KeyError, AssertionError):
+                    continue
+                if key is not None and not key.grid_ok(GridMessage(job, layer, array, auth)):
+                    continue
+                held.add((topic, layer))
+                if topic == "/topography_scan":
+                    scans.setdefault(layer, []).append(array)
+            elif topic == "/topography_image":
+                images.add(image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
+                                               msg.is_bigendian, bytes(msg.data)))
             elif topic == "/diagnostics":
                 for status in msg.status:
                     values = {kv.key: kv.value for kv in status.values}
-                    if status.name == ri.DIAG_PRINTER_LAYER and values.get("republished") == "false":
-                        printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
+                    decoded = Status(int(status.level), status.name, status.message, status.hardware_id, values)
+                    if key is not None and not key.status_ok(decoded):
+                        continue
+                    if status.name == ri.DIAG_PRINTER_LAYER:
+                        held.add(("printer", int(values["layer"])))
+                        if values.get("republished") == "false":
+                            printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
     for layer, arrays in scans.items():
         for array in arrays[1:]:
             np.testing.assert_array_equal(array, arrays[0], err_msg=f"re-published scan {layer}")
+    missing = [f"scan {n}" for n in range(layers + 1) if ("/topography_scan", n) not in held] \
+        + [f"image {n}" for n in range(layers + 1) if scan_image_digest(record.scans[n]) not in images] \
+        + [f"map {n}" for n in range(1, layers + 1) if ("/pulse_width_map", n) not in held] \
+        + [f"printer diagnostic {n}" for n in range(1, layers + 1) if ("printer", n) not in held]
+    assert not missing, f"missing from the bag: {missing}"
     assert all(n == 1 for n in printed.values()), f"layers announced as printed more than once: {printed}"
     return {"printed_twice": int(sum(n > 1 for n in printed.values())),
             "lost": layers - len(set(log[:, 0].tolist())),
             "republished_scans": sum(len(a) - 1 for a in scans.values()),
             "printer_pids": len(set(log[:, 1].tolist())),
             "final_scan_equal": bool(np.array_equal(record.scans[layers], sim.scans_nm[-1]))}
+
+
+def error_statuses(bag: Path) -> list[str]:
+    """Every ERROR status the cell itself published in the job's bag (all parts), as ``name: message``."""
+    from ros_cell_helpers import read_with_rosbags
+    from silc_ros.cell.messages import ERROR, Status
+    from silc_ros.cli.cell import bag_parts
+    from silc_ros.ros.bag_record import part_key
+    out = []
+    for part in bag_parts(bag):
+        if not (part / "metadata.yaml").exists():
+            continue
+        key = part_key(bag, part)
+        for topic, _type, msg in read_with_rosbags(part):
+            if topic != "/diagnostics":
+                continue
+            for s in msg.status:
+                status = Status(int(s.level), s.name, s.message, s.hardware_id, {kv.key: kv.value for kv in s.values})
+                if status.level >= ERROR and (key is None or key.status_ok(status)):
+                    out.append(f"{status.name}: {status.message}")
+    return out
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float, what: str) -> None:

@@ -185,8 +185,8 @@ def rosbags_grid(msg: Any) -> tuple[str, int, np.ndarray]:
     shape = [int(d.size) for d in dims]
     assert [int(d.stride) for d in dims] == [int(np.prod(shape[i:])) for i in range(len(shape))]
     data = np.asarray(msg.data, dtype=np.float32)[msg.layout.data_offset:].reshape(shape)
-    job, layer = dims[0].label.split(";")
-    return job.split("=", 1)[1], int(layer.split("=", 1)[1]), data[0]
+    fields = dict(item.split("=", 1) for item in dims[0].label.split(";"))   # job, layer (and auth when signed)
+    return fields["job"], int(fields["layer"]), data[0]
 
 
 

@@ -1,11 +1,16 @@
-"""Two namespaced cells on one ROS domain run concurrently without interfering."""
+"""Two namespaced cells on one ROS domain run concurrently without interfering.
+
+Their data topics are under their namespaces; diagnostics go to the one absolute ``/diagnostics`` topic
+(as ROS diagnostic aggregators expect) with the cell's namespace as ``hardware_id``, so each supervisor
+and each bag reader keeps its own cell's statuses.
+"""
 from __future__ import annotations
 
 import subprocess
 
 import numpy as np
 
-from ros_cell_helpers import REPO, cell_cmd
+from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig
@@ -37,7 +42,10 @@ def test_two_namespaced_cells_side_by_side(ros_env, tmp_path):
         assert record.namespace == f"/{ns}"
         from msg_tools.bag_reader import open_bag_summary
         topics = {t.name for t in open_bag_summary(tmp_path / ns).topics}
-        assert all(t.startswith(f"/{ns}/") for t in topics), topics
+        assert "/diagnostics" in topics and all(t.startswith(f"/{ns}/") for t in topics - {"/diagnostics"}), topics
+        hardware = {s.hardware_id for t, _, m in read_with_rosbags(tmp_path / ns) if t == "/diagnostics"
+                    for s in m.status}
+        assert f"/{ns}" in hardware and hardware <= {"/cell1", "/cell2"}, hardware
         assert sorted(record.scans) == list(range(LAYERS + 1)) and record.duplicates == 0
         sim = simulate(preset(test), PrinterConfig(rows=24, cols=24, seed=seed), LAYERS)
         for field in ("layer_error", "total_error", "roughness_nm", "model_uncertainty"):

@@ -3,7 +3,8 @@
 The job completes, every layer is printed exactly once (the printer's durable
 print log and its per-layer diagnostics in the bag), and every recorded map and
 scan, the final topography scan included, equals an uninterrupted ``simulate``
-run with the same seed bit for bit.
+run with the same seed bit for bit. Normal recovery publishes no ERROR
+diagnostic (a restarted controller's re-offered map is WARN at most).
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import signal
 
 import pytest
 
-from fault_helpers import CellRun, assert_job_equals_simulation, cell_args
+from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses
 
 LAYERS = 10
 FAULT_SEED = int(os.environ.get("SILC_FAULT_SEED", "2026"))
@@ -39,6 +40,8 @@ def test_sigkill_node_mid_job_is_restarted_and_job_equals_uninterrupted(target, 
     assert f"{target}_node killed by SIGKILL; restarting it" in run.stderr
     assert "restarted " + target in run.stdout
     counts = assert_job_equals_simulation(bag, LAYERS, seed)
+    # normal recovery (a restart, its re-offered map or scan, a duplicate) is no fault: no ERROR diagnostic
+    assert error_statuses(bag) == [], error_statuses(bag)
     print(f"{target}: killed after layer {killed[0]}; {counts}")
     if target == "printer":
         assert counts["printer_pids"] == 2      # layers before and after the kill came from two processes

@@ -38,6 +38,7 @@ from ..loop.controller import LayerController
 from ..loop.simulator import build_controller
 from ..model.plant import PrinterConfig
 from ..model.references import Reference
+from .auth import UNSIGNED, CellKey
 from .durable_state import scalar
 from .events import INFO, Diag, Log, MapOut, Output, StateStore, refusal
 from .messages import (
@@ -87,6 +88,8 @@ class ControllerJob:
         ``history(job_id) -> JobHistory | None``, used to rebuild a lost checkpoint.
     max_scan_abs_nm : float
         Largest plausible ``|height|`` of a scan (nm).
+    key : CellKey, optional
+        The cell run's key: scans and job commands without its tag are refused (foreign publishers).
     """
 
     role = "controller"
@@ -94,13 +97,14 @@ class ControllerJob:
     def __init__(self, design: ControllerDesign, config: PrinterConfig, reference: Reference,
                  first_pulse_width_us: float, law: UpdateLaw, *, fingerprint: str,
                  store: StateStore | None = None, history: HistorySource | None = None,
-                 max_scan_abs_nm: float = 1e6) -> None:
+                 max_scan_abs_nm: float = 1e6, key: CellKey | None = None) -> None:
         if not max_scan_abs_nm > 0:
             raise ValueError(f"max_scan_abs_nm must be positive, got {max_scan_abs_nm!r}")
         self.design, self.config, self.reference = design, config, reference
         self.first_pulse_width_us, self.law = first_pulse_width_us, law
         self.fingerprint, self.store, self.history = fingerprint, store, history
         self.max_scan_abs_nm = float(max_scan_abs_nm)
+        self.key = key
         self.increment_nm = float(np.asarray(reference.increment_nm).flat[0])
         self.job_id: str | None = None
         self.layers = 0
@@ -207,6 +211,8 @@ class ControllerJob:
         return self.activate(job_id, now)[1]
 
     def on_command(self, cmd: JobCommand, now: float) -> list[Output]:
+        if self.key is not None and not self.key.command_ok(cmd):
+            return self._refuse(f"job command {cmd.command} of job {cmd.job_id}", UNSIGNED)
         if cmd.command == "stop":
             if cmd.job_id != self.job_id:
                 return []
@@ -248,12 +254,13 @@ class ControllerJob:
 
     # -- scans -------------------------------------------------------------------------------
     def on_bad_scan(self, reason: str, now: float) -> list[Output]:
-        self.last_activity = now
         return self._refuse("scan", f"bad layout: {reason}")
 
     def on_scan(self, grid: GridMessage, now: float) -> list[Output]:
-        self.last_activity = now
         n, what = grid.layer, f"scan of job {grid.job_id} layer {grid.layer}"
+        if self.key is not None and not self.key.grid_ok(grid):
+            return self._refuse(what, UNSIGNED, n)
+        self.last_activity = now
         if not self.accepting:
             return [Log(INFO, f"ignored {what}: the controller is inactive (lifecycle)")]
         problem = check_scan(grid.array, self.config.shape, self.max_scan_abs_nm)

@@ -26,10 +26,10 @@ import numpy as np
 
 # -- identity ------------------------------------------------------------------------------------
 JOB_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-_IDENTITY = re.compile(r"^job=(?P<job>[^;=]+);layer=(?P<layer>\d{1,9})$")
+_IDENTITY = re.compile(r"^job=(?P<job>[^;=]+);layer=(?P<layer>\d{1,9})(;auth=(?P<auth>[0-9a-f]{1,64}))?$")
 ROWS_LABEL, COLS_LABEL = "rows", "cols"
 
-# -- diagnostics status names (DiagnosticStatus.name); hardware_id is the node's full name ------
+# -- diagnostics status names (DiagnosticStatus.name); hardware_id is the cell's namespace --------
 DIAG_PRINTER_LAYER = "printer/layer"
 DIAG_PRINTER_INPUT = "printer/input"
 DIAG_PRINTER_JOB = "printer/job"
@@ -41,6 +41,7 @@ DIAG_CONTROLLER_READY = "controller/ready"
 DIAG_SUPERVISOR_PROGRESS = "supervisor/progress"
 DIAG_SUPERVISOR_METRICS = "supervisor/metrics"
 DIAG_SUPERVISOR_SUMMARY = "supervisor/summary"
+DIAG_SUPERVISOR_INPUT = "supervisor/input"
 
 OK, WARN, ERROR = 0, 1, 2
 
@@ -59,26 +60,33 @@ def new_job_id() -> str:
     return time.strftime("job-%Y%m%d-%H%M%S-") + secrets.token_hex(2)
 
 
-def identity_label(job_id: str, layer: int) -> str:
-    """``"job=<job_id>;layer=<n>"``, the label of the leading dimension."""
-    return f"job={check_job_id(job_id)};layer={int(layer)}"
+def identity_label(job_id: str, layer: int, auth: str = "") -> str:
+    """``"job=<job_id>;layer=<n>"`` (``";auth=<tag>"`` appended when signed), the label of the leading dimension."""
+    return f"job={check_job_id(job_id)};layer={int(layer)}" + (f";auth={auth}" if auth else "")
+
+
+def parse_label(label: str) -> tuple[str, int, str]:
+    """``(job_id, layer, auth)`` of an identity label (``auth`` ``""`` when unsigned); ``ValueError`` if malformed."""
+    match = _IDENTITY.match(label or "")
+    if not match:
+        raise ValueError(f"identity label {label!r} is not 'job=<id>;layer=<n>[;auth=<tag>]'")
+    return check_job_id(match["job"]), int(match["layer"]), match["auth"] or ""
 
 
 def parse_identity(label: str) -> tuple[str, int]:
     """``(job_id, layer)`` of an identity label; ``ValueError`` if malformed."""
-    match = _IDENTITY.match(label or "")
-    if not match:
-        raise ValueError(f"identity label {label!r} is not 'job=<id>;layer=<n>'")
-    return check_job_id(match["job"]), int(match["layer"])
+    job_id, layer, _auth = parse_label(label)
+    return job_id, layer
 
 
 @dataclass(frozen=True)
 class GridMessage:
-    """A decoded map or scan: identity plus the ``M x N`` float32 array."""
+    """A decoded map or scan: identity plus the ``M x N`` float32 array (``auth``: its tag, ``""`` if none)."""
 
     job_id: str
     layer: int
     array: np.ndarray
+    auth: str = ""
 
 
 
@@ -112,6 +120,7 @@ class JobCommand:
     seq: int = 0
     increment_nm: float = 150.0
     run_to_run: bool = False
+    auth: str = ""
 
     def __post_init__(self) -> None:
         if self.command not in COMMANDS:
@@ -126,11 +135,14 @@ class JobCommand:
         if not np.isfinite(self.increment_nm) or self.increment_nm <= 0:
             raise ValueError(f"increment_nm must be positive, got {self.increment_nm!r}")
 
+    def fields(self) -> dict[str, Any]:
+        """The command's fields without its tag (what the tag covers)."""
+        return {"command": self.command, "job_id": self.job_id, "layers": self.layers, "grant": self.grant,
+                "seq": self.seq, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run}
+
     def to_json(self) -> str:
         """The JSON text of this command (what ``std_msgs/String.data`` carries)."""
-        return json.dumps({
-            "command": self.command, "job_id": self.job_id, "layers": self.layers, "grant": self.grant,
-            "seq": self.seq, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run})
+        return json.dumps({**self.fields(), **({"auth": self.auth} if self.auth else {})})
 
 
 def parse_command(text: str) -> JobCommand:
@@ -143,7 +155,7 @@ def parse_command(text: str) -> JobCommand:
         raise ValueError(f"job command is not JSON: {exc}") from None
     if not isinstance(obj, dict):
         raise ValueError("job command must be a JSON object")
-    unknown = set(obj) - {"command", "job_id", "layers", "grant", "seq", "increment_nm", "run_to_run"}
+    unknown = set(obj) - {"command", "job_id", "layers", "grant", "seq", "increment_nm", "run_to_run", "auth"}
     if unknown:
         raise ValueError(f"job command has unknown fields {sorted(unknown)}")
     try:
@@ -153,9 +165,12 @@ def parse_command(text: str) -> JobCommand:
     run_to_run = obj.get("run_to_run", False)
     if not isinstance(run_to_run, bool):
         raise ValueError("run_to_run must be true or false")
+    auth = obj.get("auth", "")
+    if not isinstance(auth, str):
+        raise ValueError("auth must be a string")
     return JobCommand(command=str(obj.get("command")), job_id=obj.get("job_id"), layers=obj.get("layers"),
                       grant=obj.get("grant", 0), seq=obj.get("seq", 0), increment_nm=increment,
-                      run_to_run=run_to_run)
+                      run_to_run=run_to_run, auth=auth)
 
 
 # -- diagnostics ---------------------------------------------------------------------------------
@@ -189,6 +204,15 @@ class Status:
             return int(self.values[key])
         except (KeyError, ValueError):
             return default
+
+
+def belongs(hardware_id: str, namespace: str) -> bool:
+    """Whether a status with ``hardware_id`` comes from the cell in ``namespace`` (``"/"`` = root).
+
+    Cells write their namespace (``/cell1``); older bags wrote the node's full name (``/cell1/printer_node``).
+    """
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else "/"
+    return hardware_id == ns or (hardware_id.rsplit("/", 1)[0] or "/") == ns
 
 
 def collect_layer_reports(reports: list[Status], job_id: str, model_uncertainty: dict[int, float],

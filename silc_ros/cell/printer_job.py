@@ -31,6 +31,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..model.plant import EjetPrinter, PrinterConfig, check_pulse_width_map
+from .auth import UNSIGNED, CellKey
 from .durable_state import scalar
 from .events import INFO, Diag, Log, Output, ScanOut, StateStore, refusal
 from .messages import (
@@ -74,14 +75,18 @@ class PrinterJob:
         Durable state of the role (``None``: a restarted printer starts over).
     pid : int
         Process id written to the print log (audit of "printed exactly once").
+    key : CellKey, optional
+        The cell run's key: maps and job commands without its tag are refused (foreign publishers).
     """
 
     role = "printer"
 
-    def __init__(self, config: PrinterConfig, *, store: StateStore | None = None, pid: int = 0) -> None:
+    def __init__(self, config: PrinterConfig, *, store: StateStore | None = None, pid: int = 0,
+                 key: CellKey | None = None) -> None:
         self.config = config
         self.store = store
         self.pid = int(pid)
+        self.key = key
         self.fingerprint = config_fingerprint(config)
         self.job_id: str | None = None
         self.layers = 0
@@ -158,6 +163,8 @@ class PrinterJob:
 
     def on_command(self, cmd: JobCommand, now: float) -> list[Output]:
         """A job command (transient-local: a restarted printer gets the one in force)."""
+        if self.key is not None and not self.key.command_ok(cmd):
+            return self._refuse(f"job command {cmd.command} of job {cmd.job_id}", UNSIGNED)
         if cmd.command == "stop":
             if cmd.job_id != self.job_id:
                 return []
@@ -184,13 +191,14 @@ class PrinterJob:
     # -- maps --------------------------------------------------------------------------------
     def on_bad_map(self, label: str, reason: str, now: float) -> list[Output]:
         """A map whose layout cannot be decoded."""
-        self.last_activity = now
         return self._refuse(f"map [{label}]", f"bad layout: {reason}")
 
     def on_map(self, grid: GridMessage, now: float, wall_ns: int = 0) -> list[Output]:
         """A decoded map; prints it if it is the next granted layer of the active job."""
-        self.last_activity = now
         what, n = f"map of job {grid.job_id} layer {grid.layer}", grid.layer
+        if self.key is not None and not self.key.grid_ok(grid):
+            return self._refuse(what, UNSIGNED, n)
+        self.last_activity = now
         if not self.accepting:
             return [Log(INFO, f"ignored {what}: the printer is inactive (lifecycle)")]
         if self.job_id is None:

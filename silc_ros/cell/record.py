@@ -29,6 +29,7 @@ class CellRecord:
     model_uncertainty: dict[int, float] = field(default_factory=dict)
     update_ms: dict[int, float] = field(default_factory=dict)
     duplicates: int = 0
+    foreign: int = 0                 # messages on the cell's topics not signed by the cell (read with its key)
     printer_config: dict = field(default_factory=dict)   # PrinterConfig.as_dict() the printer reported
 
     @property

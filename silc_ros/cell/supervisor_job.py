@@ -42,6 +42,7 @@ import numpy as np
 
 from ..model.metrics import LayerMetrics, compute_layer_metrics
 from ..model.references import DEFAULT_INCREMENT_NM, flat_film
+from .auth import UNSIGNED, CellKey
 from .durable_state import scalar
 from .events import CommandOut, Diag, Finished, Output, Say, StateStore, SummaryOut, Transition
 from .messages import (
@@ -49,6 +50,7 @@ from .messages import (
     DIAG_CONTROLLER_UPDATE,
     DIAG_PRINTER_LAYER,
     DIAG_PRINTER_READY,
+    DIAG_SUPERVISOR_INPUT,
     DIAG_SUPERVISOR_METRICS,
     DIAG_SUPERVISOR_PROGRESS,
     DIAG_SUPERVISOR_SUMMARY,
@@ -57,6 +59,7 @@ from .messages import (
     GridMessage,
     JobCommand,
     Status,
+    belongs,
     collect_layer_reports,
     scan_image_digest,
 )
@@ -141,9 +144,10 @@ class SupervisorJob:
     """Supervisor protocol of one job (rebuild it on the same store to "restart")."""
 
     def __init__(self, options: SupervisorOptions, now: float, *, store: StateStore | None = None,
-                 namespace: str = "/") -> None:
+                 namespace: str = "/", key: CellKey | None = None) -> None:
         self.o = options
         self.store = store
+        self.key = key
         self.namespace = namespace
         self.job_id = options.job_id
         self.layers = options.layers
@@ -233,8 +237,16 @@ class SupervisorJob:
                                      self.o.run_to_run))
 
     # -- inputs ------------------------------------------------------------------------------
+    def _refuse(self, what: str, reason: str) -> list[Output]:
+        text = f"refused {what}: {reason}"
+        return [Say(text, stderr=True), self._diag(ERROR, DIAG_SUPERVISOR_INPUT, text, reason=reason)]
+
     def on_bad_scan(self, reason: str, now: float) -> list[Output]:
-        return [Say(f"ignored a malformed scan: {reason}", stderr=True)]
+        return self._refuse("a malformed scan", reason)
+
+    def on_bad_input(self, what: str, reason: str, now: float) -> list[Output]:
+        """A message that cannot be decoded (map, command, recorder status, ...)."""
+        return self._refuse(what, reason)
 
     def on_scan(self, grid: GridMessage, now: float, key: Any = None) -> list[Output]:
         """A scan: kept (first plausible one per layer of this job) until its layer completes.
@@ -243,11 +255,14 @@ class SupervisorJob:
         """
         if grid.job_id != self.job_id:
             return []
+        what = f"the scan of job {grid.job_id} layer {grid.layer}"
+        if self.key is not None and not self.key.grid_ok(grid):
+            return self._refuse(what, UNSIGNED)
         self.last_heard["printer"] = now
         shape = self.previous_scan.shape if self.previous_scan is not None else self.o.shape
         problem = check_scan(grid.array, shape, self.o.max_scan_abs_nm)
         if problem:
-            return [Say(f"ignored the scan of job {grid.job_id} layer {grid.layer}: {problem}", stderr=True)]
+            return self._refuse(what, problem)
         self._register("scan", key, ("scan", grid.layer))
         if grid.layer not in self.scan_digests.values():
             digest = scan_image_digest(grid.array)
@@ -260,8 +275,11 @@ class SupervisorJob:
 
     def on_map(self, grid: GridMessage, now: float, key: Any = None) -> list[Output]:
         """A map of the job (only its identity matters here: is it in the bag?)."""
-        if grid.job_id == self.job_id:
-            self._register("map", key, ("map", grid.layer))
+        if grid.job_id != self.job_id:
+            return []
+        if self.key is not None and not self.key.grid_ok(grid):
+            return self._refuse(f"the map of job {grid.job_id} layer {grid.layer}", UNSIGNED)
+        self._register("map", key, ("map", grid.layer))
         return self.advance(now)
 
     def on_image(self, digest: str, now: float, key: Any = None) -> list[Output]:
@@ -301,6 +319,15 @@ class SupervisorJob:
     def on_statuses(self, statuses: list[Status], now: float, key: Any = None) -> list[Output]:
         """Diagnostics of the cell: per-layer reports, readiness, errors to report (``key``: the sample)."""
         out: list[Output] = []
+        genuine = []
+        for status in statuses:
+            if not belongs(status.hardware_id, self.namespace):
+                continue                           # another cell's (diagnostics is one topic for all)
+            if self.key is not None and not self.key.status_ok(status):
+                out += self._refuse(f"the status {status.name!r}", UNSIGNED)
+                continue
+            genuine.append(status)
+        statuses = genuine
         for status in statuses:
             role = status.name.split("/", 1)[0]
             if role in ("printer", "controller"):
@@ -312,7 +339,7 @@ class SupervisorJob:
             if status.name in (DIAG_PRINTER_READY, DIAG_CONTROLLER_READY):
                 self.ready[status.name] = status
             elif status.level >= ERROR and status.name.split("/", 1)[0] in ("printer", "controller"):
-                report = f"{status.hardware_id}: {status.message}"
+                report = f"{status.name.split('/', 1)[0]}_node: {status.message}"
                 self.error_reports.append(report)
                 out.append(Say(f"reported by {report}", stderr=True))
         return out + self.advance(now)

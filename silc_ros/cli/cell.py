@@ -46,11 +46,12 @@ from typing import Sequence
 
 from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
+from ..cell.auth import TOKEN_ENV, new_token
 from ..cell.jobdir import JobLock, JobLocked, holder_pid
 from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
-from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record
+from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_key
 from .options import parse_float_list, parse_grid
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
@@ -462,6 +463,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     package_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
+    # this run's key: the cell's processes sign what they publish and refuse what is unsigned
+    token = new_token()
+    env[TOKEN_ENV] = token          # kept in the job directory (0600) once the recorder runs: bag readers need it
 
     # kept with the bag (so --resume finds it); a given --state-dir is stored in the job file
     state_dir = args.state_dir or str((bag / CELL_DIR / "state").resolve())
@@ -489,7 +493,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         + _param("extra_subscribers", 1) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
         + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json)) \
-        + ["-p", "managed_nodes:=[printer_node,controller_node]"]
+        + ["-p", "managed_nodes:=[printer_node,controller_node]"] \
+        + _param("recorder_status", ri.topic_path(args.namespace, ri.RECORDER_STATUS))
     topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
     py = sys.executable
     commands = {"printer": [py, "-m", "silc_ros.ros.printer_node", *printer],
@@ -529,7 +534,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"silc-cell: job {job_id}: {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
               f"namespace {ns}, ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}; {what}", flush=True)
         # the recorder creates its (empty) part directory itself and refuses a non-empty one
-        rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics],
+        rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics,
+                                      "--status-topic", ri.topic_path(args.namespace, ri.RECORDER_STATUS),
+                                      "--status-key-env", TOKEN_ENV],
                          stdout=subprocess.PIPE)
         _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
         for name in NODES:
@@ -539,6 +546,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         while True:
             if not job_written and recording.is_set():
                 _write_job_file(bag, args, parts)
+                save_part_key(bag, part, token)
                 job_written = True
             rc = cell.procs["supervisor"].poll()
             if rc is not None:
@@ -557,6 +565,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             time.sleep(0.1)
         if not job_written and recording.is_set():
             _write_job_file(bag, args, parts)
+            save_part_key(bag, part, token)
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
         cell.stop(["recorder"])

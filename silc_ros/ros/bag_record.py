@@ -5,6 +5,7 @@ import json
 import os
 from pathlib import Path
 
+from ..cell.auth import CellKey
 from ..cell.record import CellRecord
 from . import interface as ri
 
@@ -14,8 +15,14 @@ def _namespaces(topics: list[str]) -> list[str]:
     return sorted(t[: -len(suffix)] for t in topics if t.endswith(suffix))
 
 
-def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job_id: str | None = None) -> CellRecord:
-    """Decode the cell topics of one namespace (default: the only one) and job (default: the first)."""
+def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job_id: str | None = None,
+                  key: CellKey | None = None) -> CellRecord:
+    """Decode the cell topics of one namespace (default: the only one) and job (default: the first).
+
+    With the run's ``key`` (:func:`part_key`) only messages the cell signed are read: what other
+    participants published on the cell's topics is in the bag too (a bag records the wire), and is
+    counted in ``record.foreign``. Diagnostics are read from the statuses of this cell's namespace.
+    """
     from msg_tools.bag_reader import deserialize, open_bag_summary, read_bag
 
     names = [t.name for t in open_bag_summary(bag).topics]
@@ -28,23 +35,47 @@ def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job
         ns = ri.topic_path(namespace, "")[:-1]
     record = CellRecord(namespace=ns)
     topic = {name: ri.topic_path(ns, name) for name in ri.CELL_TOPICS}
+    legacy_diagnostics = ri.topic_path(ns, ri.DIAGNOSTICS.lstrip("/"))    # bags before /diagnostics
     for message in read_bag(bag, topics=[topic[ri.JOB_COMMAND], topic[ri.TOPOGRAPHY_SCAN],
-                                         topic[ri.PULSE_WIDTH_MAP], topic[ri.DIAGNOSTICS]]):
-        msg = deserialize(message)
+                                         topic[ri.PULSE_WIDTH_MAP], topic[ri.DIAGNOSTICS], legacy_diagnostics]):
+        try:
+            msg = deserialize(message)
+        except Exception:  # noqa: BLE001 - a foreign sample that does not decode is skipped like any foreign one
+            record.foreign += 1
+            continue
         if message.topic == topic[ri.JOB_COMMAND]:
-            cmd = ri.parse_command(msg.data)
+            try:
+                cmd = ri.parse_command(msg.data)
+            except ValueError:
+                record.foreign += 1
+                continue
+            if key is not None and not key.command_ok(cmd):
+                record.foreign += 1
+                continue
             if not record.job_id and (job_id is None or cmd.job_id == job_id):
                 record.job_id = cmd.job_id
             if cmd.job_id == record.job_id:
                 record.layers, record.increment_nm, record.run_to_run = cmd.layers, cmd.increment_nm, cmd.run_to_run
-        elif message.topic == topic[ri.DIAGNOSTICS]:
-            for status in ri.collect_layer_reports(ri.statuses(msg), record.job_id, record.model_uncertainty,
-                                                record.update_ms):
+        elif message.topic in (topic[ri.DIAGNOSTICS], legacy_diagnostics):
+            statuses = [st for st in ri.statuses(msg) if ri.belongs(st.hardware_id, ns or "/")]
+            if key is not None:
+                genuine = [st for st in statuses if key.status_ok(st)]
+                record.foreign += len(statuses) - len(genuine)
+                statuses = genuine
+            for status in ri.collect_layer_reports(statuses, record.job_id, record.model_uncertainty,
+                                                   record.update_ms):
                 if status.name == ri.DIAG_PRINTER_JOB and "printer_config" in status.values and \
                         not record.printer_config:
                     record.printer_config = json.loads(status.values["printer_config"])
         else:
-            grid = ri.msg_to_grid(msg)
+            try:
+                grid = ri.msg_to_grid(msg)
+            except ValueError:
+                record.foreign += 1
+                continue
+            if key is not None and not key.grid_ok(grid):
+                record.foreign += 1
+                continue
             if not record.job_id and job_id is None:
                 record.job_id = grid.job_id
             if grid.job_id != (job_id or record.job_id):
@@ -68,13 +99,43 @@ def bag_parts(bag: str | os.PathLike[str]) -> list[Path]:
     return [bag, *resumes]
 
 
+KEYS_FILE = "cell/keys.json"
+
+
+def save_part_key(bag: str | os.PathLike[str], part: str | os.PathLike[str], token: str) -> None:
+    """Keep the run key of the part ``part`` of job directory ``bag`` (``bag/cell/keys.json``, mode 0600).
+
+    Readers of the job directory need it to tell the cell's messages from foreign ones in the bag.
+    """
+    path = Path(bag) / KEYS_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keys = json.loads(path.read_text()) if path.exists() else {}
+    keys[os.path.relpath(Path(part), Path(bag))] = token
+    tmp = path.with_suffix(".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(keys, f)
+    os.replace(tmp, path)
+
+
+def part_key(bag: str | os.PathLike[str], part: str | os.PathLike[str]) -> CellKey | None:
+    """The run key of a part of job directory ``bag`` (``None`` when the job directory keeps none)."""
+    path = Path(bag) / KEYS_FILE
+    try:
+        token = json.loads(path.read_text()).get(os.path.relpath(Path(part), Path(bag)))
+    except (OSError, ValueError, AttributeError):
+        return None
+    return CellKey.from_hex(token) if token else None
+
+
 def merged_record(bag: str | os.PathLike[str], namespace: str | None, job_id: str | None = None) -> CellRecord:
-    """The cell record of a job over all its parts (first occurrence of every layer wins)."""
+    """The cell record of a job over all its parts (first occurrence of every layer wins; each part read
+    with its run key when the job directory keeps it, so foreign messages never displace the cell's)."""
     merged = None
     for part in bag_parts(bag):
         if not ((part / "metadata.yaml").exists() or any(part.glob("*.mcap"))):
             continue
-        record = read_cell_bag(part, namespace=namespace, job_id=job_id)
+        record = read_cell_bag(part, namespace=namespace, job_id=job_id, key=part_key(bag, part))
         if merged is None:
             merged = record
             continue
@@ -86,6 +147,7 @@ def merged_record(bag: str | os.PathLike[str], namespace: str | None, job_id: st
                 else:
                     target[layer] = value
         merged.duplicates += record.duplicates
+        merged.foreign += record.foreign
         merged.printer_config = merged.printer_config or record.printer_config
         merged.job_id, merged.layers = merged.job_id or record.job_id, merged.layers or record.layers
     if merged is None:

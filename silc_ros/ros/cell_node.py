@@ -26,6 +26,7 @@ from typing import Any, Callable, Sequence
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
+from ..cell.auth import CellKey
 from ..cell.durable_state import FileStore
 from ..cell.events import Diag, Log, MapOut, ScanOut
 from ..cell.messages import ERROR
@@ -63,6 +64,10 @@ class CellNode(LifecycleNode):
         super().__init__(node_name, context=context)
         self.param_values = declare_parameters(self, self.specs)
         set_log_level(self, self.param_values.get("log_level", ""))
+        try:
+            self.key = CellKey.from_env()       # silc-cell's run key: sign what we send, refuse the unsigned
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
         self.diag_pub = self.create_publisher(self._types()["diag"], ri.DIAGNOSTICS, ri.data_qos())
         self.job: Any = None
         self.transition_error = ""
@@ -98,7 +103,7 @@ class CellNode(LifecycleNode):
         return FileStore(state_dir, self.role) if state_dir else None
 
     def diagnose(self, diag: Diag) -> None:
-        ri.publish_status(self, self.diag_pub, diag.level, diag.name, diag.message, **diag.values)
+        ri.publish_status(self, self.diag_pub, diag.level, diag.name, diag.message, cell_key=self.key, **diag.values)
 
     def log(self, entry: Log) -> None:
         # one call site per severity: rclpy refuses a severity change at the same call site
@@ -229,7 +234,7 @@ class CellNode(LifecycleNode):
     def ready_timer(self, publishers: dict[str, Any], period_s: float = 0.2) -> Any:
         """While idle, announce ``<role>/ready`` with each writer's matched reader count (the start gate)."""
         def announce() -> None:
-            counts = {topic: pub.get_subscription_count() for topic, pub in publishers.items()}
+            counts = {topic.lstrip("/"): pub.get_subscription_count() for topic, pub in publishers.items()}
             self.emit(self.job.announce(self.now(), counts))
         return self.create_timer(period_s, announce)
 

@@ -128,7 +128,8 @@ class ControllerNode(CellNode):
         if values["max_scan_abs_nm"] <= 0:
             raise ParameterError(f"max_scan_abs_nm must be positive, got {values['max_scan_abs_nm']!r}")
         return ControllerJob(design, config, reference, first, design_law(design, config), fingerprint=fingerprint,
-                             store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"])
+                             store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"],
+                             key=self.key)
 
     def describe(self) -> str:
         j = self.job
@@ -161,7 +162,7 @@ class ControllerNode(CellNode):
                 self.ready_timer({ri.PULSE_WIDTH_MAP: self.map_pub, ri.DIAGNOSTICS: self.diag_pub})]
 
     def publish_map(self, out: MapOut) -> None:
-        self.map_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer))
+        self.map_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer, self.key))
 
     # -- callbacks: decode, call the protocol, publish -----------------------------------------
     @guarded

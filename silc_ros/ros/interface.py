@@ -57,12 +57,14 @@ Job commands, identities and diagnostic statuses as plain data live in
 """
 from __future__ import annotations
 
+import json
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
 from msg_tools.arrays import multiarray_to_numpy, numpy_to_float32_multiarray, numpy_to_image
 
+from ..cell.auth import UNSIGNED, CellKey
 from ..cell.messages import (  # noqa: F401
     COLS_LABEL,
     COMMANDS,
@@ -74,6 +76,7 @@ from ..cell.messages import (  # noqa: F401
     DIAG_PRINTER_JOB,
     DIAG_PRINTER_LAYER,
     DIAG_PRINTER_READY,
+    DIAG_SUPERVISOR_INPUT,
     DIAG_SUPERVISOR_METRICS,
     DIAG_SUPERVISOR_PROGRESS,
     DIAG_SUPERVISOR_SUMMARY,
@@ -85,6 +88,7 @@ from ..cell.messages import (  # noqa: F401
     GridMessage,
     JobCommand,
     Status,
+    belongs,
     check_job_id,
     collect_layer_reports,
     format_value,
@@ -93,6 +97,7 @@ from ..cell.messages import (  # noqa: F401
     new_job_id,
     parse_command,
     parse_identity,
+    parse_label,
 )
 
 # -- topics --------------------------------------------------------------------------------------
@@ -100,19 +105,24 @@ JOB_COMMAND = "job_command"
 PULSE_WIDTH_MAP = "pulse_width_map"
 TOPOGRAPHY_SCAN = "topography_scan"
 TOPOGRAPHY_IMAGE = "topography_image"
-DIAGNOSTICS = "diagnostics"
+DIAGNOSTICS = "/diagnostics"      # absolute, as ROS diagnostic aggregators expect; hardware_id = the cell's namespace
+RECORDER_STATUS = "recorder_status"
 CELL_TOPICS = (JOB_COMMAND, PULSE_WIDTH_MAP, TOPOGRAPHY_SCAN, TOPOGRAPHY_IMAGE, DIAGNOSTICS)
 
 DATA_DEPTH = 10
 COMMAND_DEPTH = 10
 
 # -- maps and scans ------------------------------------------------------------------------------
-def grid_to_msg(array: np.ndarray, job_id: str, layer: int) -> Any:
-    """``Float32MultiArray`` of an ``M x N`` map or scan in the cell's layout (no per-element loop)."""
+def grid_to_msg(array: np.ndarray, job_id: str, layer: int, key: CellKey | None = None) -> Any:
+    """``Float32MultiArray`` of an ``M x N`` map or scan in the cell's layout (no per-element loop).
+
+    With the cell's ``key`` the identity label carries the message's tag (``;auth=<tag>``).
+    """
     arr = np.asarray(array, dtype=np.float32)
     if arr.ndim != 2:
         raise ValueError(f"a map or scan is 2-D, got shape {arr.shape}")
-    return numpy_to_float32_multiarray(arr[None], [identity_label(job_id, layer), ROWS_LABEL, COLS_LABEL])
+    auth = key.grid_tag(job_id, layer, arr) if key is not None else ""
+    return numpy_to_float32_multiarray(arr[None], [identity_label(job_id, layer, auth), ROWS_LABEL, COLS_LABEL])
 
 
 def msg_to_grid(msg: Any, shape: tuple[int, int] | None = None) -> GridMessage:
@@ -124,7 +134,7 @@ def msg_to_grid(msg: Any, shape: tuple[int, int] | None = None) -> GridMessage:
     dims = list(msg.layout.dim)
     if len(dims) != 3:
         raise ValueError(f"layout has {len(dims)} dimensions, expected 3 (identity, rows, cols)")
-    job_id, layer = parse_identity(dims[0].label)
+    job_id, layer, auth = parse_label(dims[0].label)
     if dims[1].label != ROWS_LABEL or dims[2].label != COLS_LABEL:
         raise ValueError(f"layout labels {[d.label for d in dims[1:]]} are not ['rows', 'cols']")
     sizes = [int(d.size) for d in dims]
@@ -141,7 +151,7 @@ def msg_to_grid(msg: Any, shape: tuple[int, int] | None = None) -> GridMessage:
         raise ValueError(f"data has {len(msg.data)} values, layout says {rows}x{cols} = {rows * cols}")
     if shape is not None and (rows, cols) != tuple(shape):
         raise ValueError(f"grid is {rows}x{cols}, expected {shape[0]}x{shape[1]}")
-    return GridMessage(job_id, layer, multiarray_to_numpy(msg)[0])
+    return GridMessage(job_id, layer, multiarray_to_numpy(msg)[0], auth)
 
 
 def scan_image(scan_nm: np.ndarray, stamp: Any = None) -> Any:
@@ -169,6 +179,36 @@ def sample_key(info: Any) -> tuple[int, int] | None:
     return None if stamp is None or seq is None else (int(stamp), int(seq))
 
 
+def parse_recorder_status(text: str, roles: Mapping[str, str], key: CellKey | None) -> dict[str, list[tuple]]:
+    """The samples a ``msg-tools record --status-topic`` status reports, by role of ``roles`` (topic -> role).
+
+    With the cell's ``key`` the status must carry the recorder's tag (``--status-key-env``); ``ValueError``
+    for anything malformed or unsigned.
+    """
+    from msg_tools.record import status_auth
+    if len(text) > 1_000_000:
+        raise ValueError(f"status of {len(text)} characters is too long")
+    try:
+        fields = json.loads(text)
+        recorded = fields["recorded"]
+    except (ValueError, KeyError, TypeError):
+        raise ValueError("not a recorder status (JSON with 'recorded')") from None
+    if not isinstance(recorded, dict):
+        raise ValueError("'recorded' is not an object")
+    if key is not None and fields.get("auth") != status_auth(key.secret.hex().encode(), fields):
+        raise ValueError(UNSIGNED)
+    out: dict[str, list[tuple]] = {}
+    for topic, samples in recorded.items():
+        role = roles.get(topic)
+        if role is None or not isinstance(samples, list):
+            continue
+        try:
+            out[role] = [(int(stamp), int(seq)) for stamp, seq in samples]
+        except (TypeError, ValueError):
+            raise ValueError(f"the samples of {topic} are not [stamp, seq] pairs") from None
+    return out
+
+
 def label_of(msg: Any) -> str:
     """The identity label of a (possibly malformed) map or scan, ``"?"`` if it has none."""
     try:
@@ -194,28 +234,31 @@ def command_qos() -> Any:
 
 # -- diagnostics ---------------------------------------------------------------------------------
 def diagnostic_array(statuses: Iterable[tuple[int, str, str, Mapping[str, Any]]], hardware_id: str,
-                     stamp: Any = None) -> Any:
-    """``DiagnosticArray`` of ``(level, name, message, values)`` tuples."""
+                     stamp: Any = None, key: CellKey | None = None) -> Any:
+    """``DiagnosticArray`` of ``(level, name, message, values)`` tuples (each signed with ``key``: value ``auth``)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     msg = DiagnosticArray()
     if stamp is not None:
         msg.header.stamp = stamp
+    signed = [(level, name, message, {**values, "auth": key.status_tag(level, name, message, hardware_id, values)}
+               if key is not None else values) for level, name, message, values in statuses]
     msg.status = [DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id,
                                    values=[KeyValue(key=k, value=format_value(v)) for k, v in values.items()])
-                  for level, name, message, values in statuses]
+                  for level, name, message, values in signed]
     return msg
 
 
-def command_to_msg(command: JobCommand) -> Any:
-    """``std_msgs/String`` carrying the JSON of a job command."""
+def command_to_msg(command: JobCommand, key: CellKey | None = None) -> Any:
+    """``std_msgs/String`` carrying the JSON of a job command (signed with ``key``)."""
     from std_msgs.msg import String
-    return String(data=command.to_json())
+    return String(data=(key.sign_command(command) if key is not None else command).to_json())
 
 
-def publish_status(node: Any, publisher: Any, level: int, name: str, message: str, **values: Any) -> None:
-    """Publish one status of ``node`` (hardware_id = its full name, stamped now) on ``publisher``."""
-    publisher.publish(diagnostic_array([(level, name, message, values)], node.get_fully_qualified_name(),
-                                       node.get_clock().now().to_msg()))
+def publish_status(node: Any, publisher: Any, level: int, name: str, message: str, *, cell_key: CellKey | None = None,
+                   **values: Any) -> None:
+    """Publish one status of ``node`` on ``publisher``: hardware_id = the node's namespace (its cell), stamped now."""
+    publisher.publish(diagnostic_array([(level, name, message, values)], node.get_namespace(),
+                                       node.get_clock().now().to_msg(), cell_key))
 
 
 def statuses(msg: Any) -> list[Status]:
@@ -228,6 +271,8 @@ def statuses(msg: Any) -> list[Status]:
 
 
 def topic_path(namespace: str, topic: str) -> str:
-    """Fully qualified name of a cell topic in ``namespace`` (``""`` or ``"/"`` = root)."""
+    """Fully qualified name of a cell topic in ``namespace`` (``""`` or ``"/"`` = root; absolute topics stay)."""
+    if topic.startswith("/"):
+        return topic
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{topic}"

@@ -18,6 +18,7 @@ import math
 import os
 import signal
 import sys
+import time
 import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -31,6 +32,8 @@ from ..model.plant import NOISE_MODES, PrinterConfig
 EXIT_OK, EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: A node that ends on an unexpected exception (a bug, not bad input) exits with this code (EX_SOFTWARE).
 EXIT_INTERNAL = 70
+#: More than this many unexpected callback exceptions within the window end the node (exit code 70).
+INTERNAL_ERRORS_TOLERATED, INTERNAL_ERROR_WINDOW_S = 5, 10.0
 
 
 class ParameterError(ValueError):
@@ -466,12 +469,19 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
         except ParameterError as exc:
             print(f"{prog}: parameter error: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETERS
-        try:
-            spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)))
-        except Exception:  # noqa: BLE001 - a crash is a bug: its traceback, and a code silc-cell restarts on
-            traceback.print_exc()
-            print(f"{prog}: internal error; exiting with code {EXIT_INTERNAL}", file=sys.stderr, flush=True)
-            return EXIT_INTERNAL
+        recent: list[float] = []
+        while True:
+            try:
+                spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)))
+                break
+            except Exception as exc:  # noqa: BLE001 - e.g. rclpy's lifecycle service refusing a request
+                now = time.monotonic()
+                recent = [t for t in recent if now - t < INTERNAL_ERROR_WINDOW_S] + [now]
+                if len(recent) > INTERNAL_ERRORS_TOLERATED:   # a crash is a bug: its traceback, a code to restart on
+                    traceback.print_exc()
+                    print(f"{prog}: internal error; exiting with code {EXIT_INTERNAL}", file=sys.stderr, flush=True)
+                    return EXIT_INTERNAL
+                print(f"{prog}: ERROR: internal error in a callback, ignored: {exc!r}", file=sys.stderr, flush=True)
         code = int(getattr(node, "exit_code", EXIT_OK))
         if flag.stopped and not getattr(node, "done", False):
             if hasattr(node, "on_interrupt"):

@@ -53,7 +53,8 @@ class PrinterNode(CellNode):
         startup_job(self.param_values)          # job_id / layers checked at start-up
 
     def build_job(self) -> PrinterJob:
-        return PrinterJob(printer_config_from_values(self.param_values), store=self.store(), pid=self.pid)
+        return PrinterJob(printer_config_from_values(self.param_values), store=self.store(), pid=self.pid,
+                          key=self.key)
 
     def describe(self) -> str:
         c = self.job.config
@@ -82,7 +83,7 @@ class PrinterNode(CellNode):
                                   ri.DIAGNOSTICS: self.diag_pub})]
 
     def publish_scan(self, out: ScanOut) -> None:
-        self.scan_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer))
+        self.scan_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer, self.key))
         self.image_pub.publish(ri.scan_image(out.array, self.get_clock().now().to_msg()))
 
     # -- callbacks: decode, call the protocol, publish -----------------------------------------

@@ -26,6 +26,7 @@ from typing import Any
 from rclpy.duration import Duration
 from rclpy.node import Node
 
+from ..cell.auth import CellKey
 from ..cell.durable_state import FileStore
 from ..cell.events import CommandOut, Diag, Finished, Say, SummaryOut, Transition
 from ..cell.jobdir import better_summary
@@ -65,6 +66,9 @@ SPECS = (
               "(names relative to its namespace; empty = none)"),
     ParamSpec("rows", 100, "int", "px", "grid rows M of the job's scans (others are refused)"),
     ParamSpec("cols", 100, "int", "px", "grid columns N of the job's scans"),
+    ParamSpec("recorder_status", "", "str", "topic",
+              "status topic of the job's recorder (msg-tools record --status-topic): a layer completes only once "
+              "the bag holds its scan, image, map and diagnostics ('' = no recorder to wait for)"),
     LOG_LEVEL_SPEC,
 )
 DESCRIPTION = """\
@@ -98,10 +102,11 @@ class SupervisorNode(Node):
                 discovery_timeout_s=v["discovery_timeout_s"], settle_s=v["settle_s"],
                 extra_subscribers=v["extra_subscribers"], increment_nm=v["increment_nm"],
                 run_to_run=v["run_to_run"], pace_s=v["pace_s"], managed=tuple(v["managed_nodes"]),
-                shape=(v["rows"], v["cols"]))
+                shape=(v["rows"], v["cols"]), require_recorded=bool(v["recorder_status"]))
+            self.key = CellKey.from_env()
             self.job = SupervisorJob(options, time.monotonic(),
                                      store=FileStore(v["state_dir"], "supervisor") if v["state_dir"] else None,
-                                     namespace=self.get_namespace())
+                                     namespace=self.get_namespace(), key=self.key)
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         self.job_id = options.job_id
@@ -110,13 +115,22 @@ class SupervisorNode(Node):
         self.add_on_set_parameters_callback(live_parameter_callback(self, SPECS, self._apply_live,
                                                                     lambda: "while a job runs"))
         from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import Image
         from std_msgs.msg import Float32MultiArray, String
         from std_srvs.srv import Trigger
         qos = ri.data_qos()
         self.command_pub = self.create_publisher(String, ri.JOB_COMMAND, ri.command_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, qos)
         self.create_subscription(Float32MultiArray, ri.TOPOGRAPHY_SCAN, self.on_scan, qos)
+        self.create_subscription(Float32MultiArray, ri.PULSE_WIDTH_MAP, self.on_map, qos)
+        self.create_subscription(Image, ri.TOPOGRAPHY_IMAGE, self.on_image, qos)
         self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, qos)
+        if v["recorder_status"]:
+            self.recorded_roles = {self.resolve_topic_name(ri.TOPOGRAPHY_SCAN): "scan",
+                                   self.resolve_topic_name(ri.TOPOGRAPHY_IMAGE): "image",
+                                   self.resolve_topic_name(ri.PULSE_WIDTH_MAP): "map",
+                                   ri.DIAGNOSTICS: "diagnostics"}
+            self.create_subscription(String, v["recorder_status"], self.on_recorder_status, qos)
         for name in CONTROL_SERVICES:
             self.create_service(Trigger, f"~/{name}", lambda req, resp, n=name: self.on_control(n, resp))
         self._lifecycle = {node: self._lifecycle_clients(node) for node in options.managed}
@@ -139,9 +153,9 @@ class SupervisorNode(Node):
     def emit(self, outputs: list) -> None:
         for out in outputs:
             if isinstance(out, CommandOut):
-                self.command_pub.publish(ri.command_to_msg(out.command))
+                self.command_pub.publish(ri.command_to_msg(out.command, self.key))
             elif isinstance(out, Diag):
-                ri.publish_status(self, self.diag_pub, out.level, out.name, out.message, **out.values)
+                self.diagnose(out)
             elif isinstance(out, Say):
                 print(f"[supervisor] {out.text}", file=sys.stderr if out.stderr else sys.stdout, flush=True)
             elif isinstance(out, SummaryOut):
@@ -176,19 +190,45 @@ class SupervisorNode(Node):
         for pub in (self.diag_pub, self.command_pub):
             pub.wait_for_all_acked(Duration(seconds=0.25))
 
-    # -- inputs ------------------------------------------------------------------------------
+    def diagnose(self, diag: Diag) -> None:
+        ri.publish_status(self, self.diag_pub, diag.level, diag.name, diag.message, cell_key=self.key, **diag.values)
+
+    # -- inputs (every callback guarded: a bad message is one ERROR line and diagnostic) -----------
     @guarded
-    def on_scan(self, msg: Any) -> None:
+    def on_scan(self, msg: Any, info: Any) -> None:
         try:
             grid = ri.msg_to_grid(msg)
         except ValueError as exc:
             self.emit(self.job.on_bad_scan(str(exc), time.monotonic()))
             return
-        self.emit(self.job.on_scan(grid, time.monotonic()))
+        self.emit(self.job.on_scan(grid, time.monotonic(), ri.sample_key(info)))
 
     @guarded
-    def on_diagnostics(self, msg: Any) -> None:
-        self.emit(self.job.on_statuses(ri.statuses(msg), time.monotonic()))
+    def on_map(self, msg: Any, info: Any) -> None:
+        try:
+            grid = ri.msg_to_grid(msg)
+        except ValueError as exc:
+            self.emit(self.job.on_bad_input("a malformed map", str(exc), time.monotonic()))
+            return
+        self.emit(self.job.on_map(grid, time.monotonic(), ri.sample_key(info)))
+
+    @guarded
+    def on_image(self, msg: Any, info: Any) -> None:
+        self.emit(self.job.on_image(ri.image_digest(msg), time.monotonic(), ri.sample_key(info)))
+
+    @guarded
+    def on_diagnostics(self, msg: Any, info: Any) -> None:
+        self.emit(self.job.on_statuses(ri.statuses(msg), time.monotonic(), ri.sample_key(info)))
+
+    @guarded
+    def on_recorder_status(self, msg: Any) -> None:
+        now = time.monotonic()
+        try:
+            recorded = ri.parse_recorder_status(msg.data, self.recorded_roles, self.key)
+        except ValueError as exc:
+            self.emit(self.job.on_bad_input("a recorder status", str(exc), now))
+            return
+        self.emit(self.job.on_recorded(recorded, now))
 
     def graph(self) -> GraphView:
         return GraphView(command_readers=self.command_pub.get_subscription_count(),
