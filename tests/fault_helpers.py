@@ -118,7 +118,7 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
     Returns counts for the fault table (scans per layer, duplicates, printers that printed).
     """
     from ros_cell_helpers import read_with_rosbags, rosbags_grid
-    from silc_ros.cell.messages import GridMessage, Status, image_fields_digest, parse_label, scan_image_digest
+    from silc_ros.cell.messages import GridMessage, Status, parse_label
     from silc_ros.cli.cell import bag_parts, merged_record
     from silc_ros.laws.presets import preset
     from silc_ros.loop.simulator import simulate
@@ -140,8 +140,50 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
     # key, i.e. from other participants, are left out)
     scans: dict[int, list[np.ndarray]] = {}
     printed: dict[int, int] = {}
+    for part in bag_parts(bag):
+        if not (part / "metadata.yaml").exists():
+            continue
+        key = part_key(bag, part)
+        for topic, _type, msg in read_with_rosbags(part):
+            if topic == "/topography_scan":
+                try:
+                    job, layer, auth = parse_label(msg.layout.dim[0].label)
+                    _job, _layer, array = rosbags_grid(msg)
+                except (ValueError, IndexError, KeyError, AssertionError):
+                    continue
+                if key is None or key.grid_ok(GridMessage(job, layer, array, auth)):
+                    scans.setdefault(layer, []).append(array)
+            elif topic == "/diagnostics":
+                for status in msg.status:
+                    values = {kv.key: kv.value for kv in status.values}
+                    decoded = Status(int(status.level), status.name, status.message, status.hardware_id, values)
+                    if status.name == ri.DIAG_PRINTER_LAYER and (key is None or key.status_ok(decoded)) and \
+                            values.get("republished") == "false":
+                        printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
+    for layer, arrays in scans.items():
+        for array in arrays[1:]:
+            np.testing.assert_array_equal(array, arrays[0], err_msg=f"re-published scan {layer}")
+    missing = bag_missing(bag, layers)
+    assert not missing, f"missing from the bag: {missing}"
+    assert all(n == 1 for n in printed.values()), f"layers announced as printed more than once: {printed}"
+    return {"printed_twice": int(sum(n > 1 for n in printed.values())),
+            "lost": layers - len(set(log[:, 0].tolist())),
+            "republished_scans": sum(len(a) - 1 for a in scans.values()),
+            "printer_pids": len(set(log[:, 1].tolist())),
+            "final_scan_equal": bool(np.array_equal(record.scans[layers], sim.scans_nm[-1]))}
+
+
+def bag_missing(bag: Path, layers: int) -> list[str]:
+    """What the job's bag lacks (read with rosbags, the cell's signed messages only): for every layer its scan
+    and image (0..layers), its map and the printer's diagnostic (1..layers)."""
+    from ros_cell_helpers import read_with_rosbags, rosbags_grid
+    from silc_ros.cell.messages import GridMessage, Status, image_fields_digest, parse_label, scan_image_digest
+    from silc_ros.cli.cell import bag_parts
+    from silc_ros.ros.bag_record import part_key
+
     held: set[tuple[str, int]] = set()
     images: set[str] = set()
+    scans: dict[int, np.ndarray] = {}
     for part in bag_parts(bag):
         if not (part / "metadata.yaml").exists():
             continue
@@ -153,38 +195,22 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
                     _job, _layer, array = rosbags_grid(msg)
                 except (ValueError, IndexError, KeyError, AssertionError):
                     continue
-                if key is not None and not key.grid_ok(GridMessage(job, layer, array, auth)):
-                    continue
-                held.add((topic, layer))
-                if topic == "/topography_scan":
-                    scans.setdefault(layer, []).append(array)
+                if key is None or key.grid_ok(GridMessage(job, layer, array, auth)):
+                    held.add((topic, layer))
+                    scans.setdefault(layer, array) if topic == "/topography_scan" else None
             elif topic == "/topography_image":
                 images.add(image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
                                                msg.is_bigendian, bytes(msg.data)))
             elif topic == "/diagnostics":
-                for status in msg.status:
-                    values = {kv.key: kv.value for kv in status.values}
-                    decoded = Status(int(status.level), status.name, status.message, status.hardware_id, values)
-                    if key is not None and not key.status_ok(decoded):
-                        continue
-                    if status.name == ri.DIAG_PRINTER_LAYER:
-                        held.add(("printer", int(values["layer"])))
-                        if values.get("republished") == "false":
-                            printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
-    for layer, arrays in scans.items():
-        for array in arrays[1:]:
-            np.testing.assert_array_equal(array, arrays[0], err_msg=f"re-published scan {layer}")
-    missing = [f"scan {n}" for n in range(layers + 1) if ("/topography_scan", n) not in held] \
-        + [f"image {n}" for n in range(layers + 1) if scan_image_digest(record.scans[n]) not in images] \
+                for s in msg.status:
+                    status = Status(int(s.level), s.name, s.message, s.hardware_id,
+                                    {kv.key: kv.value for kv in s.values})
+                    if status.name == "printer/layer" and (key is None or key.status_ok(status)):
+                        held.add(("printer", status.integer("layer")))
+    return [f"scan {n}" for n in range(layers + 1) if ("/topography_scan", n) not in held] \
+        + [f"image {n}" for n in range(layers + 1) if n not in scans or scan_image_digest(scans[n]) not in images] \
         + [f"map {n}" for n in range(1, layers + 1) if ("/pulse_width_map", n) not in held] \
         + [f"printer diagnostic {n}" for n in range(1, layers + 1) if ("printer", n) not in held]
-    assert not missing, f"missing from the bag: {missing}"
-    assert all(n == 1 for n in printed.values()), f"layers announced as printed more than once: {printed}"
-    return {"printed_twice": int(sum(n > 1 for n in printed.values())),
-            "lost": layers - len(set(log[:, 0].tolist())),
-            "republished_scans": sum(len(a) - 1 for a in scans.values()),
-            "printer_pids": len(set(log[:, 1].tolist())),
-            "final_scan_equal": bool(np.array_equal(record.scans[layers], sim.scans_nm[-1]))}
 
 
 def error_statuses(bag: Path) -> list[str]:

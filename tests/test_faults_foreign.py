@@ -23,6 +23,7 @@ from ros_cell_helpers import probe
 from silc_ros.cli.cell import merged_record
 
 LAYERS = 8
+EXAMPLES = 150            # hypothesis examples, each a few foreign messages published into the running cell
 JOB = "job-foreign"
 FAULT_SEED = int(os.environ.get("SILC_FAULT_SEED", "2026"))
 HEX = st.text("0123456789abcdef", min_size=0, max_size=40)
@@ -84,41 +85,52 @@ def foreign_message(draw, ri) -> tuple[str, object]:
     return "recorder", String(data=json.dumps(fields) if draw(st.booleans()) else draw(st.text(max_size=40)))
 
 
-@seed(FAULT_SEED)
-@settings(max_examples=1, phases=[Phase.generate], deadline=None, database=None,
-          suppress_health_check=list(HealthCheck))
-@given(data=st.data())
-def test_foreign_publishers_never_change_the_job(data, ros_domain, ros_env, tmp_path):
+def test_foreign_publishers_never_change_the_job(ros_domain, ros_env, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Image
     from std_msgs.msg import String
 
     bag, job_seed = tmp_path / "bag", 12
+    sent: dict[str, int] = {}
     with probe() as p:
         ri = p.ri
         pubs = {"command": p.command_pub, "map": p.map_pub, "scan": p.scan_pub,
                 "image": p.node.create_publisher(Image, ri.TOPOGRAPHY_IMAGE, ri.data_qos()),
                 "diagnostics": p.node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.data_qos()),
                 "recorder": p.node.create_publisher(String, ri.RECORDER_STATUS, ri.data_qos())}
+
+        forged = [0]
+
+        def forge_every_layer() -> None:
+            forged[0] += 1
+            for layer in range(LAYERS + 1):      # plausible scans and maps of every layer: the job's own label
+                p.scan_pub.publish(ri.grid_to_msg(np.full(GRID, 150.0 * layer, np.float32), JOB, layer))
+                p.map_pub.publish(ri.grid_to_msg(np.full(GRID, 700.0, np.float32), JOB, layer))
+
+        @seed(FAULT_SEED)
+        @settings(max_examples=EXAMPLES, phases=[Phase.generate], deadline=None, database=None,
+                  suppress_health_check=list(HealthCheck))
+        @given(batch=st.lists(foreign_message(ri), min_size=1, max_size=6))
+        def fuzz(batch) -> None:
+            """One hypothesis example: a few foreign messages into the running cell."""
+            for kind, msg in batch:
+                pubs[kind].publish(msg)
+                sent[kind] = sent.get(kind, 0) + 1
+            forge_every_layer()
+            p.spin_for(0.02)
+
         run = CellRun(ros_env, *cell_args(bag, LAYERS, job_seed, "--pace", "0.4", "--job-id", JOB))
-        sent: dict[str, int] = {}
         try:
+            p.spin_until(lambda: bool(run.layers_seen) or run.proc.poll() is not None, 90, "the first layer")
+            fuzz()
             while run.proc.poll() is None:
-                # forged plausible scans and maps of every layer, then whatever hypothesis draws
-                for layer in range(LAYERS + 1):
-                    p.scan_pub.publish(ri.grid_to_msg(np.full(GRID, 150.0 * layer, np.float32), JOB, layer))
-                    p.map_pub.publish(ri.grid_to_msg(np.full(GRID, 700.0, np.float32), JOB, layer))
-                for _ in range(10):
-                    kind, msg = data.draw(foreign_message(ri))
-                    pubs[kind].publish(msg)
-                    sent[kind] = sent.get(kind, 0) + 1
+                forge_every_layer()
                 p.spin_for(0.05)
-                if sum(sent.values()) > 5000:
-                    break
             code = run.wait(timeout=180)
         finally:
             run.kill()
-    print(f"foreign messages sent while the job ran: {sent} (+ forged scans and maps of every layer)")
+    print(f"foreign messages sent while the job ran: {sent} (+ forged scans and maps of every layer "
+          f"{forged[0]} times over); job layers seen during the fuzz: {run.layers_seen}")
     assert code == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
     assert "restarting it" not in run.stderr, run.stderr        # no node died
     assert "not signed with this cell's key" in run.stderr + run.stdout

@@ -91,3 +91,19 @@ def test_params_file_typo_or_malformed_is_one_line_exit_2(text, words, ros_env, 
     assert out.returncode == 2, out
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert words in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--grid", "4x4"], "--grid 4x4: kernel (5, 5) does not fit the 4x4 grid"),
+    (["--printer-param", "kernel_sigma_x_px:=-0.5"], "kernel_sigma_x_px must be positive"),
+])
+def test_silc_cell_configuration_error_is_one_line_without_resume(args, words, ros_env, tmp_path):
+    from ros_cell_helpers import REPO, cell_cmd
+    res = subprocess.run(cell_cmd("--layers", "3", "--grid", "24x24", "--bag", str(tmp_path / "bag"), "--no-report",
+                                  *args), cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stdout + res.stderr
+    errors = [line for line in res.stderr.splitlines() if words in line]
+    assert errors, res.stderr
+    if args[0] == "--grid":                 # caught before any process starts: exactly that one line
+        assert res.stderr.strip() == f"silc-cell: {words}" and not res.stdout, res.stdout + res.stderr
+    assert "--resume" not in res.stdout + res.stderr and "Traceback" not in res.stderr, res.stdout + res.stderr

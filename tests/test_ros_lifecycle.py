@@ -66,7 +66,9 @@ def test_lifecycle_verbs_and_live_parameters(procs, ros_domain, ros_env):  # noq
 
 
 def test_controller_failing_configure_is_reported_by_name(ros_env, tmp_path):
-    """The supervisor drives configure; a node that fails it is named and the job fails (exit 1)."""
+    """The supervisor drives configure; a node that fails it is named and the job ends as a configuration
+    error (exit 2, no --resume suggested: resuming cannot help)."""
     run = CellRun(ros_env, *cell_args(tmp_path / "bag", 3, 0, "--controller-param", "max_scan_abs_nm:=-1.0"))
-    assert run.wait(120) == 1
+    assert run.wait(120) == 2
+    assert "--resume" not in run.stdout + run.stderr
     assert "controller_node failed the lifecycle transition 'configure'" in run.stderr, run.stderr

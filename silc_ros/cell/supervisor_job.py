@@ -67,6 +67,8 @@ from .printer_job import IDLE_READY_S
 from .scans import MAX_SCAN_ABS_NM, check_scan
 
 EXIT_OK, EXIT_FAILED = 0, 1
+#: A managed node refused its parameters (configure failed): a configuration error, like a bad parameter.
+EXIT_CONFIGURATION = 2
 #: A node heard of less recently than ``IDLE_READY_S`` plus this (s) counts as vanished in timeout reports.
 SILENCE_MARGIN_S = 1.0
 #: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
@@ -370,7 +372,8 @@ class SupervisorJob:
             managed.state = {"configure": "inactive", "activate": "active"}.get(transition, managed.state)
             return [Say(f"{node}: {transition} done")] if self.phase == "discovery" else []
         return self.fail(f"{node} failed the lifecycle transition '{transition}'"
-                         + (f": {detail}" if detail else " (see its log)"), now)
+                         + (f": {detail}" if detail else " (see its log)"), now,
+                         exit_code=EXIT_CONFIGURATION if transition == "configure" else EXIT_FAILED)
 
     # -- job control -------------------------------------------------------------------------
     def status(self, now: float) -> dict[str, Any]:
@@ -564,7 +567,7 @@ class SupervisorJob:
                            state="done", wall_s=wall, retries=self.total_retries),
                 Say(text), SummaryOut("done", self.summary("done", now)), Finished(EXIT_OK)]
 
-    def fail(self, reason: str, now: float, outcome: str = "failed") -> list[Output]:
+    def fail(self, reason: str, now: float, outcome: str = "failed", exit_code: int = EXIT_FAILED) -> list[Output]:
         self.phase = outcome
         self.failure = reason
         verb = "ABORT" if outcome == "failed" else "ABORTED (operator)"
@@ -572,7 +575,7 @@ class SupervisorJob:
         return [Say(text, stderr=True), self.send("stop"),
                 self._diag(ERROR if outcome == "failed" else OK, DIAG_SUPERVISOR_SUMMARY, text, layer=self.layer,
                            layers=self.layers, state=outcome),
-                SummaryOut(outcome, self.summary(outcome, now)), Finished(EXIT_FAILED)]
+                SummaryOut(outcome, self.summary(outcome, now)), Finished(exit_code)]
 
     def interrupt(self, signal_name: str, now: float) -> list[Output]:
         """SIGINT/SIGTERM: stop the job, write the summary (the job stays resumable)."""

@@ -559,8 +559,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if rc is not None and not interrupted:
                     if name != "recorder" and respawn(name, rc):
                         continue
-                    print(f"silc-cell: {name} exited early with code {rc}; stopping the job", file=sys.stderr)
-                    interrupted.append(f"{name} exit")
+                    if rc == EXIT_BAD_ARGS and name != "recorder":
+                        interrupted.append(f"{name}_node configuration")
+                    else:
+                        print(f"silc-cell: {name} exited early with code {rc}; stopping the job", file=sys.stderr)
+                        interrupted.append(f"{name} exit")
                     cell.signal("supervisor", signal.SIGINT)
             time.sleep(0.1)
         if not job_written and recording.is_set():
@@ -569,15 +572,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
         cell.stop(["recorder"])
+        configuration = code == EXIT_BAD_ARGS or any(i.endswith(" configuration") for i in interrupted)
         if interrupted and interrupted[0].startswith("SIG"):
             code = EXIT_INTERRUPTED
+        elif configuration:        # a node refused its parameters: resuming cannot help
+            code = EXIT_BAD_ARGS
         elif interrupted:          # a node died under the supervisor and could not be restarted
             code = EXIT_FAILED
         wall = time.monotonic() - started
         restarted = ", ".join(f"{n} {k}x" for n, k in restarts.items() if k)
         print(f"silc-cell: job {job_id} {'done' if code == 0 else f'FAILED (exit code {code})'} in {wall:.1f} s"
               f"{'; restarted ' + restarted if restarted else ''}; bag: {bag}", flush=True)
-        if code != 0 and job_written:
+        if code == EXIT_BAD_ARGS:
+            print("silc-cell: a node refused the job's configuration (its line above says why); fix the options "
+                  "and start the job again", file=sys.stderr, flush=True)
+        elif code != 0 and job_written:
             print(f"silc-cell: continue it with: silc-cell --resume {bag}", flush=True)
         if report is not None and (bag / "metadata.yaml").exists():
             _write_report(bag, report, args.namespace,
