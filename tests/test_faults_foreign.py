@@ -133,8 +133,8 @@ def test_foreign_publishers_never_change_the_job(ros_domain, ros_env, tmp_path):
           f"{forged[0]} times over); job layers seen during the fuzz: {run.layers_seen}")
     assert code == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
     assert "restarting it" not in run.stderr, run.stderr        # no node died
-    assert "not signed with this cell's key" in run.stderr + run.stdout
     assert_job_equals_simulation(bag, LAYERS, job_seed)
+    assert "not signed with this cell's key" in run.stderr + run.stdout
     record = merged_record(bag, "")
     assert record.foreign > 0, "no foreign message reached the bag: the fuzz did not run against the cell"
     summary = json.loads((bag / "cell" / "summary.json").read_text())
