@@ -303,7 +303,7 @@ def test_supervisor_drives_the_lifecycle_of_managed_nodes():
     sup.on_transition_result("printer_node", "configure", True, 0.3)
     assert [t.transition for t in sup.on_node_state("printer_node", "inactive", 0.4)] == ["activate"]
     out = sup.on_transition_result("controller_node", "configure", False, 0.5, "unknown preset")
-    assert only(out, Finished)[0].exit_code == 1
+    assert only(out, Finished)[0].exit_code == 2          # a configuration error: resuming cannot help
     assert "controller_node failed the lifecycle transition 'configure': unknown preset" in sup.failure
     assert only(out, Say)[0].stderr
 
@@ -327,3 +327,15 @@ def test_graph_view_defaults_keep_a_vanished_node_named():
     sup = SupervisorJob(SupervisorOptions(job_id=JOB, layers=1), 0.0)
     assert "printer_node vanished (no topography_scan publisher)" in sup._vanished(5.0, GraphView(scan_writers=0))
     assert OK == 0
+
+
+def test_a_flood_of_refusals_is_throttled():
+    from silc_ros.cell.events import Throttle
+    job, throttle = printer(), Throttle(period_s=1.0, burst=10)
+    passed = []
+    for i in range(100):                           # 100 foreign maps in half a second
+        passed += throttle.filter(job.on_map(GridMessage("job-other", 1, GOOD), 0.005 * i), 0.005 * i)
+    assert len(only(passed, Log)) + len(only(passed, Diag)) == 10
+    later = throttle.filter(job.on_map(GridMessage("job-other", 1, GOOD), 1.5), 1.5)
+    assert "(95 more refusals held back)" in only(later, Log)[0].text
+    assert throttle.filter([ScanOut(JOB, 1, GOOD)], 1.6)          # anything else passes unchanged

@@ -118,6 +118,49 @@ def refusal(name: str, what: str, reason: str, *, level: int = ERROR, verb: str 
     return [Log(log, text + log_suffix), Diag(level, name, text, {"reason": reason, **values})]
 
 
+def is_refusal(out: Output) -> bool:
+    """A line or diagnostic of a refused input (what :func:`refusal` and the supervisor's refusals return)."""
+    if isinstance(out, Diag):
+        return out.name.endswith("/input") and out.level >= WARN
+    text = out.text if isinstance(out, (Log, Say)) else ""
+    return text.startswith(("refused ", "ignored "))
+
+
+class Throttle:
+    """Under a flood of bad input, at most ``burst`` refusal lines and diagnostics per ``period_s``.
+
+    One bad message is one ERROR line and one diagnostic; a thousand a second from a foreign
+    participant must not drown the log or the ``/diagnostics`` topic (where they would displace the
+    genuine statuses in every reader's history). Refusals beyond the burst are counted, and the next
+    one let through says how many were held back. Everything else passes unchanged.
+    """
+
+    def __init__(self, period_s: float = 1.0, burst: int = 10) -> None:
+        self.period_s, self.burst = period_s, burst
+        self.window_start = -float("inf")
+        self.passed = self.held = 0
+
+    def filter(self, outputs: list[Output], now: float) -> list[Output]:
+        out: list[Output] = []
+        for item in outputs:
+            if not is_refusal(item):
+                out.append(item)
+                continue
+            if now - self.window_start >= self.period_s:
+                self.window_start, self.passed = now, 0
+            if self.passed >= self.burst:
+                self.held += not isinstance(item, Diag)     # one line per refused message
+                continue
+            self.passed += 1
+            if self.held and isinstance(item, (Log, Say)):
+                note = f" ({self.held} more refusals held back)"
+                item = Log(item.level, item.text + note) if isinstance(item, Log) \
+                    else Say(item.text + note, item.stderr)
+                self.held = 0
+            out.append(item)
+        return out
+
+
 class StateStore(Protocol):
     """Durable per-job state of one role (see the module docstring)."""
 

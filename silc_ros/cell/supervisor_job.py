@@ -74,6 +74,8 @@ SILENCE_MARGIN_S = 1.0
 #: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
 PRINTER_READERS = {"topography_scan": 2, "topography_image": 1, "diagnostics": 1}
 CONTROLLER_READERS = {"pulse_width_map": 2, "diagnostics": 1}
+#: The summary keeps at most this many error reports of printer and controller.
+MAX_ERROR_REPORTS = 100
 #: What the recorder reports, by topic role: ``on_recorded({"scan": [key, ...], ...})``.
 RECORDED_ROLES = ("scan", "image", "map", "diagnostics")
 #: Recorded sample keys not (yet) matched to a message of the job, kept per role (the oldest are forgotten).
@@ -342,6 +344,8 @@ class SupervisorJob:
                 self.ready[status.name] = status
             elif status.level >= ERROR and status.name.split("/", 1)[0] in ("printer", "controller"):
                 report = f"{status.name.split('/', 1)[0]}_node: {status.message}"
+                if len(self.error_reports) >= MAX_ERROR_REPORTS:
+                    continue                 # the summary keeps the first ones (a flood must not bloat it)
                 self.error_reports.append(report)
                 out.append(Say(f"reported by {report}", stderr=True))
         return out + self.advance(now)

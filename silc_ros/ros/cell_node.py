@@ -28,7 +28,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from ..cell.auth import CellKey
 from ..cell.durable_state import FileStore
-from ..cell.events import Diag, Log, MapOut, ScanOut
+from ..cell.events import Diag, Log, MapOut, ScanOut, Throttle
 from ..cell.messages import ERROR
 from . import interface as ri
 from .params import (
@@ -70,6 +70,7 @@ class CellNode(LifecycleNode):
             raise ParameterError(str(exc)) from None
         self.diag_pub = self.create_publisher(self._types()["diag"], ri.DIAGNOSTICS, ri.data_qos())
         self.job: Any = None
+        self.throttle = Throttle()
         self.transition_error = ""
         self._subscriptions_io: list[Any] = []
         self._timers_io: list[Any] = []
@@ -118,8 +119,8 @@ class CellNode(LifecycleNode):
             logger.debug(entry.text)
 
     def emit(self, outputs: list) -> None:
-        """Publish, log and diagnose what the protocol returned, in order."""
-        for out in outputs:
+        """Publish, log and diagnose what the protocol returned, in order (refusals throttled under a flood)."""
+        for out in self.throttle.filter(outputs, self.now()):
             if isinstance(out, Log):
                 self.log(out)
             elif isinstance(out, Diag):

@@ -218,10 +218,10 @@ def label_of(msg: Any) -> str:
 
 
 # -- QoS -----------------------------------------------------------------------------------------
-def data_qos() -> Any:
-    """Maps, scans, images, diagnostics: reliable, volatile, keep-last :data:`DATA_DEPTH`."""
+def data_qos(depth: int = DATA_DEPTH) -> Any:
+    """Maps, scans, images, diagnostics: reliable, volatile, keep-last :data:`DATA_DEPTH` (or ``depth``)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH,
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 

@@ -28,7 +28,7 @@ from rclpy.node import Node
 
 from ..cell.auth import CellKey
 from ..cell.durable_state import FileStore
-from ..cell.events import CommandOut, Diag, Finished, Say, SummaryOut, Transition
+from ..cell.events import CommandOut, Diag, Finished, Say, SummaryOut, Throttle, Transition
 from ..cell.jobdir import better_summary
 from ..cell.supervisor_job import GraphView, SupervisorJob, SupervisorOptions
 from ..model.references import DEFAULT_INCREMENT_NM
@@ -110,6 +110,7 @@ class SupervisorNode(Node):
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         self.job_id = options.job_id
+        self.throttle = Throttle()
         self.done = False
         self.exit_code = EXIT_OK
         self.add_on_set_parameters_callback(live_parameter_callback(self, SPECS, self._apply_live,
@@ -124,7 +125,8 @@ class SupervisorNode(Node):
         self.create_subscription(Float32MultiArray, ri.TOPOGRAPHY_SCAN, self.on_scan, qos)
         self.create_subscription(Float32MultiArray, ri.PULSE_WIDTH_MAP, self.on_map, qos)
         self.create_subscription(Image, ri.TOPOGRAPHY_IMAGE, self.on_image, qos)
-        self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, qos)
+        # a deep history: a flood of foreign statuses on /diagnostics must not push out the cell's own
+        self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, ri.data_qos(depth=200))
         if v["recorder_status"]:
             self.recorded_roles = {self.resolve_topic_name(ri.TOPOGRAPHY_SCAN): "scan",
                                    self.resolve_topic_name(ri.TOPOGRAPHY_IMAGE): "image",
@@ -151,7 +153,7 @@ class SupervisorNode(Node):
 
     # -- output ------------------------------------------------------------------------------
     def emit(self, outputs: list) -> None:
-        for out in outputs:
+        for out in self.throttle.filter(outputs, time.monotonic()):
             if isinstance(out, CommandOut):
                 self.command_pub.publish(ri.command_to_msg(out.command, self.key))
             elif isinstance(out, Diag):
