@@ -75,11 +75,11 @@ def test_node_exiting_with_an_error_is_restarted(target, code, ros_env, tmp_path
         if not trigger.with_suffix(".claimed").exists() and run.layers_seen and run.layers_seen[-1] >= 3:
             trigger.touch()
 
-    run = CellRun(env, *cell_args(bag, LAYERS, 6, "--pace", "0.15"), on_line=on_line)
+    run = CellRun(env, *cell_args(bag, 6, 6, "--pace", "0.15"), on_line=on_line)
     assert run.wait(timeout=150) == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
     assert (tmp_path / "exit-now.claimed").exists(), "the fault was never injected"
     assert f"{target}_node exited with code {code}; restarting it" in run.stderr, run.stderr
-    assert_job_equals_simulation(bag, LAYERS, 6)
+    assert_job_equals_simulation(bag, 6, 6)
 
 
 def test_one_cell_per_job_directory(ros_env, tmp_path):

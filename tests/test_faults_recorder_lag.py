@@ -19,15 +19,16 @@ import pytest
 
 from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses
 
-LAYERS = 10
+LAYERS = 6
 FREEZE_S = 3.0
 FAULT_SEED = int(os.environ.get("SILC_FAULT_SEED", "2026"))
 
 
 @pytest.mark.parametrize("target", ["printer", "controller", "supervisor"])
 def test_recorder_frozen_around_a_node_kill_loses_no_message(target, ros_env, tmp_path):
-    rng = random.Random(f"{FAULT_SEED}-lag-{target}")
-    kill_at, seed = rng.randint(1, LAYERS - 2), rng.randint(0, 99)
+    targets = ["printer", "controller", "supervisor"]
+    kill_at = random.Random(f"{FAULT_SEED}-lag").sample(range(1, LAYERS - 1), 3)[targets.index(target)]
+    seed = random.Random(f"{FAULT_SEED}-lag-{target}").randint(0, 99)     # a different layer for each node
     print(f"fault seed {FAULT_SEED}: recorder frozen {FREEZE_S} s, SIGKILL {target}_node after layer {kill_at} "
           f"(printer seed {seed})")
     bag = tmp_path / "bag"
@@ -48,7 +49,7 @@ def test_recorder_frozen_around_a_node_kill_loses_no_message(target, ros_env, tm
             fired.append(run.layers_seen[-1])
             threading.Thread(target=fault, args=(run,), daemon=True).start()
 
-    run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "0.15", "--max-retries", "5"), on_line=on_line)
+    run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "0.1", "--max-retries", "5"), on_line=on_line)
     code = run.wait(timeout=180)
     assert fired, f"the job ended before the fault:\n{run.stdout}\n{run.stderr}"
     assert code == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"

@@ -86,7 +86,8 @@ def test_shipped_layout_is_the_cells():
         "regenerate: python -c \"import json; from silc_ros.cli.cell import foxglove_layout_json; "
         "print(json.dumps(json.loads(foxglove_layout_json('')), indent=2))\" > config/foxglove_layout.json")
     text = json.dumps(json.loads(foxglove_layout_json("cell1")))
-    assert "/cell1/topography_scan/grid" in text and "/cell1/diagnostics/values.supervisor_metrics" in text
+    # diagnostics are the absolute /diagnostics of every cell (hardware_id = the cell's namespace)
+    assert "/cell1/topography_scan/grid" in text and "/diagnostics/values.supervisor_metrics" in text
     panels = [p["panelType"] for p in _panels(shipped["content"])]
     assert sorted(panels) == ["DiagnosticsSummary", "Image", "Plot", "Plot", "Plot", "RawMessages", "RawMessages",
                               "ThreeDee"]

@@ -201,7 +201,8 @@ def test_cell_served_live_to_a_foxglove_client(ros_env, tmp_path):
     scans = {}
     for log_time, payload in capture.messages["/topography_scan"]:
         grid = ri.msg_to_grid(deserialize_message(payload, Float32MultiArray))
-        assert list(decode(payload).layout.dim[0].label.split(";")) == [f"job={grid.job_id}", f"layer={grid.layer}"]
+        # the identity label, signed by the cell (";auth=<tag>" after job and layer)
+        assert decode(payload).layout.dim[0].label.split(";")[:2] == [f"job={grid.job_id}", f"layer={grid.layer}"]
         scans[log_time] = grid
         np.testing.assert_array_equal(grid.array, record.scans[grid.layer])
     assert {g.layer for g in scans.values()} == set(range(LAYERS + 1))
