@@ -78,7 +78,7 @@ def parse_custom_data(items: list[str]) -> dict[str, str]:
     return data
 
 
-STATUS_PERIOD_S = 0.02
+STATUS_PERIOD_S = 0.0
 
 
 def status_auth(key: bytes, fields: dict) -> str:
@@ -92,7 +92,7 @@ class RecordStatus:
 
     ``std_msgs/String`` JSON ``{"seq": k, "messages": total, "recorded": {topic: [[source_timestamp_ns,
     publication_sequence_number], ...]}}`` listing every sample written since the previous status
-    (sent at most every :data:`STATUS_PERIOD_S`, at once when the topic was quiet). A sample has the
+    (sent at once, or at most every :data:`STATUS_PERIOD_S` when that is positive). A sample has the
     same key in every reader, so a subscriber can tell which of the messages it received are in
     the bag. With ``--status-key-env VAR`` the status carries ``auth``, :func:`status_auth` with the
     key in ``$VAR``.
@@ -230,7 +230,7 @@ def run_record(options: RecordOptions) -> int:
             if options.status_topic:
                 key = os.environ.get(options.status_key_env, "") if options.status_key_env else ""
                 recorder.status = RecordStatus(node, options.status_topic, key.encode() if key else None)
-                node.create_timer(STATUS_PERIOD_S * 2.5, recorder.status.flush)
+                node.create_timer(max(STATUS_PERIOD_S * 2, 0.05), recorder.status.flush)
             what = "all topics" if options.all_topics else " ".join(options.topics)
             print(f"record: recording {what} to {writer.mcap_path} "
                   f"(compression {options.compression})", flush=True)
