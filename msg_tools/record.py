@@ -2,6 +2,11 @@
 from __future__ import annotations
 
 import argparse
+import fcntl
+import hashlib
+import hmac
+import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -14,6 +19,28 @@ from .runtime import ros_node, spin_until
 from .typesupport import get_message_class
 
 RESCAN_PERIOD_S = 0.5
+
+
+def hold_recording_lock(mcap_path: str | os.PathLike[str]) -> int:
+    """Take an exclusive ``flock`` on the MCAP file being written; the kernel drops it when the recorder dies."""
+    fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def recorder_alive(mcap_path: str | os.PathLike[str]) -> bool:
+    """Whether a live ``msg-tools record`` still writes ``mcap_path`` (then it must not be reindexed)."""
+    try:
+        fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
 
 
 @dataclass
@@ -30,6 +57,8 @@ class RecordOptions:
     max_bag_size: int = 0
     max_bag_duration_s: float = 0.0
     custom_data: dict[str, str] = field(default_factory=dict)
+    status_topic: str = ""
+    status_key_env: str = ""
 
 
 def parse_custom_data(items: list[str]) -> dict[str, str]:
@@ -47,6 +76,56 @@ def parse_custom_data(items: list[str]) -> dict[str, str]:
             raise ValueError(f"--custom-data {item!r} is not of the form KEY=VALUE")
         data[key.strip()] = value
     return data
+
+
+STATUS_PERIOD_S = 0.0
+
+
+def status_auth(key: bytes, fields: dict) -> str:
+    """HMAC-SHA256 (hex, 32 digits) of a status' fields other than ``auth`` (canonical JSON)."""
+    text = json.dumps({k: v for k, v in fields.items() if k != "auth"}, sort_keys=True, separators=(",", ":"))
+    return hmac.new(key, text.encode(), hashlib.sha256).hexdigest()[:32]
+
+
+class RecordStatus:
+    """``--status-topic``: acknowledgements of what the recorder wrote, for a supervisor that must know.
+
+    ``std_msgs/String`` JSON ``{"seq": k, "messages": total, "recorded": {topic: [[source_timestamp_ns,
+    publication_sequence_number], ...]}}`` listing every sample written since the previous status
+    (sent at once, or at most every :data:`STATUS_PERIOD_S` when that is positive). A sample has the
+    same key in every reader, so a subscriber can tell which of the messages it received are in
+    the bag. With ``--status-key-env VAR`` the status carries ``auth``, :func:`status_auth` with the
+    key in ``$VAR``.
+    """
+
+    def __init__(self, node: Any, topic: str, key: bytes | None) -> None:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.msg_class, self.key = String, key
+        self.pub = node.create_publisher(String, topic, qos)
+        self.pending: dict[str, list[list[int]]] = {}
+        self.seq = self.messages = 0
+        self.last_sent = 0.0
+
+    def wrote(self, topic: str, info: Any) -> None:
+        self.messages += 1
+        if isinstance(info, dict) and info.get("publication_sequence_number") is not None:
+            self.pending.setdefault(topic, []).append([int(info.get("source_timestamp") or 0),
+                                                       int(info["publication_sequence_number"])])
+        if time.monotonic() - self.last_sent >= STATUS_PERIOD_S:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        self.seq += 1
+        fields = {"seq": self.seq, "messages": self.messages, "recorded": self.pending}
+        if self.key is not None:
+            fields["auth"] = status_auth(self.key, fields)
+        self.pub.publish(self.msg_class(data=json.dumps(fields)))
+        self.pending, self.last_sent = {}, time.monotonic()
 
 
 class Recorder:
@@ -70,6 +149,7 @@ class Recorder:
         self._types: dict[str, str] = {}
         self._held: dict[str, list[tuple[bytes, int, int]]] = {}
         self._wanted = set(options.topics)
+        self.status: RecordStatus | None = None
 
     def register(self, topic: str, final: bool = False) -> bool:
         """Add ``topic`` to the bag once its publishers' QoS is known (or ``final``)."""
@@ -120,6 +200,8 @@ class Recorder:
                 self.writer.write(topic, data, now, publish_time)
             else:
                 self._held.setdefault(topic, []).append((data, now, publish_time))
+            if self.status is not None:      # written or held until its QoS is known: in the recorder's hands
+                self.status.wrote(topic, info)
 
         self._subscriptions[topic] = self.node.create_subscription(
             msg_class, topic, on_message, recording_qos(), raw=True)
@@ -141,9 +223,14 @@ def run_record(options: RecordOptions) -> int:
     except BagExistsError as exc:
         print(f"record: {exc}", file=sys.stderr)
         return 2
+    lock = hold_recording_lock(writer.mcap_path)
     try:
         with ros_node("msg_tools_recorder") as (node, flag):
             recorder = Recorder(node, writer, options)
+            if options.status_topic:
+                key = os.environ.get(options.status_key_env, "") if options.status_key_env else ""
+                recorder.status = RecordStatus(node, options.status_topic, key.encode() if key else None)
+                node.create_timer(max(STATUS_PERIOD_S * 2, 0.05), recorder.status.flush)
             what = "all topics" if options.all_topics else " ".join(options.topics)
             print(f"record: recording {what} to {writer.mcap_path} "
                   f"(compression {options.compression})", flush=True)
@@ -154,6 +241,7 @@ def run_record(options: RecordOptions) -> int:
             recorder.finish()
     finally:
         writer.close()
+        os.close(lock)
     print(f"record: wrote {writer.message_count} messages on {len(writer.topics)} topics "
           f"to {writer.bag_dir}", flush=True)
     return 0
@@ -196,6 +284,11 @@ def add_parser(subparsers: Any) -> None:
                    help="start a new file when the current one spans S seconds (0: no split)")
     p.add_argument("--custom-data", action="append", default=[], metavar="KEY=VALUE",
                    help="store KEY=VALUE in metadata.yaml custom_data (repeatable)")
+    p.add_argument("--status-topic", default="", metavar="TOPIC",
+                   help="publish what was written (std_msgs/String JSON: per topic the source timestamp and "
+                        "publication sequence number of every sample written since the last status)")
+    p.add_argument("--status-key-env", default="", metavar="VAR",
+                   help="sign every status (field auth, HMAC-SHA256) with the key in environment variable VAR")
 
     def run(a: argparse.Namespace) -> int:
         try:
@@ -210,5 +303,5 @@ def add_parser(subparsers: Any) -> None:
             output=a.output, topics=a.topics, all_topics=a.all_topics, compression=a.compression,
             force=a.force, chunk_size=a.chunk_size, include_hidden=a.include_hidden,
             max_bag_size=a.max_bag_size, max_bag_duration_s=a.max_bag_duration,
-            custom_data=custom))
+            custom_data=custom, status_topic=a.status_topic, status_key_env=a.status_key_env))
     p.set_defaults(func=run)

@@ -40,7 +40,7 @@ DOCS = (REPO / "docs" / "ros_cell.md").read_text()
 class Collector:
     """Every copy of every map / scan per layer, and the diagnostics with their stamps (ns)."""
 
-    def __init__(self, topics: tuple[str, ...], diagnostics: str) -> None:
+    def __init__(self, topics: tuple[str, ...], diagnostics: str, hardware_id: str | None = None) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -53,6 +53,7 @@ class Collector:
         self.node = rclpy.create_node("replay_collector", context=self.context)
         self.grids: dict[str, dict[int, list[np.ndarray]]] = {topic: {} for topic in topics}
         self.statuses: list[tuple[int, Any]] = []
+        self.hardware_id = hardware_id
         self.subscriptions = [self.node.create_subscription(Float32MultiArray, topic,
                                                             lambda m, t=topic: self._grid(t, m), ri.data_qos())
                               for topic in topics]
@@ -66,7 +67,8 @@ class Collector:
 
     def _diagnostics(self, msg: Any) -> None:
         stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        self.statuses += [(stamp, status) for status in ri.statuses(msg)]
+        self.statuses += [(stamp, status) for status in ri.statuses(msg)
+                          if self.hardware_id is None or status.hardware_id == self.hardware_id]
 
     def wait_matched(self) -> None:
         """Until every grid subscription matched a publisher (the fresh node's), so nothing it says is missed."""
@@ -90,8 +92,8 @@ class Collector:
 def collector(ros_domain):
     made = []
 
-    def make(*topics: str, diagnostics: str = "/diagnostics") -> Collector:
-        made.append(Collector(topics, diagnostics))
+    def make(*topics: str, diagnostics: str = "/diagnostics", hardware_id: str | None = None) -> Collector:
+        made.append(Collector(topics, diagnostics, hardware_id))
         return made[-1]
     yield make
     for c in made:
@@ -178,7 +180,8 @@ def test_the_whole_bag_into_a_fresh_printer_and_controller(procs, collector, ros
     before the job's start; on a loaded machine they sometimes do not and miss the substrate scan,
     so it is documented, not tested.)
     """
-    seen = collector("/replay/pulse_width_map", "/replay/topography_scan", diagnostics="/replay/diagnostics")
+    # diagnostics go to the absolute /diagnostics; the fresh nodes' statuses carry their namespace as hardware_id
+    seen = collector("/replay/pulse_width_map", "/replay/topography_scan", hardware_id="/replay")
     nodes = [start(procs, REPLAY_PRINTER, ros_env), start(procs, REPLAY_CONTROLLER, ros_env)]
     seen.wait_matched()     # both nodes are up: their subscriptions to the bag's topics exist
     seen.spin_until(lambda: seen.node.count_subscribers("/job_command") >= len(nodes), 60, "subscribers")

@@ -33,6 +33,7 @@ DDS stays on loopback (``msg_tools/data/fastdds_loopback.xml``); set
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import signal
@@ -45,15 +46,37 @@ from typing import Sequence
 
 from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
+from ..cell.auth import TOKEN_ENV, new_token
+from ..cell.jobdir import JobLock, JobLocked, holder_pid
 from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
-from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record
+from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_key
 from ..ros.replay_config import law_params, param
 from .options import parse_float_list, parse_grid, parse_node_param, parse_test
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
+#: Exit codes of the supervisor that are the job's outcome (any other exit is a crash and is restarted).
+SUPERVISOR_OUTCOMES = (0, EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED)
 GRACE_S = 10.0
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGTERM):
+    """A ``preexec_fn`` making the child get ``sig`` when this process dies (Linux ``PR_SET_PDEATHSIG``).
+
+    Runs in the child between fork and exec, so it also covers SIGKILL of ``silc-cell``; if the
+    parent died before the call, the child exits at once. ``prctl`` is looked up here, in the
+    parent, so the child only calls it.
+    """
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(EXIT_FAILED)
+    return preexec
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -145,10 +168,11 @@ class Cell:
         self.env = env
         self.procs: dict[str, subprocess.Popen] = {}
         self.stop_requested = ""
+        self.preexec = die_with_parent(signal.SIGTERM)   # SIGTERM: the recorder finalises the bag
 
     def start(self, name: str, cmd: list[str], stdout=None) -> subprocess.Popen:
         proc = subprocess.Popen(cmd, env=self.env, stdout=stdout, stdin=subprocess.DEVNULL,
-                                start_new_session=True, text=stdout is not None)
+                                start_new_session=True, text=stdout is not None, preexec_fn=self.preexec)
         self.procs[name] = proc
         return proc
 
@@ -259,12 +283,15 @@ def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Pa
 def _complete_parts(bag: Path) -> None:
     """Reindex every part of the job whose recorder was killed (no summary/footer)."""
     from msg_tools.bag_reader import find_mcap_file, has_footer
+    from msg_tools.record import recorder_alive
     from msg_tools.reindex import reindex
     for part in bag_parts(bag):
         try:
             mcap = find_mcap_file(part)
         except (FileNotFoundError, OSError):
             continue
+        if mcap.is_file() and recorder_alive(mcap):
+            raise JobLocked(part, 0)
         if mcap.is_file() and not has_footer(mcap):
             result = reindex(part)
             print(f"silc-cell: {part} was incomplete (recorder killed); reindexed: {result.message_count} "
@@ -549,6 +576,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"silc-cell: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS
+    holder = holder_pid(bag)
+    if holder:
+        print(f"silc-cell: {JobLocked(bag, max(holder, 0))}", file=sys.stderr)
+        return EXIT_BAD_ARGS
     if resume_parts is None:
         try:
             prepare_bag_dir(bag, force=args.force)
@@ -556,8 +587,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"silc-cell: bag directory {bag} exists and is not empty (use --force to overwrite)",
                   file=sys.stderr)
             return EXIT_BAD_ARGS
-    else:
-        _complete_parts(bag)
+    try:
+        lock = JobLock(bag)                   # held until this process ends (released by the kernel)
+    except JobLocked as exc:
+        print(f"silc-cell: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    if resume_parts is not None:
+        try:
+            _complete_parts(bag)
+        except JobLocked as exc:
+            lock.release()
+            print(f"silc-cell: {exc} (its recorder is still writing; nothing was reindexed)", file=sys.stderr)
+            return EXIT_BAD_ARGS
     report = None if args.no_report else Path(args.report) if args.report else bag / "report.png"
     summary_json = Path(args.summary_json).resolve() if args.summary_json else \
         (bag / CELL_DIR / "summary.json").resolve()
@@ -568,6 +609,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     package_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
+    # this run's key: the cell's processes sign what they publish and refuse what is unsigned
+    token = new_token()
+    env[TOKEN_ENV] = token          # kept in the job directory (0600) once the recorder runs: bag readers need it
 
     # kept with the bag (so --resume finds it); a given --state-dir is stored in the job file
     state_dir = args.state_dir or str((bag / CELL_DIR / "state").resolve())
@@ -591,7 +635,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         + _param("extra_subscribers", 1 + (args.foxglove is not None)) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
         + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json)) \
-        + ["-p", "managed_nodes:=[printer_node,controller_node]"] + supervisor_reference
+        + ["-p", "managed_nodes:=[printer_node,controller_node]"] + supervisor_reference \
+        + _param("recorder_status", ri.topic_path(args.namespace, ri.RECORDER_STATUS))
     topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
     py = sys.executable
     commands = {"printer": [py, "-m", "silc_ros.ros.printer_node", *printer],
@@ -632,6 +677,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"namespace {ns}, ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}; {what}", flush=True)
         # the recorder creates its (empty) part directory itself and refuses a non-empty one
         rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics,
+                                      "--status-topic", ri.topic_path(args.namespace, ri.RECORDER_STATUS),
+                                      "--status-key-env", TOKEN_ENV,
                                       *job_custom_data(args, design, printer, controller)], stdout=subprocess.PIPE)
         _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
         if args.foxglove is not None:
@@ -644,10 +691,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not job_written and recording.is_set():
                 _write_job_file(bag, args, parts)
                 _save_reference(bag, reference, error_weights)
+                save_part_key(bag, part, token)
                 job_written = True
             rc = cell.procs["supervisor"].poll()
             if rc is not None:
-                if rc < 0 and respawn("supervisor", rc):
+                if rc not in SUPERVISOR_OUTCOMES and respawn("supervisor", rc):
                     continue
                 code = rc
                 break
@@ -656,24 +704,34 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if rc is not None and not interrupted:
                     if name not in ("recorder", "foxglove") and respawn(name, rc):
                         continue
-                    print(f"silc-cell: {name} exited early with code {rc}; stopping the job", file=sys.stderr)
-                    interrupted.append(f"{name} exit")
+                    if rc == EXIT_BAD_ARGS and name != "recorder":
+                        interrupted.append(f"{name}_node configuration")
+                    else:
+                        print(f"silc-cell: {name} exited early with code {rc}; stopping the job", file=sys.stderr)
+                        interrupted.append(f"{name} exit")
                     cell.signal("supervisor", signal.SIGINT)
             time.sleep(0.1)
         if not job_written and recording.is_set():
             _write_job_file(bag, args, parts)
+            save_part_key(bag, part, token)
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
         cell.stop(["recorder", "foxglove"])
+        configuration = code == EXIT_BAD_ARGS or any(i.endswith(" configuration") for i in interrupted)
         if interrupted and interrupted[0].startswith("SIG"):
             code = EXIT_INTERRUPTED
+        elif configuration:        # a node refused its parameters: resuming cannot help
+            code = EXIT_BAD_ARGS
         elif interrupted:          # a node died under the supervisor and could not be restarted
             code = EXIT_FAILED
         wall = time.monotonic() - started
         restarted = ", ".join(f"{n} {k}x" for n, k in restarts.items() if k)
         print(f"silc-cell: job {job_id} {'done' if code == 0 else f'FAILED (exit code {code})'} in {wall:.1f} s"
               f"{'; restarted ' + restarted if restarted else ''}; bag: {bag}", flush=True)
-        if code != 0 and job_written:
+        if code == EXIT_BAD_ARGS:
+            print("silc-cell: a node refused the job's configuration (its line above says why); fix the options "
+                  "and start the job again", file=sys.stderr, flush=True)
+        elif code != 0 and job_written:
             print(f"silc-cell: continue it with: silc-cell --resume {bag}", flush=True)
         if report is not None and (bag / "metadata.yaml").exists():
             _write_report(bag, report, args.namespace,
@@ -682,6 +740,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     finally:
         cell.kill_all()
+        lock.release()
         for sig, old in previous.items():
             signal.signal(sig, old)
 

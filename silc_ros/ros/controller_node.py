@@ -178,7 +178,7 @@ class ControllerNode(CellNode):
         follow = values["autostart"] and not values["job_id"]
         return ControllerJob(design, config, reference, first, design_law(design, config), fingerprint=fingerprint,
                              store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"],
-                             increment_nm=values["increment_nm"], follow_scans=follow)
+                             increment_nm=values["increment_nm"], follow_scans=follow, key=self.key)
 
     def describe(self) -> str:
         j = self.job
@@ -193,7 +193,7 @@ class ControllerNode(CellNode):
         job_id = self.job.job_id if self.job is not None else None
         if job_id is not None and job_id != self.reference_job and getattr(self, "reference_pub", None) is not None:
             # once per job (transient-local): the bag and any late joiner know the job's desired part
-            self.reference_pub.publish(ri.reference_to_msg(self.job.reference, job_id, self.error_weight))
+            self.reference_pub.publish(ri.reference_to_msg(self.job.reference, job_id, self.error_weight, key=self.key))
         self.reference_job = job_id
 
     def apply_live(self, name: str, value: Any) -> str:
@@ -227,7 +227,7 @@ class ControllerNode(CellNode):
                                   ri.JOB_REFERENCE: self.reference_pub})]
 
     def publish_map(self, out: MapOut) -> None:
-        self.map_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer))
+        self.map_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer, self.key))
 
     # -- callbacks: decode, call the protocol, publish -----------------------------------------
     @guarded

@@ -60,7 +60,7 @@ class PrinterNode(CellNode):
         # standalone without a job (no supervisor manages it): follow the job of the first map played to it
         follow = self.param_values["autostart"] and not self.param_values["job_id"]
         return PrinterJob(printer_config_from_values(self.param_values), store=self.store(), pid=self.pid,
-                          follow_maps=follow)
+                          follow_maps=follow, key=self.key)
 
     def describe(self) -> str:
         c = self.job.config
@@ -89,7 +89,7 @@ class PrinterNode(CellNode):
                                   ri.DIAGNOSTICS: self.diag_pub})]
 
     def publish_scan(self, out: ScanOut) -> None:
-        self.scan_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer))
+        self.scan_pub.publish(ri.grid_to_msg(out.array, out.job_id, out.layer, self.key))
         self.image_pub.publish(ri.scan_image(out.array, self.get_clock().now().to_msg()))
 
     # -- callbacks: decode, call the protocol, publish -----------------------------------------
