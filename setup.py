@@ -16,7 +16,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
     python_requires=">=3.10",
-    install_requires=["numpy", "scipy", "matplotlib", "PyYAML", "mcap", "zstandard", "foxglove-sdk"],
+    install_requires=["numpy", "scipy", "numba", "matplotlib", "PyYAML", "mcap", "zstandard", "foxglove-sdk"],
     zip_safe=False,
     maintainer="silc_ros developers",
     maintainer_email="silc-ros@example.org",

@@ -2,9 +2,12 @@
 import numpy as np
 import pytest
 import scipy.fft
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from silc_ros.loop.simulator import preprint_pulse_width_us
 from silc_ros.model.calibration import PulseCalibration
+from silc_ros.model.deposition import LpvDeposition
 from silc_ros.model.kernels import gaussian_kernel, kernel_transfer, validate_kernel
 from silc_ros.model.plant import EjetPrinter, PrinterConfig
 
@@ -167,3 +170,96 @@ def test_bad_kernels_are_refused(kernel):
 def test_bad_printer_configs_are_refused(kwargs):
     with pytest.raises(ValueError):
         PrinterConfig(**kwargs)
+
+
+# -- the compiled deposition is the array formulation (eq. 1 as written), bit for bit ----------------------
+
+def _same_layer(printer: EjetPrinter, input_um: np.ndarray, layer: int, rows_per_block=None) -> None:
+    """``deposit`` (row blocks, compiled) and ``deposit_by_stack`` (K x M x N stack, np.roll) agree exactly."""
+    if rows_per_block is not None:
+        cfg = printer.config
+        printer._deposition = LpvDeposition(printer.kernel, cfg.shape, cfg.spreading_per_nm,
+                                            cfg.spreading_saturation_nm, rows_per_block=rows_per_block)
+    fast, fast_uncertainty = printer.deposit(input_um, layer)
+    slow, slow_uncertainty = printer.deposit_by_stack(input_um, layer)
+    assert np.array_equal(fast, slow), f"max |Δ| = {np.max(np.abs(fast - slow))} nm"
+    assert fast_uncertainty == slow_uncertainty
+
+
+@st.composite
+def printer_cases(draw):
+    rows, cols = draw(st.integers(1, 4)), draw(st.integers(1, 4))
+    kernel = draw(st.sampled_from(["gaussian", "random", "skew"]))
+    shape = (2 * rows - 1, 2 * cols - 1)
+    if kernel == "gaussian":
+        taps = gaussian_kernel(2 * max(rows, cols) - 1)
+    elif kernel == "skew":
+        taps = gaussian_kernel(2 * max(rows, cols) - 1, 0.9, 0.6, skew=0.3)
+    else:
+        taps = np.random.default_rng(draw(st.integers(0, 99))).uniform(0.0, 10.0, shape)
+    grid = (draw(st.integers(taps.shape[0], 40)), draw(st.integers(taps.shape[1], 40)))
+    mode = draw(st.sampled_from(["layer", "droplet", "interval"]))
+    options = dict(rows=grid[0], cols=grid[1], kernel=taps, noise_mode=mode, seed=draw(st.integers(0, 2 ** 31)),
+                   spreading_per_nm=draw(st.sampled_from([0.0, 0.004, 0.03])),
+                   spreading_saturation_nm=draw(st.sampled_from([0.0, 15.0, 250.0])),
+                   interval_halfwidth=2.0 if mode == "interval" else 0.0)
+    if draw(st.booleans()):
+        options["kernel_offset"] = np.random.default_rng(1).uniform(-0.5, 0.5, taps.shape)
+    return PrinterConfig(**options), draw(st.sampled_from([None, 1, 2, 3, 8]))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(printer_cases())
+def test_compiled_deposition_is_the_stack_formulation_bit_for_bit(case):
+    config, rows_per_block = case
+    printer = EjetPrinter(config)
+    rng = np.random.default_rng(config.seed % 1000)
+    for layer in (1, 2, 3):
+        pulse = rng.uniform(0.0, 4000.0, config.shape)
+        _same_layer(printer, config.calibration.input_um(pulse), layer, rows_per_block)
+        printer.print_layer(pulse)       # a rougher topography for the next layer
+
+
+def test_printed_job_is_the_stack_formulation_bit_for_bit_across_row_blocks():
+    """Default block size on a grid of several blocks, steep pads (tanh saturates, the clip binds)."""
+    config = PrinterConfig(rows=300, cols=160, seed=5, spreading_per_nm=0.3)
+    fast, slow = EjetPrinter(config), EjetPrinter(config)
+    assert fast._deposition.block < config.rows // 2
+    slow.deposit = slow.deposit_by_stack
+    pulse = np.full(config.shape, 200.0)
+    pulse[40:260:3, 20:140] = 4000.0
+    for _ in range(4):
+        fast.print_layer(pulse)
+        slow.print_layer(pulse)
+        assert np.array_equal(fast.topography_nm, slow.topography_nm)
+        assert np.array_equal(fast.scan(), slow.scan())
+
+
+#: Statistics of three printed layers computed by the array formulation before the compiled path
+#: existed (main at a404a78): sum and sum of squares of the topography (nm, nm²), one pixel, the
+#: model uncertainty of a fourth layer's kernels after each layer, the sum of the last scan.
+STORED = {
+    "layer": (dict(rows=64, cols=48, seed=7), 2090253.9729320921, 1425872867.435761, 689.7550031624061,
+              (0.05054577420724648, 0.046172891560568786, 0.07487203833780186), 2090244.8016967773),
+    "droplet": (dict(rows=40, cols=40, seed=2, noise_mode="droplet"), 1018245.1110480872, 651751199.8982346,
+                669.03452834826, (0.10907441421590645, 0.11903706862341976, 0.12408637616345711), 1018245.6651916504),
+    "interval": (dict(rows=40, cols=40, seed=3, noise_mode="interval", interval_halfwidth=3.0), 1021063.3775150963,
+                 653118140.400929, 655.1912274337482, (0.05459027529256013, 0.058785495584563086, 0.06061328312131495),
+                 1021111.4982910156),
+}
+
+
+@pytest.mark.parametrize("mode", sorted(STORED))
+def test_printed_layers_match_the_statistics_stored_from_the_array_formulation(mode):
+    options, total, squares, pixel, uncertainties, scan_total = STORED[mode]
+    printer = EjetPrinter(PrinterConfig(**options))
+    rng = np.random.default_rng(11)
+    seen = []
+    for _ in range(3):
+        printer.print_layer(rng.uniform(500, 3000, printer.config.shape))
+        seen.append(printer.deposit(np.ones(printer.config.shape), 9)[1])
+    g = printer.topography_nm
+    # relative 1e-12: exact on the machine that stored them, ULPs of exp/tanh apart elsewhere
+    assert [g.sum(), (g ** 2).sum(), g[5, 7]] == pytest.approx([total, squares, pixel], rel=1e-12)
+    assert seen == pytest.approx(list(uncertainties), rel=1e-12)
+    assert printer.scan().astype(float).sum() == pytest.approx(scan_total, rel=1e-12)

@@ -45,6 +45,11 @@ Heights are in nm above the substrate's mean plane. Randomness comes from
 ``numpy.random.default_rng([seed, layer, stream])`` (``[seed, layer, stream, build]`` for the
 builds ``build >= 1`` of a campaign), so any layer can be reprinted bit for bit from the seed alone
 (replay, restart).
+
+:meth:`EjetPrinter.deposit` computes eq. (1) in row blocks with compiled loops
+(:mod:`silc_ros.model.deposition`); :meth:`EjetPrinter.deposit_by_stack` is
+the same computation in array form (a ``K x M x N`` stack of kernels, one
+``np.roll`` per tap), the specification the fast path equals bit for bit.
 """
 from __future__ import annotations
 
@@ -54,9 +59,11 @@ import numpy as np
 import scipy.ndimage
 
 from .calibration import PulseCalibration
+from .deposition import LpvDeposition, warm_up
 from .kernels import gaussian_kernel, kernel_offsets, validate_kernel
 
-#: Largest grid the printer accepts (pixels); its per-tap state is ~K² grids of float64.
+#: Largest grid the printer accepts (pixels); the per-droplet noise modes draw K grids of float64
+#: per layer, the default one-draw-per-layer mode holds a few grids in all.
 MAX_GRID_PIXELS = 4096 * 4096
 
 NOISE_MODES = ("layer", "droplet", "interval")
@@ -155,10 +162,12 @@ def check_pulse_width_map(pulse_width_us: np.ndarray, shape: tuple[int, int],
     if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
         raise ValueError(f"pulse-width map must be real numbers, got dtype {arr.dtype}")
     arr = arr.astype(float)
+    low, high = calibration.min_pulse_us, calibration.max_pulse_us
+    if arr.size and arr.min() >= low and arr.max() <= high:      # (NaN fails both comparisons)
+        return arr
     bad = ~np.isfinite(arr)
     if bad.any():
         raise ValueError(f"pulse-width map has {int(bad.sum())} NaN/Inf values")
-    low, high = calibration.min_pulse_us, calibration.max_pulse_us
     below, above = arr < low, arr > high
     if below.any() or above.any():
         raise ValueError(
@@ -182,6 +191,11 @@ class EjetPrinter:
         self._offsets = kernel_offsets(self.kernel)
         self._taps = self.kernel.ravel()
         self._kernel_norm = float(np.linalg.norm(self._taps))
+        self._repetitive = self.config.repetitive_error * self._taps
+        self._offset = None if self.config.kernel_offset is None else self.config.kernel_offset.ravel()
+        warm_up()
+        self._deposition = LpvDeposition(self.kernel, self.config.shape, self.config.spreading_per_nm,
+                                         self.config.spreading_saturation_nm)
         self.layer = 0
         self.substrate_nm = self._substrate()
         self.topography_nm = self.substrate_nm.copy()
@@ -252,7 +266,24 @@ class EjetPrinter:
         return np.sqrt(cfg.noise_variance) * rng.standard_normal(shape) * self._taps.reshape(-1, 1, 1)
 
     def deposit(self, input_um: np.ndarray, layer: int) -> tuple[np.ndarray, float]:
-        """Height increment (nm) of printing ``input_um`` as layer ``layer`` on the current topography."""
+        """Height increment (nm) of printing ``input_um`` as layer ``layer`` on the current topography,
+        and the model uncertainty of the layer's LPV kernels.
+
+        The same numbers as ``Σ_k roll((lpv_kernels(g) + Δh_l + Δh_rep)_k f, o_k)`` with
+        :meth:`model_uncertainty`, bit for bit, computed in row blocks by
+        :class:`~silc_ros.model.deposition.LpvDeposition` (no ``K x M x N`` arrays in the default
+        ``"layer"`` noise mode).
+        """
+        return self._deposition(self.topography_nm, input_um, self._kernel_noise(layer), self._repetitive,
+                                self._offset)
+
+    def deposit_by_stack(self, input_um: np.ndarray, layer: int) -> tuple[np.ndarray, float]:
+        """:meth:`deposit` in its array form: the ``K x M x N`` stack of :meth:`lpv_kernels` and one
+        ``np.roll`` per tap (eq. 1 as written).
+
+        The specification :meth:`deposit` is tested against (``tests/test_plant.py``, bit for bit);
+        about 5-10 times slower and ``~6 K`` grids of float64 of memory (1.2 GB at 1024 × 1024).
+        """
         lpv = self.lpv_kernels(self.topography_nm)
         uncertainty = self.model_uncertainty(lpv)
         kernels = lpv + self._kernel_noise(layer) + self.config.repetitive_error * self._taps[:, None, None]
@@ -281,8 +312,10 @@ class EjetPrinter:
 
     def scan(self) -> np.ndarray:
         """AFM scan of the current topography (float32, nm); reproducible per layer."""
-        noise = self.config.scan_noise_nm * self._rng(self.layer, _STREAM_SCAN).standard_normal(self.config.shape)
-        return (self.topography_nm + noise).astype(np.float32)
+        noise = self._rng(self.layer, _STREAM_SCAN).standard_normal(self.config.shape)
+        noise *= self.config.scan_noise_nm
+        noise += self.topography_nm
+        return noise.astype(np.float32)
 
     def state(self) -> dict:
         """Durable state (for checkpoints): layer and topography."""
