@@ -128,6 +128,7 @@ import numpy as np
 
 from ..model.calibration import PulseCalibration
 from ..model.kernels import SpectralGrid
+from . import admm_kernels
 from .error_norm import ErrorNorm, check_error_weight_map, check_roughness_weight
 from .presets import ControllerDesign
 from .silc_mpc import MpcWeights, horizon_gains, horizon_matrices, silc_mpc_plan
@@ -220,6 +221,17 @@ def _screen_passes(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: floa
     return _norm(horizon_um - np.clip(horizon_um - gradient / lipschitz, lower, upper)) <= threshold
 
 
+def _rows(maps: np.ndarray) -> np.ndarray:
+    """A stack of maps (or spectra) as a ``(maps, pixels)`` view for the compiled loops."""
+    return maps.reshape((maps.shape[0], int(np.prod(maps.shape[1:]))), copy=False)
+
+
+def _flat_bounds(lower, upper, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds as contiguous ``(M·N,)`` maps for the compiled loops (scalars are broadcast)."""
+    return tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=float), shape)).ravel()
+                 for b in (lower, upper))
+
+
 def _check_admm_settings(relaxation: float, tolerance: float, max_iterations: int) -> None:
     if not (0.0 < relaxation < 2.0):
         raise ValueError(f"ADMM relaxation must lie in (0, 2), got {relaxation}")
@@ -266,9 +278,9 @@ class HorizonBoxSolver:
         eye = np.eye(self.horizon)
         # entries [i][k] as half-spectrum maps, for the batched N x N products
         self._hessian = np.ascontiguousarray(np.moveaxis(hessians, (-2, -1), (0, 1))).astype(complex)
-        # ρ (X + ρI)^{-1}, complex so that the products with spectra need no casts
-        self._scaled_inverse = np.ascontiguousarray(
-            np.moveaxis(self.penalty * np.linalg.inv(hessians + self.penalty * eye), (-2, -1), (0, 1))).astype(complex)
+        # ρ (X + ρI)^{-1}, complex, frequency-major (F, N, N) for admm_kernels.box_f_update
+        self._scaled_inverse = (self.penalty * np.linalg.inv(hessians + self.penalty * eye)).reshape(
+            -1, self.horizon, self.horizon).astype(complex)
 
     @staticmethod
     def _multiply(matrices: np.ndarray, spectra: np.ndarray) -> np.ndarray:
@@ -316,18 +328,23 @@ class HorizonBoxSolver:
             z = np.clip(np.asarray(start_um, dtype=float).reshape(shape), lower, upper)
         u = np.zeros(shape) if dual is None else np.array(dual, dtype=float).reshape(shape)
         floor = 1e-12 * np.sqrt(z.size)
+        n = self.horizon
+        low, high = _flat_bounds(lower, upper, self.grid.shape)
         # (A1) as F = B + ρ(X + ρI)^{-1} FFT(z - u) with B = P - ρ(X + ρI)^{-1} P fixed for this layer
-        base = plan_spectrum - self._multiply(self._scaled_inverse, plan_spectrum)
+        base = np.empty_like(plan_spectrum)
+        admm_kernels.box_f_update(self._scaled_inverse, _rows(-plan_spectrum), _rows(plan_spectrum), _rows(base))
+        target = z - u
+        spectra = np.empty_like(plan_spectrum)
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
-            target = z - u
-            f = self.grid.inverse(base + self._multiply(self._scaled_inverse, self.grid.forward(target)))
-            relaxed = z + alpha * (f - z)
-            z = np.clip(relaxed + u, lower, upper)
-            u += relaxed - z
-            # screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), used in place of ∇J(z)
-            if _screen_passes(z, rho * (target - f), self.lipschitz, lower, upper, tol * max(_norm(z), floor)):
+            admm_kernels.box_f_update(self._scaled_inverse, _rows(self.grid.forward(target)), _rows(base),
+                                      _rows(spectra))
+            f = self.grid.inverse(spectra)
+            # (A2)-(A3); screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), in place of ∇J(z)
+            gap2, z2 = admm_kernels.box_update(f.reshape(n, -1), z.reshape(n, -1), u.reshape(n, -1),
+                                               target.reshape(n, -1), low, high, alpha, rho, self.lipschitz)
+            if np.sqrt(gap2) <= tol * max(np.sqrt(z2), floor):
                 residual = self.kkt_residual(z, plan_spectrum, lower, upper)
                 if residual <= tol:
                     break
@@ -445,11 +462,19 @@ class WeightedHorizonSolver:
         self.active = np.flatnonzero(omega > 0)
         self.omega = omega[self.active]
         self._transfer, self._conj = transfer, np.conj(transfer)
-        self._effort_diagonal = np.diag(effort).copy()[:, None, None]
-        self._effort_off = np.diag(effort, 1).copy()[:, None, None]          # E is tridiagonal (r couples j, j+1)
+        self._effort_diagonal = np.diag(effort).copy()
+        self._effort_off = np.diag(effort, 1).copy()                      # E is tridiagonal (r couples j, j+1)
         self._r_first = float(weights.r[0])
         matrix = effort + self.penalty * np.eye(n) + self.error_penalty * error_part
-        self._f_inverse = np.ascontiguousarray(np.moveaxis(np.linalg.inv(matrix), (-2, -1), (0, 1))).astype(complex)
+        self._f_inverse = np.linalg.inv(matrix).reshape(-1, n, n).astype(complex)      # frequency-major (F, N, N)
+        # the same operators flattened for the compiled loops (admm_kernels)
+        self._omega_row = np.zeros(n)
+        self._omega_row[self.active] = self.omega
+        self._active_of_row = np.full(n, -1, dtype=np.int64)
+        self._active_of_row[self.active] = np.arange(self.active.size)
+        self._shrink = self.norm.shrink_operator(self.error_penalty)
+        film = self.norm.film_weights
+        self._film_flat = (self.weight if film is None else film).ravel()        # unread when λ_ρ = 0
 
     def layer_data(self, input_spectrum: np.ndarray, total_error_spectrum: np.ndarray,
                    layer_error_spectrum: np.ndarray, reference_spectrum: np.ndarray) -> WeightedLayerData:
@@ -468,28 +493,15 @@ class WeightedHorizonSolver:
         """``y_a = H Σ_{n<=j_a} F_n`` as spatial maps (the predicted cumulative heights)."""
         return self.grid.inverse(self._transfer * np.cumsum(spectra, axis=0)[self.active])
 
-    def _adjoint(self, maps_spectra: np.ndarray) -> np.ndarray:
-        """``Σ_a ω_a A_aᴴ Q_a``: row ``i`` is ``H* Σ_{a: j_a >= i} ω_a Q_a``."""
-        weighted = np.zeros((self.horizon,) + maps_spectra.shape[1:], dtype=complex)
-        weighted[self.active] = self.omega[:, None, None] * maps_spectra
-        return self._conj * np.cumsum(weighted[::-1], axis=0)[::-1]
-
-    def _gradient_spectrum(self, spectra: np.ndarray, predicted: np.ndarray, data: WeightedLayerData) -> np.ndarray:
-        """Spectrum of ``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ Q (A_j f - m_j)`` (W5)."""
-        error = self.grid.forward(self.norm.apply(predicted - data.targets))
-        return self._apply_effort(spectra) - data.linear_spectrum + self._adjoint(error)
-
-    def _apply_effort(self, spectra: np.ndarray) -> np.ndarray:
-        """``E F`` for the tridiagonal input Hessian ``E``."""
-        out = self._effort_diagonal * spectra
-        out[:-1] += self._effort_off * spectra[1:]
-        out[1:] += self._effort_off * spectra[:-1]
-        return out
-
     def gradient(self, horizon_um: np.ndarray, data: WeightedLayerData) -> np.ndarray:
-        """``∇J_W(f)`` (W5) as spatial maps, shape ``(N, M, N_cols)``."""
+        """``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ Q (A_j f - m_j)`` (W5) as spatial maps, shape ``(N, M, N_cols)``."""
         spectra = self.grid.forward(horizon_um)
-        return self.grid.inverse(self._gradient_spectrum(spectra, self._predict(spectra), data))
+        errors = self.grid.forward(self.norm.apply(self._predict(spectra) - data.targets))
+        out = np.empty_like(spectra)
+        admm_kernels.weighted_gradient_spectrum(
+            _rows(spectra), _rows(errors), self._transfer.ravel(), self._omega_row, self._active_of_row,
+            self._effort_diagonal, self._effort_off, _rows(data.linear_spectrum), _rows(out))
+        return self.grid.inverse(out)
 
     def kkt_residual(self, horizon_um: np.ndarray, data: WeightedLayerData, lower: np.ndarray,
                      upper: np.ndarray) -> float:
@@ -513,25 +525,24 @@ class WeightedHorizonSolver:
         v = norm.apply(y - targets) / kappa
         floor = 1e-12 * np.sqrt(z.size)
         weighted_targets = norm.apply(targets)
+        low, high = _flat_bounds(lower, upper, self.grid.shape)
+        forward_in = np.concatenate([z - u, y - v])                              # [z - u, y - v]: one FFT call
+        spectra = np.empty((n + active.size,) + data.linear_spectrum.shape[1:], dtype=complex)
+        transfer, linear = self._transfer.ravel(), _rows(data.linear_spectrum)
+        shrink, film_scaled, rank_one, denominator = self._shrink
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
-            # (W2) f-block, per frequency
-            both = self.grid.forward(np.concatenate([z - u, y - v]))              # one FFT call
-            rhs = rho * both[:n] + kappa * self._adjoint(both[n:]) + data.linear_spectrum
-            spectra = HorizonBoxSolver._multiply(self._f_inverse, rhs)
-            both = self.grid.inverse(np.concatenate([spectra, self._transfer * np.cumsum(spectra, axis=0)[active]]))
-            f, predicted = both[:n], both[n:]
-            # (W3) z-block: clip; (W4) y-block: shrink (R2); scaled duals
-            relaxed = z + alpha * (f - z)
-            z = np.clip(relaxed + u, lower, upper)
-            u += relaxed - z
-            relaxed_y = y + alpha * (predicted - y)
-            y = norm.shifted_solve(weighted_targets + kappa * (relaxed_y + v), kappa)
-            v += relaxed_y - y
-            # screen: (W6) with the exact ∇J_W(f^{k+1}) in place of ∇J_W(z^{k+1})
-            gradient = self.grid.inverse(self._gradient_spectrum(spectra, predicted, data))
-            if _screen_passes(z, gradient, self.lipschitz, lower, upper, tol * max(_norm(z), floor)):
+            # (W2) f-block per frequency, with the predictions A f of the split
+            admm_kernels.weighted_f_update(self._f_inverse, _rows(self.grid.forward(forward_in)), transfer,
+                                           self._omega_row, self._active_of_row, rho, kappa, linear, _rows(spectra))
+            spatial = self.grid.inverse(spectra)                                 # [f, A f]
+            # (W3) z-block: clip; (W4) y-block: shrink (R2); scaled duals; the screen (W7)
+            gap2, z2 = admm_kernels.weighted_update(
+                _rows(spatial), _rows(z), _rows(u), _rows(y), _rows(v), low, high, alpha, kappa, rho, self.lipschitz,
+                self._film_flat, norm.roughness_weight, shrink.ravel(), film_scaled.ravel(), rank_one, denominator,
+                _rows(weighted_targets), _rows(forward_in))
+            if np.sqrt(gap2) <= tol * max(np.sqrt(z2), floor):
                 residual = self.kkt_residual(z, data, lower, upper)
                 if residual <= tol:
                     break

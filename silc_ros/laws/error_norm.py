@@ -103,13 +103,35 @@ class ErrorNorm:
             return self.weight * maps
         return self.weight * maps + self.roughness_weight * self._film * (maps - self._film_mean(maps))
 
+    @property
+    def film_weights(self) -> np.ndarray | None:
+        """``1_film`` as floats (``None`` when ``λ_ρ = 0``)."""
+        return self._film
+
+    @property
+    def film_pixels(self) -> int:
+        """``n_film`` (0 when ``λ_ρ = 0``)."""
+        return self._film_pixels
+
+    def shrink_operator(self, shift: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The parts of ``(Q + κI)^{-1}`` (eq. R2) for ``κ = shift > 0``, computed once per shift.
+
+        Returns ``(1 / (W + κ), W, 0, 1)`` when ``λ_ρ = 0``; otherwise ``(d, s / d, λ_ρ / n, 1 - (λ_ρ / n) sᵀ(s / d))``
+        with ``d = W + λ_ρ s + κ``, ``s = 1_film``: the diagonal, the scaled film, the rank-one factor and
+        the denominator of (R2).
+        """
+        if self.roughness_weight == 0:
+            return 1.0 / (self.weight + shift), self.weight, 0.0, 1.0
+        diagonal = self.weight + self.roughness_weight * self._film + shift
+        film_scaled = self._film / diagonal
+        rank_one = self.roughness_weight / self._film_pixels
+        return diagonal, film_scaled, rank_one, 1.0 - rank_one * float(np.sum(self._film * film_scaled))
+
     def shifted_solve(self, maps: np.ndarray, shift: float) -> np.ndarray:
         """``(Q + κI)^{-1} b`` for ``κ = shift > 0`` (eq. R2)."""
+        diagonal, film_scaled, rank_one, denominator = self.shrink_operator(shift)
         if self.roughness_weight == 0:
-            return maps * (1.0 / (self.weight + shift))
-        diagonal = self.weight + self.roughness_weight * self._film + shift
-        scaled, film_scaled = maps / diagonal, self._film / diagonal
-        rank_one = self.roughness_weight / self._film_pixels
-        denominator = 1.0 - rank_one * float(np.sum(self._film * film_scaled))
+            return maps * diagonal
+        scaled = maps / diagonal
         return scaled + rank_one * film_scaled * (np.sum(self._film * scaled, axis=(-2, -1), keepdims=True)
                                                   / denominator)
