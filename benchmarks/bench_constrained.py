@@ -1,9 +1,9 @@
 """Per-layer update time of constrained SILC-MPC with binding bounds, beside the unconstrained law.
 
-Target (issue 6): at 100x100 with N_mpc = 5 and binding constraints, median
-≤ 30 ms per layer update, with the ADMM iteration count. The weighted law
-(spatial error weight, 1 on the pad and ``--margin-weight`` off it; eq. W1-W6
-of ``docs/constrained.md``) runs the same jobs.
+Targets (issue 16 §1, after issue 6): at 100x100 with N_mpc = 5 and binding constraints, median
+≤ 30 ms per layer update for the weighted law (spatial error weight, 1 on the pad and
+``--margin-weight`` off it; eq. W1-W7 of ``docs/constrained.md``) and ≤ 20 ms for the unweighted
+constrained law, with the ADMM iteration count; N = 2 rows beside them.
 
 Each row is a closed-loop job on the default printer printing a square pad
 with a zero margin (the unconstrained plan wants f < 0 around the pad, so the
@@ -17,6 +17,7 @@ Run: ``.venv/bin/python benchmarks/bench_constrained.py [--quick] [--size 100] [
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -32,7 +33,8 @@ from silc_ros.loop.simulator import build_controller  # noqa: E402
 from silc_ros.model.patterns import square_pad  # noqa: E402
 from silc_ros.model.plant import EjetPrinter, PrinterConfig  # noqa: E402
 
-TARGET_MS = 30.0
+#: median update targets at N = 5 (ms): unweighted and weighted constrained law
+TARGET_MS = {"unweighted": 20.0, "weighted": 30.0}
 
 
 def run_job(design, config, reference, layers):
@@ -82,7 +84,9 @@ def main(argv=None):
                 for store, values in zip(samples, run_job(design, config, reference, layers)):
                     store += values
             rows.append((label, weights.horizon, *samples))
-    print(f"grid {shape[0]}x{shape[1]}, square pad with zero margin, {seeds} seed(s) x {layers - 1} timed updates")
+    print(f"grid {shape[0]}x{shape[1]}, square pad with zero margin, {seeds} seed(s) x {layers - 1} timed updates; "
+          f"load average (1, 5, 15 min) at the end {tuple(round(v, 2) for v in os.getloadavg())}, "
+          f"{os.cpu_count()} CPUs")
     print(f"| {'law':34s} | N | wall ms median | wall ms p90 | CPU ms median | ADMM iters median (min-max) "
           f"| KKT residual max | f at a bound |")
     print("|---|---|---|---|---|---|---|---|")
@@ -93,12 +97,12 @@ def main(argv=None):
               f"| {statistics.median(cpu_times):.2f} | {its} | {res} | {100 * np.mean(active):.1f}% |")
     unconstrained_n5 = statistics.median(rows[-3][2])
     print()
-    for label, _, times, cpu_times, iterations, _, _ in rows[-2:]:
+    for kind, (label, _, times, cpu_times, iterations, _, _) in zip(("unweighted", "weighted"), rows[-2:]):
         median_n5 = statistics.median(times)
-        verdict = "meets" if median_n5 <= TARGET_MS else "MISSES"
+        verdict = "meets" if median_n5 <= TARGET_MS[kind] else "MISSES"
         print(f"{label} (N=5): {median_n5:.2f} ms wall median ({statistics.median(cpu_times):.2f} ms CPU; "
-              f"{median_n5 / unconstrained_n5:.1f}x the unconstrained law), {verdict} the {TARGET_MS:.0f} ms target; "
-              f"≈ {median_n5 / max(statistics.median(iterations), 1):.2f} ms per ADMM iteration")
+              f"{median_n5 / unconstrained_n5:.1f}x the unconstrained law), {verdict} the {TARGET_MS[kind]:.0f} ms "
+              f"target; ≈ {median_n5 / max(statistics.median(iterations), 1):.2f} ms per ADMM iteration")
 
 
 if __name__ == "__main__":

@@ -21,14 +21,15 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def box_f_update(scaled_inverse, spectra, base, out):
-    """(A1): ``out[i] = base[i] + Σ_k ρ(X + ρI)^{-1}[i, k] spectra[k]`` at every frequency.
+def frequency_matvec(matrices, spectra, base, out):
+    """``out[i] = base[i] + Σ_k matrices[i, k] spectra[k]`` at every frequency (A1 with ``ρ(X + ρI)^{-1}``,
+    ∇J of K1 with ``X``).
 
-    ``scaled_inverse`` is frequency-major, ``(F, N, N)``: one contiguous ``N x N`` matrix per frequency.
+    ``matrices`` is frequency-major, ``(F, N, N)``: one contiguous ``N x N`` matrix per frequency.
     """
     n, size = spectra.shape
     for q in range(size):
-        m = scaled_inverse[q]
+        m = matrices[q]
         for i in range(n):
             row = m[i]
             acc = row[0] * spectra[0, q]
@@ -170,16 +171,29 @@ def weighted_update(spatial, z, u, y, v, lower, upper, relaxation, error_penalty
     return gap2, z2
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
-def gap_norms(z, gradient, lower, upper, lipschitz):
-    """``(‖z - Π(z - ∇/L)‖², ‖z‖²)`` of the screen (K2/W6); the two sums may be reassociated (vectorised)."""
-    n, size = z.shape
-    gap2 = 0.0
-    z2 = 0.0
-    for k in range(n):
-        zk, gk = z[k], gradient[k]
-        for p in range(size):
-            gap = zk[p] - _clip(zk[p] - gk[p] / lipschitz, lower[p], upper[p])
-            gap2 += gap * gap
-            z2 += zk[p] * zk[p]
-    return gap2, z2
+def warm_up() -> None:
+    """Compile every kernel here, or load it from the on-disk cache, on a tiny problem (once per process).
+
+    :class:`~silc_ros.laws.constrained_mpc.ConstrainedSilcMpcLaw` calls it when it is built, so that a
+    controller's first layer update does not pay it. The argument types are those of the solvers' calls.
+    """
+    global _WARM
+    if _WARM:
+        return
+    n, size = 2, 3
+    real, spectra = np.zeros((n, size)), np.zeros((n, size), dtype=np.complex128)
+    matrices = np.zeros((size, n, n), dtype=np.complex128)
+    rows, index = np.zeros(n), np.arange(n, dtype=np.int64)
+    frequency_matvec(matrices, spectra, spectra, spectra.copy())
+    box_update(real, real.copy(), real.copy(), real.copy(), real[0], real[0] + 1.0, 1.0, 1.0, 1.0)
+    both = np.zeros((2 * n, size), dtype=np.complex128)
+    weighted_f_update(matrices, both, spectra[0], rows, index, 1.0, 1.0, spectra, both.copy())
+    weighted_gradient_spectrum(spectra, spectra, spectra[0], rows, index, rows, rows[:1], spectra, spectra.copy())
+    for roughness in (0.0, 1.0):
+        weighted_update(np.zeros((2 * n, size)), real.copy(), real.copy(), real.copy(), real.copy(), real[0],
+                        real[0] + 1.0, 1.0, 1.0, 1.0, 1.0, real[0], roughness, real[0] + 1.0, real[0], 0.0, 1.0,
+                        real, np.zeros((2 * n, size)))
+    _WARM = True
+
+
+_WARM = False

@@ -83,7 +83,7 @@ Warm start: after layer ``l`` the horizon ``[z_1..z_N]`` and the scaled dual
 (``∇J(P) = 0``): the solver returns it with 0 iterations and residual 0, so
 with inactive bounds the law is the unconstrained fast solver exactly.
 
-Spatial error weight (eq. W0-W6 of ``docs/constrained.md``)
+Spatial error weight (eq. W0-W7 of ``docs/constrained.md``)
 -----------------------------------------------------------
 With a per-pixel map ``W(x, y) >= 0`` every predicted error of cost (8) is
 weighted as ``‖W^{1/2} e‖²`` (the effort terms are not). This is not diagonal
@@ -97,9 +97,11 @@ and :class:`WeightedHorizonSolver` splits the predictions out, ``y = A f``
 ``N x N`` solve per frequency with ``(E + ρI + κ(X - E))^{-1}`` factorised
 once per design (W2), the z-block the clip (W3), the y-block the elementwise
 shrink ``y = (W m + κ a)/(W + κ)`` (W4). It stops on the natural residual
-(W6) of ``J_W`` (gradient (W5) by FFT), screened with the exact gradient at
-``f^{k+1}``. ``W = None`` or all ones keeps the unweighted solver above, bit
-for bit. :func:`silc_ros.model.patterns.film_error_weights` builds ``W`` = 1 on the
+(W6) of ``J_W`` (gradient (W5) by FFT), evaluated only when the screen (W7)
+passes: (K2) with the f-block's part of ``∇J_W(f^{k+1})``, ``ρ(z^k - u^k -
+f^{k+1})`` (the split's part vanishes at the ADMM fixed point; no FFT).
+``W = None`` or all ones keeps the unweighted solver above, bit for bit.
+:func:`silc_ros.model.patterns.film_error_weights` builds ``W`` = 1 on the
 film and a ``margin_weight`` off it. A roughness weight ``λ_ρ`` adds the film
 variance of every predicted error, ``Q = diag(W) + λ_ρ C_film``
 (:mod:`silc_ros.laws.error_norm`, eq. R1-R2); the y-block is then a
@@ -215,21 +217,16 @@ def natural_residual(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: fl
     return float(_norm(gap) / max(_norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
 
 
-def _screen_passes(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: float, lower: np.ndarray,
-                   upper: np.ndarray, threshold: float) -> bool:
-    """The screen (K2/W6 with a gradient at ``f^{k+1}``): projected-gradient gap at most ``threshold``."""
-    return _norm(horizon_um - np.clip(horizon_um - gradient / lipschitz, lower, upper)) <= threshold
-
-
 def _rows(maps: np.ndarray) -> np.ndarray:
-    """A stack of maps (or spectra) as a ``(maps, pixels)`` view for the compiled loops."""
-    return maps.reshape((maps.shape[0], int(np.prod(maps.shape[1:]))), copy=False)
+    """A C-contiguous stack of maps (or spectra) as a ``(maps, pixels)`` view for the compiled loops."""
+    if not maps.flags.c_contiguous:
+        raise ValueError("the compiled ADMM loops work on C-contiguous stacks")   # an internal layout slip
+    return maps.reshape((maps.shape[0], int(np.prod(maps.shape[1:]))))
 
 
 def _flat_bounds(lower, upper, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Bounds as contiguous ``(M·N,)`` maps for the compiled loops (scalars are broadcast)."""
-    return tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=float), shape)).ravel()
-                 for b in (lower, upper))
+    return tuple(np.array(np.broadcast_to(np.asarray(b, dtype=float), shape)).ravel() for b in (lower, upper))
 
 
 def _check_admm_settings(relaxation: float, tolerance: float, max_iterations: int) -> None:
@@ -276,27 +273,17 @@ class HorizonBoxSolver:
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
         eye = np.eye(self.horizon)
-        # entries [i][k] as half-spectrum maps, for the batched N x N products
-        self._hessian = np.ascontiguousarray(np.moveaxis(hessians, (-2, -1), (0, 1))).astype(complex)
-        # ρ (X + ρI)^{-1}, complex, frequency-major (F, N, N) for admm_kernels.box_f_update
+        # X and ρ (X + ρI)^{-1}, complex, frequency-major (F, N, N) for admm_kernels.frequency_matvec
+        self._hessian = hessians.reshape(-1, self.horizon, self.horizon).astype(complex)
         self._scaled_inverse = (self.penalty * np.linalg.inv(hessians + self.penalty * eye)).reshape(
             -1, self.horizon, self.horizon).astype(complex)
 
-    @staticmethod
-    def _multiply(matrices: np.ndarray, spectra: np.ndarray) -> np.ndarray:
-        """``out[i] = Σ_k matrices[i, k] * spectra[k]`` at every frequency."""
-        out = np.empty(spectra.shape, dtype=complex)
-        term = np.empty(spectra.shape[1:], dtype=complex)
-        for i in range(matrices.shape[0]):
-            np.multiply(matrices[i, 0], spectra[0], out=out[i])
-            for k in range(1, matrices.shape[1]):
-                out[i] += np.multiply(matrices[i, k], spectra[k], out=term)
-        return out
-
     def gradient(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray) -> np.ndarray:
         """``∇J(f) = X (f - P)`` (C1) as spatial maps, shape ``(N, M, N_cols)``."""
-        spectra = self.grid.forward(horizon_um) - plan_spectrum
-        return self.grid.inverse(self._multiply(self._hessian, spectra))
+        spectra = np.ascontiguousarray(self.grid.forward(horizon_um) - plan_spectrum)
+        out = np.empty_like(spectra)
+        admm_kernels.frequency_matvec(self._hessian, _rows(spectra), np.zeros_like(_rows(spectra)), _rows(out))
+        return self.grid.inverse(out)
 
     def kkt_residual(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray, lower: np.ndarray,
                      upper: np.ndarray) -> float:
@@ -331,15 +318,16 @@ class HorizonBoxSolver:
         n = self.horizon
         low, high = _flat_bounds(lower, upper, self.grid.shape)
         # (A1) as F = B + ρ(X + ρI)^{-1} FFT(z - u) with B = P - ρ(X + ρI)^{-1} P fixed for this layer
+        plan_spectrum = np.ascontiguousarray(plan_spectrum)
         base = np.empty_like(plan_spectrum)
-        admm_kernels.box_f_update(self._scaled_inverse, _rows(-plan_spectrum), _rows(plan_spectrum), _rows(base))
+        admm_kernels.frequency_matvec(self._scaled_inverse, _rows(-plan_spectrum), _rows(plan_spectrum), _rows(base))
         target = z - u
         spectra = np.empty_like(plan_spectrum)
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
-            admm_kernels.box_f_update(self._scaled_inverse, _rows(self.grid.forward(target)), _rows(base),
-                                      _rows(spectra))
+            admm_kernels.frequency_matvec(self._scaled_inverse, _rows(self.grid.forward(target)), _rows(base),
+                                          _rows(spectra))
             f = self.grid.inverse(spectra)
             # (A2)-(A3); screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), in place of ∇J(z)
             gap2, z2 = admm_kernels.box_update(f.reshape(n, -1), z.reshape(n, -1), u.reshape(n, -1),
@@ -396,7 +384,7 @@ class WeightedLayerData:
 
 
 class WeightedHorizonSolver:
-    """ADMM for cost (8) with a spatial error weight ``W`` under the box (eq. W1-W6).
+    """ADMM for cost (8) with a spatial error weight ``W`` under the box (eq. W1-W7).
 
     Minimises, in the code's convention (half the printed cost (8)),
 
@@ -431,7 +419,7 @@ class WeightedHorizonSolver:
     error_penalty : float, optional
         Dimensionless ``κ`` of the error split (its penalty is ``κ ω_j``); default :data:`DEFAULT_ERROR_PENALTY`.
     relaxation, tolerance, max_iterations :
-        As :class:`HorizonBoxSolver`; the stopping rule is (W6).
+        As :class:`HorizonBoxSolver`; the stopping rule is (W6), screened by (W7).
     """
 
     def __init__(self, transfer: np.ndarray, weights: MpcWeights, error_weight_map: np.ndarray, grid: SpectralGrid,
@@ -627,10 +615,12 @@ class ConstrainedSilcMpcLaw:
         self.error_unit_nm = 1.0
         unit, zero = np.ones_like(transfer, dtype=complex), np.zeros_like(transfer, dtype=complex)
         # plan gains G_f, G_e, G_Δe, G_r: the unconstrained plan of unit spectra (linear in the data)
-        self._gains = tuple(silc_mpc_plan(transfer, weights, *(unit if k == j else zero for k in range(4)))
+        self._gains = tuple(np.ascontiguousarray(silc_mpc_plan(transfer, weights,
+                                                               *(unit if k == j else zero for k in range(4))))
                             for j in range(4))
         self.input_filter = self._gains[0][0]
         self._hessians = horizon_matrices(np.abs(transfer) ** 2, weights)
+        admm_kernels.warm_up()
         self._solver_settings = {"penalty": penalty, "relaxation": relaxation, "tolerance": tolerance,
                                  "max_iterations": max_iterations}
         HorizonBoxSolver(self._hessians, SpectralGrid((1, 1)), **self._solver_settings)  # validate settings early
@@ -727,20 +717,19 @@ class ConstrainedSilcMpcLaw:
         """
         solver = self.solver(grid)
         lower, upper = self._bounds if self.bound_horizon else (-np.inf, np.inf)
-        plan = self.unconstrained_plan(input_spectrum, total_error_spectrum, layer_error_spectrum,
-                                       reference_spectrum)
+        spectra = (input_spectrum, total_error_spectrum, layer_error_spectrum, reference_spectrum)
         start = dual = None
         if self.warm_start and self._previous is not None:
             start = np.concatenate([self._previous.horizon_um[1:], self._previous.horizon_um[-1:]])
             dual = np.concatenate([self._previous.dual[1:], self._previous.dual[-1:]])
         if self._weighted is None:
-            solution = solver.solve(plan, lower, upper, start, dual)
+            solution = solver.solve(self.unconstrained_plan(*spectra), lower, upper, start, dual)
         else:
             scale = 1.0 / self.error_unit_nm
             data = self._weighted.layer_data(input_spectrum, scale * total_error_spectrum,
                                              scale * layer_error_spectrum, scale * reference_spectrum)
             # cold start: the unweighted optimum, clipped (A2)
-            start = np.clip(grid.inverse(plan), lower, upper) if start is None else start
+            start = np.clip(grid.inverse(self.unconstrained_plan(*spectra)), lower, upper) if start is None else start
             solution = self._weighted.solve(data, lower, upper, start, dual)
         self._previous = solution
         self.last_iterations, self.last_residual = solution.iterations, solution.residual
