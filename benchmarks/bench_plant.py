@@ -9,10 +9,11 @@ grid at every size; peak memory of a layer at 1024² ≤ 300 MB.
 ``np.roll`` per tap; the same numbers bit for bit, see tests/test_plant.py). Times are medians of
 interleaved rounds (every variant and the FFT pair in each round, so drift of this shared machine hits
 all alike); ratios are taken within this run. Peak memory is tracemalloc's peak of the allocations made
-during one layer, in a separate pass (tracemalloc slows allocation); the resident-set peak (VmHWM) of a
-whole process printing three 1024² layers, numba and its compiled code included, is measured in child
-processes. The JIT cost is the first ``EjetPrinter`` of a fresh process with an empty numba cache
-(compilation) and with the cache filled (loading).
+during one layer, in a separate pass (tracemalloc slows allocation), plus for "new" the work arrays the
+deposition keeps between layers (allocated with the printer, so not seen by that pass). The
+resident-set peak (VmHWM) of a whole process printing three 1024² layers, numba and its compiled code
+included, is measured in child processes. The JIT cost is the first ``EjetPrinter`` of a fresh
+process with an empty numba cache (compilation) and with the cache filled (loading).
 
 Run: ``.venv/bin/python benchmarks/bench_plant.py [--quick] [--rounds 5] [--no-old-1024]``
 """
@@ -59,11 +60,18 @@ CHILD_JIT = """
 import sys, time
 t0 = time.perf_counter()
 sys.path.insert(0, {repo!r})
+from silc_ros.laws.constrained_mpc import constrained_design
+from silc_ros.laws.presets import preset
+from silc_ros.loop.simulator import build_controller
+from silc_ros.model.patterns import square_pad
 from silc_ros.model.plant import EjetPrinter, PrinterConfig
 t1 = time.perf_counter()
 EjetPrinter(PrinterConfig())
 t2 = time.perf_counter()
-print(t1 - t0, t2 - t1)
+pad = square_pad((100, 100))
+build_controller(constrained_design(preset("test6").weights, margin_weight=0.2, reference=pad), PrinterConfig(), pad)
+t3 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2)
 """
 
 
@@ -77,6 +85,7 @@ def layer_step(size: int, old: bool):
     def step():
         printer.print_layer(pulse)
         return printer.scan()
+    step.held_bytes = 0 if old else printer._deposition.work_bytes
     return step
 
 
@@ -86,12 +95,13 @@ def fft_pair_step(size: int):
 
 
 def peak_mb(step) -> float:
+    """tracemalloc's peak during one layer plus the deposition's work arrays held between layers (MB)."""
     step()                                   # warm (first-layer allocations, caches)
     tracemalloc.start()
     step()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return peak / 2 ** 20
+    return (peak + step.held_bytes) / 2 ** 20
 
 
 def child(code: str, env: dict | None = None) -> str:
@@ -100,14 +110,14 @@ def child(code: str, env: dict | None = None) -> str:
     return out.stdout.strip()
 
 
-def jit_costs() -> tuple[float, float, float]:
-    """(import s, first printer with an empty cache s, first printer with the cache filled s)."""
+def jit_costs() -> tuple[float, tuple[float, float], tuple[float, float]]:
+    """Import (s); (printer, constrained law) warm-up with an empty numba cache and with it filled (s)."""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         code = CHILD_JIT.format(repo=str(REPO))
-        _, cold = map(float, child(code, env).split())
-        imports, warm = map(float, child(code, env).split())
-    return imports, cold, warm
+        _, *cold = map(float, child(code, env).split())
+        imports, *warm = map(float, child(code, env).split())
+    return imports, tuple(cold), tuple(warm)
 
 
 def main(argv=None) -> int:
@@ -168,8 +178,9 @@ def main(argv=None) -> int:
     print(f"resident-set peak (VmHWM) of a process printing three 1024² layers: new {rss_new:.0f} MB, "
           f"old {rss_old:.0f} MB (interpreter, numpy, scipy, numba and the printer's state included)")
     imports, cold, warm = jit_costs()
-    print(f"numba JIT, fresh process: import of silc_ros.model.plant {1e3 * imports:.0f} ms; first EjetPrinter "
-          f"(warm-up) {cold:.2f} s with an empty cache (compilation), {1e3 * warm:.0f} ms with the cache filled")
+    print(f"numba JIT, fresh process: imports {1e3 * imports:.0f} ms; first EjetPrinter (deposition warm-up) "
+          f"{cold[0]:.2f} s with an empty cache (compilation), {1e3 * warm[0]:.0f} ms with the cache filled; "
+          f"first constrained law (ADMM kernels) {cold[1]:.2f} s / {1e3 * warm[1]:.0f} ms")
     return 0
 
 

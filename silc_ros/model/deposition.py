@@ -282,6 +282,12 @@ class LpvDeposition:
         self._acc, self._noise_row = np.empty(n), np.empty(n + 2 * hc)
         self._no_offset = np.zeros(self.taps.size)
 
+    @property
+    def work_bytes(self) -> int:
+        """Bytes of the work arrays held between layers (padded grids, exponent window, deviation map)."""
+        return sum(a.nbytes for a in (self._plus, self._minus, self._scale, self._padded, self._f_padded,
+                                      self._deviation, self._acc, self._noise_row, self._no_offset))
+
     def __call__(self, topography_nm: np.ndarray, input_um: np.ndarray, noise: np.ndarray,
                  repetitive: np.ndarray, offset: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Height increment (nm) of one layer and the model uncertainty.
