@@ -130,7 +130,6 @@ import numpy as np
 
 from ..model.calibration import PulseCalibration
 from ..model.kernels import SpectralGrid
-from . import admm_kernels
 from .error_norm import ErrorNorm, check_error_weight_map, check_roughness_weight
 from .presets import ControllerDesign
 from .silc_mpc import MpcWeights, horizon_gains, horizon_matrices, silc_mpc_plan
@@ -217,6 +216,14 @@ def natural_residual(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: fl
     return float(_norm(gap) / max(_norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
 
 
+def _kernels():
+    """:mod:`silc_ros.laws.admm_kernels`, imported on first use: numba costs about 0.4 s and 65 MB of
+    resident memory in a process, and most processes that import this module (every controller node,
+    through the design builder) never solve a constrained problem."""
+    from . import admm_kernels
+    return admm_kernels
+
+
 def _rows(maps: np.ndarray) -> np.ndarray:
     """A C-contiguous stack of maps (or spectra) as a ``(maps, pixels)`` view for the compiled loops."""
     if not maps.flags.c_contiguous:
@@ -282,7 +289,7 @@ class HorizonBoxSolver:
         """``∇J(f) = X (f - P)`` (C1) as spatial maps, shape ``(N, M, N_cols)``."""
         spectra = np.ascontiguousarray(self.grid.forward(horizon_um) - plan_spectrum)
         out = np.empty_like(spectra)
-        admm_kernels.frequency_matvec(self._hessian, _rows(spectra), np.zeros_like(_rows(spectra)), _rows(out))
+        _kernels().frequency_matvec(self._hessian, _rows(spectra), np.zeros_like(_rows(spectra)), _rows(out))
         return self.grid.inverse(out)
 
     def kkt_residual(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray, lower: np.ndarray,
@@ -320,17 +327,17 @@ class HorizonBoxSolver:
         # (A1) as F = B + ρ(X + ρI)^{-1} FFT(z - u) with B = P - ρ(X + ρI)^{-1} P fixed for this layer
         plan_spectrum = np.ascontiguousarray(plan_spectrum)
         base = np.empty_like(plan_spectrum)
-        admm_kernels.frequency_matvec(self._scaled_inverse, _rows(-plan_spectrum), _rows(plan_spectrum), _rows(base))
+        _kernels().frequency_matvec(self._scaled_inverse, _rows(-plan_spectrum), _rows(plan_spectrum), _rows(base))
         target = z - u
         spectra = np.empty_like(plan_spectrum)
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
-            admm_kernels.frequency_matvec(self._scaled_inverse, _rows(self.grid.forward(target)), _rows(base),
+            _kernels().frequency_matvec(self._scaled_inverse, _rows(self.grid.forward(target)), _rows(base),
                                           _rows(spectra))
             f = self.grid.inverse(spectra)
             # (A2)-(A3); screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), in place of ∇J(z)
-            gap2, z2 = admm_kernels.box_update(f.reshape(n, -1), z.reshape(n, -1), u.reshape(n, -1),
+            gap2, z2 = _kernels().box_update(f.reshape(n, -1), z.reshape(n, -1), u.reshape(n, -1),
                                                target.reshape(n, -1), low, high, alpha, rho, self.lipschitz)
             if np.sqrt(gap2) <= tol * max(np.sqrt(z2), floor):
                 residual = self.kkt_residual(z, plan_spectrum, lower, upper)
@@ -486,7 +493,7 @@ class WeightedHorizonSolver:
         spectra = self.grid.forward(horizon_um)
         errors = self.grid.forward(self.norm.apply(self._predict(spectra) - data.targets))
         out = np.empty_like(spectra)
-        admm_kernels.weighted_gradient_spectrum(
+        _kernels().weighted_gradient_spectrum(
             _rows(spectra), _rows(errors), self._transfer.ravel(), self._omega_row, self._active_of_row,
             self._effort_diagonal, self._effort_off, _rows(data.linear_spectrum), _rows(out))
         return self.grid.inverse(out)
@@ -522,11 +529,11 @@ class WeightedHorizonSolver:
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
             # (W2) f-block per frequency, with the predictions A f of the split
-            admm_kernels.weighted_f_update(self._f_inverse, _rows(self.grid.forward(forward_in)), transfer,
+            _kernels().weighted_f_update(self._f_inverse, _rows(self.grid.forward(forward_in)), transfer,
                                            self._omega_row, self._active_of_row, rho, kappa, linear, _rows(spectra))
             spatial = self.grid.inverse(spectra)                                 # [f, A f]
             # (W3) z-block: clip; (W4) y-block: shrink (R2); scaled duals; the screen (W7)
-            gap2, z2 = admm_kernels.weighted_update(
+            gap2, z2 = _kernels().weighted_update(
                 _rows(spatial), _rows(z), _rows(u), _rows(y), _rows(v), low, high, alpha, kappa, rho, self.lipschitz,
                 self._film_flat, norm.roughness_weight, shrink.ravel(), film_scaled.ravel(), rank_one, denominator,
                 _rows(weighted_targets), _rows(forward_in))
@@ -620,7 +627,7 @@ class ConstrainedSilcMpcLaw:
                             for j in range(4))
         self.input_filter = self._gains[0][0]
         self._hessians = horizon_matrices(np.abs(transfer) ** 2, weights)
-        admm_kernels.warm_up()
+        _kernels().warm_up()
         self._solver_settings = {"penalty": penalty, "relaxation": relaxation, "tolerance": tolerance,
                                  "max_iterations": max_iterations}
         HorizonBoxSolver(self._hessians, SpectralGrid((1, 1)), **self._solver_settings)  # validate settings early

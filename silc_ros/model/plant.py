@@ -59,7 +59,6 @@ import numpy as np
 import scipy.ndimage
 
 from .calibration import PulseCalibration
-from .deposition import LpvDeposition, warm_up
 from .kernels import gaussian_kernel, kernel_offsets, validate_kernel
 
 #: Largest grid the printer accepts (pixels); the per-droplet noise modes draw K grids of float64
@@ -193,6 +192,8 @@ class EjetPrinter:
         self._kernel_norm = float(np.linalg.norm(self._taps))
         self._repetitive = self.config.repetitive_error * self._taps
         self._offset = None if self.config.kernel_offset is None else self.config.kernel_offset.ravel()
+        # numba (about 0.4 s and 65 MB per process) only where a printer is built, not in every importer
+        from .deposition import LpvDeposition, warm_up
         warm_up()
         self._deposition = LpvDeposition(self.kernel, self.config.shape, self.config.spreading_per_nm,
                                          self.config.spreading_saturation_nm)
