@@ -232,8 +232,12 @@ def _pad_periodic(grid, out):
     for i in range(out.shape[0]):
         src = grid[(i - pr) % m]
         row = out[i]
-        for u in range(out.shape[1]):
+        inner = row[pc:pc + n]
+        for u in range(n):
+            inner[u] = src[u]
+        for u in range(pc):                     # pc < n: the kernel fits the grid
             row[u] = src[(u - pc) % n]
+            row[pc + n + u] = src[u % n]
 
 
 def block_rows(rows: int, cols: int, positive_taps: int) -> int:
