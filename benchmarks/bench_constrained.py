@@ -71,19 +71,20 @@ def main(argv=None):
     seeds, layers = (1, 8) if args.quick else (args.seeds, args.layers)
     shape = (args.size, args.size)
     reference = square_pad(shape)
-    rows = []
+    designs = []
     for test in ("test4", "test6"):
         weights = preset(test).weights
         weighted = constrained_design(weights, margin_weight=args.margin_weight, reference=reference)
-        for label, design in ((f"silc_mpc {test} (clipped)", preset(test)),
-                              (f"silc_mpc_constrained {test}", constrained_design(weights)),
-                              (f"constrained {test} m={args.margin_weight:g}", weighted)):
-            samples = [[], [], [], [], []]
-            for seed in range(seeds):
-                config = PrinterConfig(rows=shape[0], cols=shape[1], seed=seed)
-                for store, values in zip(samples, run_job(design, config, reference, layers)):
-                    store += values
-            rows.append((label, weights.horizon, *samples))
+        designs += [(f"silc_mpc {test} (clipped)", weights.horizon, preset(test)),
+                    (f"silc_mpc_constrained {test}", weights.horizon, constrained_design(weights)),
+                    (f"constrained {test} m={args.margin_weight:g}", weights.horizon, weighted)]
+    samples = {label: [[], [], [], [], []] for label, _, _ in designs}
+    for seed in range(seeds):            # seeds outer, laws inner: a burst of load on this shared box hits all rows
+        config = PrinterConfig(rows=shape[0], cols=shape[1], seed=seed)
+        for label, _, design in designs:
+            for store, values in zip(samples[label], run_job(design, config, reference, layers)):
+                store += values
+    rows = [(label, horizon, *samples[label]) for label, horizon, _ in designs]
     print(f"grid {shape[0]}x{shape[1]}, square pad with zero margin, {seeds} seed(s) x {layers - 1} timed updates; "
           f"load average (1, 5, 15 min) at the end {tuple(round(v, 2) for v in os.getloadavg())}, "
           f"{os.cpu_count()} CPUs")

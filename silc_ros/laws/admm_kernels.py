@@ -25,7 +25,7 @@ def frequency_matvec(matrices, spectra, base, out):
     """``out[i] = base[i] + Σ_k matrices[i, k] spectra[k]`` at every frequency (A1 with ``ρ(X + ρI)^{-1}``,
     ∇J of K1 with ``X``).
 
-    ``matrices`` is frequency-major, ``(F, N, N)``: one contiguous ``N x N`` matrix per frequency.
+    ``matrices`` is real and frequency-major, ``(F, N, N)``: one contiguous ``N x N`` matrix per frequency.
     """
     n, size = spectra.shape
     for q in range(size):
@@ -70,7 +70,7 @@ def box_update(f, z, u, target, lower, upper, relaxation, penalty, lipschitz):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def weighted_f_update(f_inverse, both, transfer, omega_row, active_of_row, penalty, error_penalty, linear, out):
-    """(W2) at every frequency, with the adjoint and the predictions of the split (``f_inverse``: ``(F, N, N)``).
+    """(W2) at every frequency, with the adjoint and the predictions of the split (``f_inverse``: real ``(F, N, N)``).
 
     ``both = [FFT(z - u) (N maps), FFT(y - v) (n_active maps)]``; ``out = [F (N maps), H Σ_{n<=j_a} F_n
     (n_active maps)]``. Row ``i`` of the horizon is active when ``active_of_row[i] >= 0`` (its split
@@ -182,7 +182,7 @@ def warm_up() -> None:
         return
     n, size = 2, 3
     real, spectra = np.zeros((n, size)), np.zeros((n, size), dtype=np.complex128)
-    matrices = np.zeros((size, n, n), dtype=np.complex128)
+    matrices = np.zeros((size, n, n))                    # real symmetric N x N per frequency
     rows, index = np.zeros(n), np.arange(n, dtype=np.int64)
     frequency_matvec(matrices, spectra, spectra, spectra.copy())
     box_update(real, real.copy(), real.copy(), real.copy(), real[0], real[0] + 1.0, 1.0, 1.0, 1.0)

@@ -280,10 +280,11 @@ class HorizonBoxSolver:
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
         eye = np.eye(self.horizon)
-        # X and ρ (X + ρI)^{-1}, complex, frequency-major (F, N, N) for admm_kernels.frequency_matvec
-        self._hessian = hessians.reshape(-1, self.horizon, self.horizon).astype(complex)
+        # X and ρ (X + ρI)^{-1}: real symmetric per frequency, frequency-major (F, N, N) for
+        # admm_kernels.frequency_matvec (a real times a complex entry: half the work of complex products)
+        self._hessian = np.ascontiguousarray(hessians, dtype=float).reshape(-1, self.horizon, self.horizon)
         self._scaled_inverse = (self.penalty * np.linalg.inv(hessians + self.penalty * eye)).reshape(
-            -1, self.horizon, self.horizon).astype(complex)
+            -1, self.horizon, self.horizon)
 
     def gradient(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray) -> np.ndarray:
         """``∇J(f) = X (f - P)`` (C1) as spatial maps, shape ``(N, M, N_cols)``."""
@@ -461,7 +462,7 @@ class WeightedHorizonSolver:
         self._effort_off = np.diag(effort, 1).copy()                      # E is tridiagonal (r couples j, j+1)
         self._r_first = float(weights.r[0])
         matrix = effort + self.penalty * np.eye(n) + self.error_penalty * error_part
-        self._f_inverse = np.linalg.inv(matrix).reshape(-1, n, n).astype(complex)      # frequency-major (F, N, N)
+        self._f_inverse = np.ascontiguousarray(np.linalg.inv(matrix).reshape(-1, n, n))   # real, (F, N, N)
         # the same operators flattened for the compiled loops (admm_kernels)
         self._omega_row = np.zeros(n)
         self._omega_row[self.active] = self.omega
