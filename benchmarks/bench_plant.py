@@ -4,7 +4,8 @@ Targets (issue 16 §1): one layer at 1024 × 1024 ≤ 300 ms; ≤ 20 × the rfft
 grid at every size; peak memory of a layer at 1024² ≤ 300 MB.
 
 "new" is ``EjetPrinter.print_layer`` + ``scan`` as shipped (compiled row-block deposition,
-:mod:`silc_ros.model.deposition`); "old" is the same printer with ``deposit`` replaced by
+:mod:`silc_ros.model.deposition`, on its default threads), "new 1T" the same on one thread (the FFT
+pair runs on one); "old" is the same printer with ``deposit`` replaced by
 ``deposit_by_stack``, the array formulation that was the implementation before (K x M x N stack and one
 ``np.roll`` per tap; the same numbers bit for bit, see tests/test_plant.py). Times are medians of
 interleaved rounds (every variant and the FFT pair in each round, so drift of this shared machine hits
@@ -35,6 +36,7 @@ import scipy.fft
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from silc_ros.model.deposition import LpvDeposition, default_threads  # noqa: E402
 from silc_ros.model.plant import EjetPrinter, PrinterConfig  # noqa: E402
 
 SIZES = (100, 256, 512, 1024)
@@ -75,11 +77,15 @@ print(t1 - t0, t2 - t1, t3 - t2)
 """
 
 
-def layer_step(size: int, old: bool):
+def layer_step(size: int, old: bool, threads: int | None = None):
     """A printer of ``size²`` and a callable printing and scanning one layer."""
     printer = EjetPrinter(PrinterConfig(rows=size, cols=size))
     if old:
         printer.deposit = printer.deposit_by_stack
+    elif threads is not None:
+        cfg = printer.config
+        printer._deposition = LpvDeposition(printer.kernel, cfg.shape, cfg.spreading_per_nm,
+                                            cfg.spreading_saturation_nm, threads=threads)
     pulse = np.random.default_rng(size).uniform(500.0, 3000.0, (size, size))
 
     def step():
@@ -132,6 +138,7 @@ def main(argv=None) -> int:
     steps = {}
     for size in SIZES:
         steps[("new", size)] = layer_step(size, old=False)
+        steps[("new1", size)] = layer_step(size, old=False, threads=1)
         if not (size == 1024 and (args.quick or args.no_old_1024)):
             steps[("old", size)] = layer_step(size, old=True)
         steps[("fft", size)] = fft_pair_step(size)
@@ -146,29 +153,32 @@ def main(argv=None) -> int:
                 step()
                 samples[key].append(time.perf_counter() - begin)
     ms = {key: 1e3 * statistics.median(values) for key, values in samples.items()}
-    peaks = {key: peak_mb(step) for key, step in steps.items() if key[0] != "fft"}
+    peaks = {key: peak_mb(step) for key, step in steps.items() if key[0] in ("new", "old")}
     load_after = os.getloadavg()
 
-    print(f"one printer layer = print_layer + scan, default PrinterConfig; medians of {rounds} interleaved rounds")
+    threads = default_threads()
+    print(f"one printer layer = print_layer + scan, default PrinterConfig; medians of {rounds} interleaved rounds; "
+          f"new = {threads} deposition thread(s) (the default here), new 1T = one thread")
     print(f"load average (1, 5, 15 min) before {tuple(round(v, 2) for v in load_before)}, "
           f"after {tuple(round(v, 2) for v in load_after)}, {os.cpu_count()} CPUs")
-    print("| grid | new layer ms | old layer ms | speed-up | FFT pair ms | new / FFT | old / FFT "
-          "| new peak MB | old peak MB |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| grid | new layer ms | new 1T ms | old layer ms | speed-up | FFT pair ms | new / FFT | new 1T / FFT "
+          "| old / FFT | new peak MB | old peak MB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for size in SIZES:
-        new, fft = ms[("new", size)], ms[("fft", size)]
+        new, one, fft = ms[("new", size)], ms[("new1", size)], ms[("fft", size)]
         old = ms.get(("old", size))
-        old_cells = (f"{old:.1f} | {old / new:.1f}× | {fft:.3f} | {new / fft:.1f} | {old / fft:.1f} | "
-                     f"{peaks[('new', size)]:.1f} | {peaks[('old', size)]:.1f}") if old else \
-            f"– | – | {fft:.3f} | {new / fft:.1f} | – | {peaks[('new', size)]:.1f} | –"
-        print(f"| {size} × {size} | {new:.2f} | {old_cells} |")
+        cells = [f"{new:.2f}", f"{one:.2f}", f"{old:.1f}" if old else "–", f"{old / new:.1f}×" if old else "–",
+                 f"{fft:.3f}", f"{new / fft:.1f}", f"{one / fft:.1f}", f"{old / fft:.1f}" if old else "–",
+                 f"{peaks[('new', size)]:.1f}", f"{peaks[('old', size)]:.1f}" if old else "–"]
+        print(f"| {size} × {size} | " + " | ".join(cells) + " |")
     print()
-    worst = max(ms[("new", s)] / ms[("fft", s)] for s in SIZES)
-    big, big_peak = ms[("new", 1024)], peaks[("new", 1024)]
-    print(f"1024² layer: {big:.0f} ms (target ≤ {TARGET_MS_1024:.0f} ms): "
-          f"{'meets' if big <= TARGET_MS_1024 else 'MISSES'}")
-    print(f"worst layer / FFT pair over the sizes: {worst:.1f} (target ≤ {TARGET_RATIO:.0f}): "
-          f"{'meets' if worst <= TARGET_RATIO else 'MISSES'}")
+    for label, key in (("", "new"), (" (1 thread)", "new1")):
+        worst = max(ms[(key, s)] / ms[("fft", s)] for s in SIZES)
+        big = ms[(key, 1024)]
+        print(f"1024² layer{label}: {big:.0f} ms (target ≤ {TARGET_MS_1024:.0f} ms): "
+              f"{'meets' if big <= TARGET_MS_1024 else 'MISSES'}; worst layer / FFT pair over the sizes: "
+              f"{worst:.1f} (target ≤ {TARGET_RATIO:.0f}): {'meets' if worst <= TARGET_RATIO else 'MISSES'}")
+    big_peak = peaks[("new", 1024)]
     print(f"1024² peak (tracemalloc, one layer): {big_peak:.0f} MB (target ≤ {TARGET_PEAK_MB:.0f} MB): "
           f"{'meets' if big_peak <= TARGET_PEAK_MB else 'MISSES'}")
     if args.quick:

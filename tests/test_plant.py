@@ -174,12 +174,13 @@ def test_bad_printer_configs_are_refused(kwargs):
 
 # -- the compiled deposition is the array formulation (eq. 1 as written), bit for bit ----------------------
 
-def _same_layer(printer: EjetPrinter, input_um: np.ndarray, layer: int, rows_per_block=None) -> None:
+def _same_layer(printer: EjetPrinter, input_um: np.ndarray, layer: int, rows_per_block=None, threads=None) -> None:
     """``deposit`` (row blocks, compiled) and ``deposit_by_stack`` (K x M x N stack, np.roll) agree exactly."""
-    if rows_per_block is not None:
+    if rows_per_block is not None or threads is not None:
         cfg = printer.config
         printer._deposition = LpvDeposition(printer.kernel, cfg.shape, cfg.spreading_per_nm,
-                                            cfg.spreading_saturation_nm, rows_per_block=rows_per_block)
+                                            cfg.spreading_saturation_nm, rows_per_block=rows_per_block,
+                                            threads=threads)
     fast, fast_uncertainty = printer.deposit(input_um, layer)
     slow, slow_uncertainty = printer.deposit_by_stack(input_um, layer)
     assert np.array_equal(fast, slow), f"max |Δ| = {np.max(np.abs(fast - slow))} nm"
@@ -205,18 +206,18 @@ def printer_cases(draw):
                    interval_halfwidth=2.0 if mode == "interval" else 0.0)
     if draw(st.booleans()):
         options["kernel_offset"] = np.random.default_rng(1).uniform(-0.5, 0.5, taps.shape)
-    return PrinterConfig(**options), draw(st.sampled_from([None, 1, 2, 3, 8]))
+    return PrinterConfig(**options), draw(st.sampled_from([None, 1, 2, 3, 8])), draw(st.sampled_from([1, 2, 3]))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(printer_cases())
 def test_compiled_deposition_is_the_stack_formulation_bit_for_bit(case):
-    config, rows_per_block = case
+    config, rows_per_block, threads = case
     printer = EjetPrinter(config)
     rng = np.random.default_rng(config.seed % 1000)
     for layer in (1, 2, 3):
         pulse = rng.uniform(0.0, 4000.0, config.shape)
-        _same_layer(printer, config.calibration.input_um(pulse), layer, rows_per_block)
+        _same_layer(printer, config.calibration.input_um(pulse), layer, rows_per_block, threads)
         printer.print_layer(pulse)       # a rougher topography for the next layer
 
 
@@ -225,6 +226,8 @@ def test_printed_job_is_the_stack_formulation_bit_for_bit_across_row_blocks():
     config = PrinterConfig(rows=300, cols=160, seed=5, spreading_per_nm=0.3)
     fast, slow = EjetPrinter(config), EjetPrinter(config)
     assert fast._deposition.block < config.rows // 2
+    fast._deposition = LpvDeposition(fast.kernel, config.shape, config.spreading_per_nm,
+                                     config.spreading_saturation_nm, threads=2)     # two bands of blocks
     slow.deposit = slow.deposit_by_stack
     pulse = np.full(config.shape, 200.0)
     pulse[40:260:3, 20:140] = 4000.0

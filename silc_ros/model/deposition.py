@@ -20,6 +20,9 @@ schedule:
   which is what makes the results identical; everything else — rises, the
   exponent, the normalisation (L2), the deviation (L4) and the gather (L3) —
   runs in ``numba``-compiled loops without temporaries;
+- the row blocks are split into contiguous bands, one per thread (2 where
+  the process may use 2 CPUs): the compiled loops and numpy's ufuncs release
+  the GIL, and every pixel is computed the same way in any band;
 - opposite taps share one ``tanh``: the rise of tap ``-o`` at ``y`` is exactly
   minus the rise of tap ``o`` at ``y - o`` (IEEE subtraction and division are
   sign-symmetric), ``tanh`` is odd in numpy's implementation (it works on
@@ -33,6 +36,9 @@ process after an install or a change of this file pays the compilation;
 :func:`warm_up` triggers it (the printer node calls it at start-up).
 """
 from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
@@ -246,6 +252,22 @@ def block_rows(rows: int, cols: int, positive_taps: int) -> int:
     return int(min(rows, max(MIN_BLOCK_ROWS, BLOCK_BYTES // per_row)))
 
 
+def default_threads() -> int:
+    """Threads of a deposition: 2 where the process may run on 2 or more CPUs, else 1."""
+    return min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The worker threads of the bands after the first (shared by every deposition of the process)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max(1, default_threads() - 1), thread_name_prefix="lpv-deposition")
+    return _POOL
+
+
 class LpvDeposition:
     """(L1)-(L4) on one ``M x N`` grid with one nominal kernel; holds the work arrays between layers.
 
@@ -259,10 +281,14 @@ class LpvDeposition:
         ``κ`` and ``ρ`` of (L1); ``κ = 0`` gives ``h = h0`` exactly, ``ρ = 0`` no ``tanh``.
     rows_per_block : int, optional
         Override of :func:`block_rows` (tests use small blocks to cross block edges).
+    threads : int, optional
+        The rows are split into this many contiguous bands, one per thread (the compiled loops and
+        numpy's ufuncs release the GIL); default :func:`default_threads`, at most one band per
+        block. Every pixel is computed the same way in any band, so the result does not depend on it.
     """
 
     def __init__(self, kernel: np.ndarray, shape: tuple[int, int], spreading_per_nm: float, saturation_nm: float,
-                 *, rows_per_block: int | None = None) -> None:
+                 *, rows_per_block: int | None = None, threads: int | None = None) -> None:
         self.taps = np.ascontiguousarray(kernel, dtype=float).ravel()
         self.shape = m, n = tuple(int(v) for v in shape)
         kr, kc = np.shape(kernel)
@@ -277,20 +303,24 @@ class LpvDeposition:
         self.taps_sum = self.taps.sum()
         self.taps_norm = np.linalg.norm(self.taps)
         self.block = int(rows_per_block or block_rows(m, n, self.centre))
+        blocks = -(-m // self.block)
+        bands = max(1, min(int(threads or default_threads()), blocks))
+        # contiguous bands of whole blocks, as even as the block count allows
+        edges = [self.block * (blocks * i // bands) for i in range(bands)] + [m]
+        self.bands = list(zip(edges[:-1], edges[1:]))
         window = (min(self.block, m) + 3 * hr, self.centre, n + 2 * hc)
-        self._plus, self._minus = np.empty(window), np.empty(window)
-        self._scale = np.empty((window[0] - hr, n + 2 * hc))
+        self._work = [(np.empty(window), np.empty(window), np.empty((window[0] - hr, n + 2 * hc)), np.empty(n),
+                       np.empty(n + 2 * hc)) for _ in self.bands]
         self._padded = np.empty((m + 4 * hr, n + 4 * hc))
         self._f_padded = np.empty((m + 2 * hr, n + 2 * hc))
         self._deviation = np.empty((m, n))
-        self._acc, self._noise_row = np.empty(n), np.empty(n + 2 * hc)
         self._no_offset = np.zeros(self.taps.size)
 
     @property
     def work_bytes(self) -> int:
-        """Bytes of the work arrays held between layers (padded grids, exponent window, deviation map)."""
-        return sum(a.nbytes for a in (self._plus, self._minus, self._scale, self._padded, self._f_padded,
-                                      self._deviation, self._acc, self._noise_row, self._no_offset))
+        """Bytes of the work arrays held between layers (padded grids, exponent windows, deviation map)."""
+        held = [self._padded, self._f_padded, self._deviation, self._no_offset] + [a for w in self._work for a in w]
+        return sum(a.nbytes for a in held)
 
     def __call__(self, topography_nm: np.ndarray, input_um: np.ndarray, noise: np.ndarray,
                  repetitive: np.ndarray, offset: np.ndarray | None = None) -> tuple[np.ndarray, float]:
@@ -313,30 +343,36 @@ class LpvDeposition:
             ``Δg`` (M x N, nm), a new array.
         uncertainty : float
             ``mean ‖h(g) - h0‖_F / ‖h0‖_F`` (L4, seed A Fig. 4d).
-
-        Notes
-        -----
-        Block ``b`` computes the exponents of its own rows only (window rows ``3hr ..``) and takes
-        the ``3hr`` window rows and ``2hr`` scale rows it shares with block ``b - 1`` from there, so
-        no row is computed twice except the first block's halo.
         """
-        m, _ = self.shape
-        hr, hc, block = self.hr, self.hc, self.block
-        plus, minus, scale = self._plus, self._minus, self._scale
         noise = np.ascontiguousarray(noise, dtype=float)
-        per_pixel = noise.shape[1:] != (1, 1)
-        has_offset = offset is not None
-        offset = self._no_offset if offset is None else np.ascontiguousarray(offset, dtype=float).ravel()
-        repetitive = np.ascontiguousarray(repetitive, dtype=float).ravel()
+        layer = (noise, noise.shape[1:] != (1, 1), np.ascontiguousarray(repetitive, dtype=float).ravel(),
+                 self._no_offset if offset is None else np.ascontiguousarray(offset, dtype=float).ravel(),
+                 offset is not None, np.empty(self.shape))
         _pad_periodic(np.ascontiguousarray(input_um, dtype=float), self._f_padded)
         if not self.flat:
             _pad_periodic(np.ascontiguousarray(topography_nm, dtype=float), self._padded)
-        increment = np.empty(self.shape)
+        others = [_pool().submit(self._band, *band, work, layer) for band, work in zip(self.bands[1:], self._work[1:])]
+        self._band(*self.bands[0], self._work[0], layer)
+        for future in others:
+            future.result()
+        uncertainty = 0.0 if self.flat else float(np.mean(self._deviation) / self.taps_norm)
+        return layer[-1], uncertainty
+
+    def _band(self, begin: int, end: int, work: tuple, layer: tuple) -> None:
+        """Rows ``begin .. end`` in blocks.
+
+        Block ``b`` computes the exponents of its own rows only (window rows ``3hr ..``) and takes
+        the ``3hr`` window rows and ``2hr`` scale rows it shares with block ``b - 1`` from there, so
+        no row is computed twice except the halo of the band's first block.
+        """
+        hr, hc, block = self.hr, self.hc, self.block
+        plus, minus, scale, acc, noise_row = work
+        noise, per_pixel, repetitive, offset, has_offset, increment = layer
         previous = 0
-        for r0 in range(0, m, block):
-            rows = min(block, m - r0)
+        for r0 in range(begin, end, block):
+            rows = min(block, end - r0)
             first_t = first_q = 0
-            if r0 > 0:                          # rows shared with the previous block
+            if r0 > begin:                      # rows shared with the previous block
                 plus[:3 * hr] = plus[previous:previous + 3 * hr].copy()
                 minus[:3 * hr] = minus[previous:previous + 3 * hr].copy()
                 scale[:2 * hr] = scale[previous:previous + 2 * hr].copy()
@@ -352,13 +388,11 @@ class LpvDeposition:
                 np.exp(plus[first_t:last_t], out=plus[first_t:last_t])
                 np.exp(minus[first_t:last_t], out=minus[first_t:last_t])
                 _scale_rows(plus, minus, first_q, rows + 2 * hr, self.taps, self.rows_of, self.cols_of,
-                            self.centre, self.taps_sum, hr, hc, scale, self._acc)
+                            self.centre, self.taps_sum, hr, hc, scale, acc)
             _core_rows(plus, minus, self.taps, self.rows_of, self.cols_of, self.centre, self.flat, noise,
                        per_pixel, repetitive, offset, has_offset, self._f_padded, r0, hr, hc, scale,
-                       increment[r0:r0 + rows], self._deviation[r0:r0 + rows], self._noise_row)
+                       increment[r0:r0 + rows], self._deviation[r0:r0 + rows], noise_row)
             previous = rows
-        uncertainty = 0.0 if self.flat else float(np.mean(self._deviation) / self.taps_norm)
-        return increment, uncertainty
 
 
 def warm_up() -> None:
