@@ -13,9 +13,10 @@ result is identical bit for bit; ``tests/test_plant.py`` checks that against
 that formulation, kept there as the slow reference. What changes is the
 schedule:
 
-- rows are processed in blocks of a few MB (no ``K x M x N`` stack: at
-  1024 × 1024 the stack and its temporaries were about 1.2 GB), on a grid
-  padded once with its periodic images, so no index wraps in the inner loops;
+- rows are processed in blocks of about 1 MB of exponents (no ``K x M x N``
+  stack: at 1024 × 1024 the stack and its temporaries peaked at 620 MB), on
+  a grid padded once with its periodic images, so no index wraps in the
+  inner loops;
 - ``tanh`` and ``exp`` stay numpy's own (vectorised) ufuncs on each block,
   which is what makes the results identical; everything else — rises, the
   exponent, the normalisation (L2), the deviation (L4) and the gather (L3) —

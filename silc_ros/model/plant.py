@@ -283,7 +283,8 @@ class EjetPrinter:
         ``np.roll`` per tap (eq. 1 as written).
 
         The specification :meth:`deposit` is tested against (``tests/test_plant.py``, bit for bit);
-        about 5-10 times slower and ``~6 K`` grids of float64 of memory (1.2 GB at 1024 × 1024).
+        4 to 13 times slower (100² to 1024²) and about ``3 K`` grids of float64 at its peak (620 MB at
+        1024 × 1024; ``benchmarks/bench_plant.py``).
         """
         lpv = self.lpv_kernels(self.topography_nm)
         uncertainty = self.model_uncertainty(lpv)
