@@ -35,6 +35,7 @@ test: setup
 ## speed and memory benchmarks (tables + ratios; not tests)
 bench: setup
 	$(PY) benchmarks/bench_update_laws.py
+	$(PY) benchmarks/bench_plant.py
 	$(PY) benchmarks/bench_constrained.py
 	$(PY) benchmarks/bench_rmc.py
 	$(PY) benchmarks/bench_cell.py

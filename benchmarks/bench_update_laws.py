@@ -4,7 +4,8 @@ Prints one table and the ratios the README quotes. Targets (issue 2): ≤ 1 ms p
 layer at 100x100 for SILC, SILC-MPC N=2 and N=5 (seed A Table 1: 1.22 s, 2.59 s,
 20.9 s); SILC-MPC N=5 within 1.5x of SILC; within 3x of the FFT floor (one
 forward + one inverse real 2-D FFT); ≤ 150 ms at 1024x1024; one plant layer
-≤ 20 ms at 100x100.
+≤ 20 ms at 100x100 (the printer from 100² to 1024², before and after the compiled deposition, with
+its FFT-pair ratios and memory: ``benchmarks/bench_plant.py``).
 
 Run: ``.venv/bin/python benchmarks/bench_update_laws.py [--quick]``
 """
