@@ -45,3 +45,15 @@ def ros_domain(ros_env, monkeypatch):
                 "RMW_IMPLEMENTATION", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
         monkeypatch.setenv(key, ros_env[key])
     return int(ros_env["ROS_DOMAIN_ID"])
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile the numba kernels (printer deposition, constrained ADMM) once, here, before any test starts
+    a node: the on-disk cache (``__pycache__`` of the repository's modules, which the nodes import too) is
+    then filled, so no node compiles for seconds while a job waits for it (a fresh clone, CI, or a kernel
+    source edited since the last run)."""
+    from silc_ros.laws import admm_kernels
+    from silc_ros.model import deposition
+    deposition.warm_up()
+    admm_kernels.warm_up()

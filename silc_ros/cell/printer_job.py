@@ -79,6 +79,8 @@ class PrinterJob:
     role = "printer"
 
     def __init__(self, config: PrinterConfig, *, store: StateStore | None = None, pid: int = 0) -> None:
+        from ..model.deposition import warm_up
+        warm_up()      # load (or compile) the printer's kernels now, at configure, not when a job's first layer waits
         self.config = config
         self.store = store
         self.pid = int(pid)

@@ -10,8 +10,8 @@ Computes, for the model of :mod:`silc_ros.model.plant` (seed A eq. 1, BCCB grid 
 with the same floating-point operations, in the same order, as the array
 formulation it replaces (``lpv_kernels`` plus one ``np.roll`` per tap), so the
 result is identical bit for bit; ``tests/test_plant.py`` checks that against
-that formulation, kept there as the slow reference. What changes is the
-schedule:
+that formulation, kept as :meth:`EjetPrinter.deposit_by_stack`. What changes
+is the schedule:
 
 - rows are processed in blocks of about 1 MB of exponents (no ``K x M x N``
   stack: at 1024 × 1024 the stack and its temporaries peaked at 620 MB), on
@@ -34,7 +34,8 @@ schedule:
 The kernels are compiled on first use and cached on disk (``cache=True``: in
 ``__pycache__`` beside this file, or ``NUMBA_CACHE_DIR``), so only the first
 process after an install or a change of this file pays the compilation;
-:func:`warm_up` triggers it (the printer node calls it at start-up).
+:func:`warm_up` triggers it (every :class:`EjetPrinter` calls it when it is
+built, so a printer node pays it at job activation, not in the first layer).
 """
 from __future__ import annotations
 
