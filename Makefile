@@ -19,6 +19,8 @@ $(VENV)/.deps-installed: requirements.txt
 $(STAMP): $(VENV)/.deps-installed $(SOURCES)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
 	rm -rf build *.egg-info
+	# compile the numba kernels of the installed package once, into its cache (the nodes then only load them)
+	cd / && $(CURDIR)/$(PY) -c "from silc_ros.model import deposition; from silc_ros.laws import admm_kernels; deposition.warm_up(); admm_kernels.warm_up()"
 	touch $@
 
 ## main job: the 25-layer cell job (SILC-MPC test 4), bag + PNG report in $(OUT)/
