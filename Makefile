@@ -16,10 +16,10 @@ $(VENV)/.deps-installed: requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
+# the last step compiles the numba kernels of the installed package once, into its cache (nodes only load them)
 $(STAMP): $(VENV)/.deps-installed $(SOURCES)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
 	rm -rf build *.egg-info
-	# compile the numba kernels of the installed package once, into its cache (the nodes then only load them)
 	cd / && $(CURDIR)/$(PY) -c "from silc_ros.model import deposition; from silc_ros.laws import admm_kernels; deposition.warm_up(); admm_kernels.warm_up()"
 	touch $@
 
