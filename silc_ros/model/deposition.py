@@ -34,8 +34,9 @@ is the schedule:
 The kernels are compiled on first use and cached on disk (``cache=True``: in
 ``__pycache__`` beside this file, or ``NUMBA_CACHE_DIR``), so only the first
 process after an install or a change of this file pays the compilation;
-:func:`warm_up` triggers it (every :class:`EjetPrinter` calls it when it is
-built, so a printer node pays it at job activation, not in the first layer).
+:func:`warm_up` triggers it: every :class:`EjetPrinter` calls it when it is
+built, the printer job when the node is configured, ``make setup`` for the
+installed package and the test session for the repository's modules.
 """
 from __future__ import annotations
 
