@@ -16,9 +16,11 @@ $(VENV)/.deps-installed: requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
+# the last step compiles the numba kernels of the installed package once, into its cache (nodes only load them)
 $(STAMP): $(VENV)/.deps-installed $(SOURCES)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
 	rm -rf build *.egg-info
+	cd / && $(CURDIR)/$(PY) -c "from silc_ros.model import deposition; from silc_ros.laws import admm_kernels; deposition.warm_up(); admm_kernels.warm_up()"
 	touch $@
 
 ## main job: the 25-layer cell job (SILC-MPC test 4), bag + PNG report in $(OUT)/
@@ -35,6 +37,7 @@ test: setup
 ## speed and memory benchmarks (tables + ratios; not tests)
 bench: setup
 	$(PY) benchmarks/bench_update_laws.py
+	$(PY) benchmarks/bench_plant.py
 	$(PY) benchmarks/bench_constrained.py
 	$(PY) benchmarks/bench_rmc.py
 	$(PY) benchmarks/bench_cell.py

@@ -92,6 +92,8 @@ class PrinterJob:
 
     def __init__(self, config: PrinterConfig, *, store: StateStore | None = None, pid: int = 0,
                  follow_maps: bool = False, key: CellKey | None = None) -> None:
+        from ..model.deposition import warm_up
+        warm_up()      # load (or compile) the printer's kernels now, at configure, not when a job's first layer waits
         self.config = config
         self.follow_maps = bool(follow_maps)
         self.store = store

@@ -83,7 +83,7 @@ Warm start: after layer ``l`` the horizon ``[z_1..z_N]`` and the scaled dual
 (``∇J(P) = 0``): the solver returns it with 0 iterations and residual 0, so
 with inactive bounds the law is the unconstrained fast solver exactly.
 
-Spatial error weight (eq. W0-W6 of ``docs/constrained.md``)
+Spatial error weight (eq. W0-W7 of ``docs/constrained.md``)
 -----------------------------------------------------------
 With a per-pixel map ``W(x, y) >= 0`` every predicted error of cost (8) is
 weighted as ``‖W^{1/2} e‖²`` (the effort terms are not). This is not diagonal
@@ -97,9 +97,11 @@ and :class:`WeightedHorizonSolver` splits the predictions out, ``y = A f``
 ``N x N`` solve per frequency with ``(E + ρI + κ(X - E))^{-1}`` factorised
 once per design (W2), the z-block the clip (W3), the y-block the elementwise
 shrink ``y = (W m + κ a)/(W + κ)`` (W4). It stops on the natural residual
-(W6) of ``J_W`` (gradient (W5) by FFT), screened with the exact gradient at
-``f^{k+1}``. ``W = None`` or all ones keeps the unweighted solver above, bit
-for bit. :func:`silc_ros.model.patterns.film_error_weights` builds ``W`` = 1 on the
+(W6) of ``J_W`` (gradient (W5) by FFT), evaluated only when the screen (W7)
+passes: (K2) with the f-block's part of ``∇J_W(f^{k+1})``, ``ρ(z^k - u^k -
+f^{k+1})`` (the split's part vanishes at the ADMM fixed point; no FFT).
+``W = None`` or all ones keeps the unweighted solver above, bit for bit.
+:func:`silc_ros.model.patterns.film_error_weights` builds ``W`` = 1 on the
 film and a ``margin_weight`` off it. A roughness weight ``λ_ρ`` adds the film
 variance of every predicted error, ``Q = diag(W) + λ_ρ C_film``
 (:mod:`silc_ros.laws.error_norm`, eq. R1-R2); the y-block is then a
@@ -214,10 +216,24 @@ def natural_residual(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: fl
     return float(_norm(gap) / max(_norm(horizon_um), 1e-12 * np.sqrt(gap.size)))
 
 
-def _screen_passes(horizon_um: np.ndarray, gradient: np.ndarray, lipschitz: float, lower: np.ndarray,
-                   upper: np.ndarray, threshold: float) -> bool:
-    """The screen (K2/W6 with a gradient at ``f^{k+1}``): projected-gradient gap at most ``threshold``."""
-    return _norm(horizon_um - np.clip(horizon_um - gradient / lipschitz, lower, upper)) <= threshold
+def _kernels():
+    """:mod:`silc_ros.laws.admm_kernels`, imported on first use: numba costs about 0.4 s and 65 MB of
+    resident memory in a process, and most processes that import this module (every controller node,
+    through the design builder) never solve a constrained problem."""
+    from . import admm_kernels
+    return admm_kernels
+
+
+def _rows(maps: np.ndarray) -> np.ndarray:
+    """A C-contiguous stack of maps (or spectra) as a ``(maps, pixels)`` view for the compiled loops."""
+    if not maps.flags.c_contiguous:
+        raise ValueError("the compiled ADMM loops work on C-contiguous stacks")   # an internal layout slip
+    return maps.reshape((maps.shape[0], int(np.prod(maps.shape[1:]))))
+
+
+def _flat_bounds(lower, upper, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds as contiguous ``(M·N,)`` maps for the compiled loops (scalars are broadcast)."""
+    return tuple(np.array(np.broadcast_to(np.asarray(b, dtype=float), shape)).ravel() for b in (lower, upper))
 
 
 def _check_admm_settings(relaxation: float, tolerance: float, max_iterations: int) -> None:
@@ -264,27 +280,18 @@ class HorizonBoxSolver:
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
         eye = np.eye(self.horizon)
-        # entries [i][k] as half-spectrum maps, for the batched N x N products
-        self._hessian = np.ascontiguousarray(np.moveaxis(hessians, (-2, -1), (0, 1))).astype(complex)
-        # ρ (X + ρI)^{-1}, complex so that the products with spectra need no casts
-        self._scaled_inverse = np.ascontiguousarray(
-            np.moveaxis(self.penalty * np.linalg.inv(hessians + self.penalty * eye), (-2, -1), (0, 1))).astype(complex)
-
-    @staticmethod
-    def _multiply(matrices: np.ndarray, spectra: np.ndarray) -> np.ndarray:
-        """``out[i] = Σ_k matrices[i, k] * spectra[k]`` at every frequency."""
-        out = np.empty(spectra.shape, dtype=complex)
-        term = np.empty(spectra.shape[1:], dtype=complex)
-        for i in range(matrices.shape[0]):
-            np.multiply(matrices[i, 0], spectra[0], out=out[i])
-            for k in range(1, matrices.shape[1]):
-                out[i] += np.multiply(matrices[i, k], spectra[k], out=term)
-        return out
+        # X and ρ (X + ρI)^{-1}: real symmetric per frequency, frequency-major (F, N, N) for
+        # admm_kernels.frequency_matvec (a real times a complex entry: half the work of complex products)
+        self._hessian = np.ascontiguousarray(hessians, dtype=float).reshape(-1, self.horizon, self.horizon)
+        self._scaled_inverse = (self.penalty * np.linalg.inv(hessians + self.penalty * eye)).reshape(
+            -1, self.horizon, self.horizon)
 
     def gradient(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray) -> np.ndarray:
         """``∇J(f) = X (f - P)`` (C1) as spatial maps, shape ``(N, M, N_cols)``."""
-        spectra = self.grid.forward(horizon_um) - plan_spectrum
-        return self.grid.inverse(self._multiply(self._hessian, spectra))
+        spectra = np.ascontiguousarray(self.grid.forward(horizon_um) - plan_spectrum)
+        out = np.empty_like(spectra)
+        _kernels().frequency_matvec(self._hessian, _rows(spectra), np.zeros_like(_rows(spectra)), _rows(out))
+        return self.grid.inverse(out)
 
     def kkt_residual(self, horizon_um: np.ndarray, plan_spectrum: np.ndarray, lower: np.ndarray,
                      upper: np.ndarray) -> float:
@@ -316,18 +323,24 @@ class HorizonBoxSolver:
             z = np.clip(np.asarray(start_um, dtype=float).reshape(shape), lower, upper)
         u = np.zeros(shape) if dual is None else np.array(dual, dtype=float).reshape(shape)
         floor = 1e-12 * np.sqrt(z.size)
+        n = self.horizon
+        low, high = _flat_bounds(lower, upper, self.grid.shape)
         # (A1) as F = B + ρ(X + ρI)^{-1} FFT(z - u) with B = P - ρ(X + ρI)^{-1} P fixed for this layer
-        base = plan_spectrum - self._multiply(self._scaled_inverse, plan_spectrum)
+        plan_spectrum = np.ascontiguousarray(plan_spectrum)
+        base = np.empty_like(plan_spectrum)
+        _kernels().frequency_matvec(self._scaled_inverse, _rows(-plan_spectrum), _rows(plan_spectrum), _rows(base))
+        target = z - u
+        spectra = np.empty_like(plan_spectrum)
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
-            target = z - u
-            f = self.grid.inverse(base + self._multiply(self._scaled_inverse, self.grid.forward(target)))
-            relaxed = z + alpha * (f - z)
-            z = np.clip(relaxed + u, lower, upper)
-            u += relaxed - z
-            # screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), used in place of ∇J(z)
-            if _screen_passes(z, rho * (target - f), self.lipschitz, lower, upper, tol * max(_norm(z), floor)):
+            _kernels().frequency_matvec(self._scaled_inverse, _rows(self.grid.forward(target)), _rows(base),
+                                          _rows(spectra))
+            f = self.grid.inverse(spectra)
+            # (A2)-(A3); screen (K2): ∇J(f) = ρ(z - u - f) by the optimality of (A1), in place of ∇J(z)
+            gap2, z2 = _kernels().box_update(f.reshape(n, -1), z.reshape(n, -1), u.reshape(n, -1),
+                                               target.reshape(n, -1), low, high, alpha, rho, self.lipschitz)
+            if np.sqrt(gap2) <= tol * max(np.sqrt(z2), floor):
                 residual = self.kkt_residual(z, plan_spectrum, lower, upper)
                 if residual <= tol:
                     break
@@ -379,7 +392,7 @@ class WeightedLayerData:
 
 
 class WeightedHorizonSolver:
-    """ADMM for cost (8) with a spatial error weight ``W`` under the box (eq. W1-W6).
+    """ADMM for cost (8) with a spatial error weight ``W`` under the box (eq. W1-W7).
 
     Minimises, in the code's convention (half the printed cost (8)),
 
@@ -414,7 +427,7 @@ class WeightedHorizonSolver:
     error_penalty : float, optional
         Dimensionless ``κ`` of the error split (its penalty is ``κ ω_j``); default :data:`DEFAULT_ERROR_PENALTY`.
     relaxation, tolerance, max_iterations :
-        As :class:`HorizonBoxSolver`; the stopping rule is (W6).
+        As :class:`HorizonBoxSolver`; the stopping rule is (W6), screened by (W7).
     """
 
     def __init__(self, transfer: np.ndarray, weights: MpcWeights, error_weight_map: np.ndarray, grid: SpectralGrid,
@@ -445,11 +458,19 @@ class WeightedHorizonSolver:
         self.active = np.flatnonzero(omega > 0)
         self.omega = omega[self.active]
         self._transfer, self._conj = transfer, np.conj(transfer)
-        self._effort_diagonal = np.diag(effort).copy()[:, None, None]
-        self._effort_off = np.diag(effort, 1).copy()[:, None, None]          # E is tridiagonal (r couples j, j+1)
+        self._effort_diagonal = np.diag(effort).copy()
+        self._effort_off = np.diag(effort, 1).copy()                      # E is tridiagonal (r couples j, j+1)
         self._r_first = float(weights.r[0])
         matrix = effort + self.penalty * np.eye(n) + self.error_penalty * error_part
-        self._f_inverse = np.ascontiguousarray(np.moveaxis(np.linalg.inv(matrix), (-2, -1), (0, 1))).astype(complex)
+        self._f_inverse = np.ascontiguousarray(np.linalg.inv(matrix).reshape(-1, n, n))   # real, (F, N, N)
+        # the same operators flattened for the compiled loops (admm_kernels)
+        self._omega_row = np.zeros(n)
+        self._omega_row[self.active] = self.omega
+        self._active_of_row = np.full(n, -1, dtype=np.int64)
+        self._active_of_row[self.active] = np.arange(self.active.size)
+        self._shrink = self.norm.shrink_operator(self.error_penalty)
+        film = self.norm.film_weights
+        self._film_flat = (self.weight if film is None else film).ravel()        # unread when λ_ρ = 0
 
     def layer_data(self, input_spectrum: np.ndarray, total_error_spectrum: np.ndarray,
                    layer_error_spectrum: np.ndarray, reference_spectrum: np.ndarray) -> WeightedLayerData:
@@ -468,28 +489,15 @@ class WeightedHorizonSolver:
         """``y_a = H Σ_{n<=j_a} F_n`` as spatial maps (the predicted cumulative heights)."""
         return self.grid.inverse(self._transfer * np.cumsum(spectra, axis=0)[self.active])
 
-    def _adjoint(self, maps_spectra: np.ndarray) -> np.ndarray:
-        """``Σ_a ω_a A_aᴴ Q_a``: row ``i`` is ``H* Σ_{a: j_a >= i} ω_a Q_a``."""
-        weighted = np.zeros((self.horizon,) + maps_spectra.shape[1:], dtype=complex)
-        weighted[self.active] = self.omega[:, None, None] * maps_spectra
-        return self._conj * np.cumsum(weighted[::-1], axis=0)[::-1]
-
-    def _gradient_spectrum(self, spectra: np.ndarray, predicted: np.ndarray, data: WeightedLayerData) -> np.ndarray:
-        """Spectrum of ``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ Q (A_j f - m_j)`` (W5)."""
-        error = self.grid.forward(self.norm.apply(predicted - data.targets))
-        return self._apply_effort(spectra) - data.linear_spectrum + self._adjoint(error)
-
-    def _apply_effort(self, spectra: np.ndarray) -> np.ndarray:
-        """``E F`` for the tridiagonal input Hessian ``E``."""
-        out = self._effort_diagonal * spectra
-        out[:-1] += self._effort_off * spectra[1:]
-        out[1:] += self._effort_off * spectra[:-1]
-        return out
-
     def gradient(self, horizon_um: np.ndarray, data: WeightedLayerData) -> np.ndarray:
-        """``∇J_W(f)`` (W5) as spatial maps, shape ``(N, M, N_cols)``."""
+        """``∇J_W(f) = E f - b + Σ_j ω_j A_jᴴ Q (A_j f - m_j)`` (W5) as spatial maps, shape ``(N, M, N_cols)``."""
         spectra = self.grid.forward(horizon_um)
-        return self.grid.inverse(self._gradient_spectrum(spectra, self._predict(spectra), data))
+        errors = self.grid.forward(self.norm.apply(self._predict(spectra) - data.targets))
+        out = np.empty_like(spectra)
+        _kernels().weighted_gradient_spectrum(
+            _rows(spectra), _rows(errors), self._transfer.ravel(), self._omega_row, self._active_of_row,
+            self._effort_diagonal, self._effort_off, _rows(data.linear_spectrum), _rows(out))
+        return self.grid.inverse(out)
 
     def kkt_residual(self, horizon_um: np.ndarray, data: WeightedLayerData, lower: np.ndarray,
                      upper: np.ndarray) -> float:
@@ -513,25 +521,24 @@ class WeightedHorizonSolver:
         v = norm.apply(y - targets) / kappa
         floor = 1e-12 * np.sqrt(z.size)
         weighted_targets = norm.apply(targets)
+        low, high = _flat_bounds(lower, upper, self.grid.shape)
+        forward_in = np.concatenate([z - u, y - v])                              # [z - u, y - v]: one FFT call
+        spectra = np.empty((n + active.size,) + data.linear_spectrum.shape[1:], dtype=complex)
+        transfer, linear = self._transfer.ravel(), _rows(data.linear_spectrum)
+        shrink, film_scaled, rank_one, denominator = self._shrink
         residual = np.inf
         iterations = 0
         for iterations in range(1, self.max_iterations + 1):  # noqa: B007 - the count is returned
-            # (W2) f-block, per frequency
-            both = self.grid.forward(np.concatenate([z - u, y - v]))              # one FFT call
-            rhs = rho * both[:n] + kappa * self._adjoint(both[n:]) + data.linear_spectrum
-            spectra = HorizonBoxSolver._multiply(self._f_inverse, rhs)
-            both = self.grid.inverse(np.concatenate([spectra, self._transfer * np.cumsum(spectra, axis=0)[active]]))
-            f, predicted = both[:n], both[n:]
-            # (W3) z-block: clip; (W4) y-block: shrink (R2); scaled duals
-            relaxed = z + alpha * (f - z)
-            z = np.clip(relaxed + u, lower, upper)
-            u += relaxed - z
-            relaxed_y = y + alpha * (predicted - y)
-            y = norm.shifted_solve(weighted_targets + kappa * (relaxed_y + v), kappa)
-            v += relaxed_y - y
-            # screen: (W6) with the exact ∇J_W(f^{k+1}) in place of ∇J_W(z^{k+1})
-            gradient = self.grid.inverse(self._gradient_spectrum(spectra, predicted, data))
-            if _screen_passes(z, gradient, self.lipschitz, lower, upper, tol * max(_norm(z), floor)):
+            # (W2) f-block per frequency, with the predictions A f of the split
+            _kernels().weighted_f_update(self._f_inverse, _rows(self.grid.forward(forward_in)), transfer,
+                                           self._omega_row, self._active_of_row, rho, kappa, linear, _rows(spectra))
+            spatial = self.grid.inverse(spectra)                                 # [f, A f]
+            # (W3) z-block: clip; (W4) y-block: shrink (R2); scaled duals; the screen (W7)
+            gap2, z2 = _kernels().weighted_update(
+                _rows(spatial), _rows(z), _rows(u), _rows(y), _rows(v), low, high, alpha, kappa, rho, self.lipschitz,
+                self._film_flat, norm.roughness_weight, shrink.ravel(), film_scaled.ravel(), rank_one, denominator,
+                _rows(weighted_targets), _rows(forward_in))
+            if np.sqrt(gap2) <= tol * max(np.sqrt(z2), floor):
                 residual = self.kkt_residual(z, data, lower, upper)
                 if residual <= tol:
                     break
@@ -616,10 +623,12 @@ class ConstrainedSilcMpcLaw:
         self.error_unit_nm = 1.0
         unit, zero = np.ones_like(transfer, dtype=complex), np.zeros_like(transfer, dtype=complex)
         # plan gains G_f, G_e, G_Δe, G_r: the unconstrained plan of unit spectra (linear in the data)
-        self._gains = tuple(silc_mpc_plan(transfer, weights, *(unit if k == j else zero for k in range(4)))
+        self._gains = tuple(np.ascontiguousarray(silc_mpc_plan(transfer, weights,
+                                                               *(unit if k == j else zero for k in range(4))))
                             for j in range(4))
         self.input_filter = self._gains[0][0]
         self._hessians = horizon_matrices(np.abs(transfer) ** 2, weights)
+        _kernels().warm_up()
         self._solver_settings = {"penalty": penalty, "relaxation": relaxation, "tolerance": tolerance,
                                  "max_iterations": max_iterations}
         HorizonBoxSolver(self._hessians, SpectralGrid((1, 1)), **self._solver_settings)  # validate settings early
@@ -716,20 +725,19 @@ class ConstrainedSilcMpcLaw:
         """
         solver = self.solver(grid)
         lower, upper = self._bounds if self.bound_horizon else (-np.inf, np.inf)
-        plan = self.unconstrained_plan(input_spectrum, total_error_spectrum, layer_error_spectrum,
-                                       reference_spectrum)
+        spectra = (input_spectrum, total_error_spectrum, layer_error_spectrum, reference_spectrum)
         start = dual = None
         if self.warm_start and self._previous is not None:
             start = np.concatenate([self._previous.horizon_um[1:], self._previous.horizon_um[-1:]])
             dual = np.concatenate([self._previous.dual[1:], self._previous.dual[-1:]])
         if self._weighted is None:
-            solution = solver.solve(plan, lower, upper, start, dual)
+            solution = solver.solve(self.unconstrained_plan(*spectra), lower, upper, start, dual)
         else:
             scale = 1.0 / self.error_unit_nm
             data = self._weighted.layer_data(input_spectrum, scale * total_error_spectrum,
                                              scale * layer_error_spectrum, scale * reference_spectrum)
             # cold start: the unweighted optimum, clipped (A2)
-            start = np.clip(grid.inverse(plan), lower, upper) if start is None else start
+            start = np.clip(grid.inverse(self.unconstrained_plan(*spectra)), lower, upper) if start is None else start
             solution = self._weighted.solve(data, lower, upper, start, dual)
         self._previous = solution
         self.last_iterations, self.last_residual = solution.iterations, solution.residual
