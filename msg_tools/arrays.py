@@ -82,9 +82,9 @@ def _numpy_to_multiarray(array: Any, msg_class: type, dtype: Any, typecode: str,
     msg = msg_class()
     _fill_layout(msg, arr.shape, labels)
     # array.array is taken by rclpy's setter without a per-element check (about 20x
-    # faster than assigning the ndarray itself).
+    # faster than assigning the ndarray itself); filled straight from the array's buffer (one copy).
     data = pyarray.array(typecode)
-    data.frombytes(arr.tobytes())
+    data.frombytes(memoryview(arr.reshape(-1)).cast("B"))
     msg.data = data
     return msg
 

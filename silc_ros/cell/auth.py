@@ -89,11 +89,11 @@ class CellKey:
     # -- maps and scans ------------------------------------------------------------------------
     def grid_tag(self, job_id: str, layer: int, array: np.ndarray) -> str:
         data = np.ascontiguousarray(array, dtype="<f4")
-        return self.tag(b"grid", f"{job_id};{int(layer)};{data.shape}".encode(), data.tobytes())
+        return self.tag(b"grid", f"{job_id};{int(layer)};{data.shape}".encode(), _bytes_view(data))
 
     def grid_ok(self, grid: GridMessage) -> bool:
         return self.check(grid.auth, b"grid", f"{grid.job_id};{int(grid.layer)};{np.shape(grid.array)}".encode(),
-                          np.ascontiguousarray(grid.array, dtype="<f4").tobytes())
+                          _bytes_view(np.ascontiguousarray(grid.array, dtype="<f4")))
 
     # -- job references ------------------------------------------------------------------------
     def reference_tag(self, job_id: str, names: tuple[str, ...] | list[str], planes: np.ndarray) -> str:
@@ -126,6 +126,11 @@ class CellKey:
         return self.check(status.values.get("auth", ""), b"status", _canonical(
             {"level": int(status.level), "name": status.name, "message": status.message,
              "hardware_id": status.hardware_id, "values": {k: v for k, v in status.values.items() if k != "auth"}}))
+
+
+def _bytes_view(array: np.ndarray) -> memoryview:
+    """The bytes of a C-contiguous array without a copy (a 4 MB map is hashed in place)."""
+    return memoryview(array.reshape(-1)).cast("B")
 
 
 def _canonical(fields: Mapping[str, Any]) -> bytes:

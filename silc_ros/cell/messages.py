@@ -95,17 +95,25 @@ IMAGE_FRAME_ID = "afm"
 
 
 def image_fields_digest(encoding: str, height: int, width: int, step: int, frame_id: str, is_bigendian: int,
-                        data: bytes) -> str:
-    """Digest of an image's content (what identifies it: it carries no job or layer of its own)."""
-    head = f"{encoding}|{int(height)}|{int(width)}|{int(step)}|{frame_id}|{int(is_bigendian)}|".encode()
-    return hashlib.sha256(head + bytes(data)).hexdigest()[:32]
+                        data: Any) -> str:
+    """Digest of an image's content (what identifies it: it carries no job or layer of its own).
+
+    ``data``: the pixel bytes; a bytes-like object is hashed in place, anything else as ``bytes(data)``.
+    """
+    digest = hashlib.sha256(f"{encoding}|{int(height)}|{int(width)}|{int(step)}|{frame_id}|{int(is_bigendian)}|"
+                            .encode())
+    try:
+        digest.update(data)
+    except TypeError:
+        digest.update(bytes(data))
+    return digest.hexdigest()[:32]
 
 
 def scan_image_digest(scan_nm: np.ndarray) -> str:
     """The digest of the ``topography_image`` the printer publishes for ``scan_nm`` (32FC1, little endian)."""
     arr = np.ascontiguousarray(scan_nm, dtype="<f4")
     return image_fields_digest("32FC1", arr.shape[0], arr.shape[1], 4 * arr.shape[1], IMAGE_FRAME_ID, 0,
-                               arr.tobytes())
+                               memoryview(arr.reshape(-1)).cast("B"))
 
 
 # -- job commands --------------------------------------------------------------------------------

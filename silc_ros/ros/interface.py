@@ -215,7 +215,7 @@ def msg_to_reference(msg: Any, name: str = "reference") -> tuple[str, Any, np.nd
 def image_digest(msg: Any) -> str:
     """:func:`~silc_ros.cell.messages.image_fields_digest` of a received ``sensor_msgs/Image``."""
     return image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
-                               msg.is_bigendian, bytes(msg.data))
+                               msg.is_bigendian, msg.data)
 
 
 def sample_key(info: Any) -> tuple[int, int] | None:
