@@ -13,7 +13,7 @@ from ros_cell_helpers import SMALL, node_cmd, probe, procs  # noqa: F401
 from silc_ros.laws.constrained_mpc import ConstrainedDesign
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
-from silc_ros.model.plant import PrinterConfig
+from silc_ros.model.plant import EjetPrinter, PrinterConfig
 from silc_ros.ros import interface as ri
 
 GRID = (24, 24)
@@ -25,7 +25,6 @@ def test_constrained_controller_sigkill_restart_is_bit_identical(procs, ros_doma
     design = ConstrainedDesign(weights=weights, label="constrained")
     sim = simulate(design, PrinterConfig(rows=GRID[0], cols=GRID[1], seed=4), layers, keep_maps=True)
     substrate = None
-    from silc_ros.model.plant import EjetPrinter
     substrate = EjetPrinter(PrinterConfig(rows=GRID[0], cols=GRID[1], seed=4)).scan()
     floats = lambda v: "[" + ",".join(repr(float(x)) for x in v) + "]"   # noqa: E731
     cmd = node_cmd("controller_node", *SMALL, "-p", "algorithm:=silc_mpc_constrained", "-p", "preset:=''",
@@ -88,5 +87,7 @@ def test_supervisor_aborts_on_a_vanished_printer_then_the_job_continues(procs, r
         log = data["print_log"].reshape(-1, 3)
     assert sorted(log[:, 0].tolist()) == list(range(1, layers + 1))
     sim = simulate(preset("test4"), PrinterConfig(rows=GRID[0], cols=GRID[1], seed=9), layers, keep_maps=True)
+    printer = EjetPrinter(PrinterConfig(rows=GRID[0], cols=GRID[1], seed=9))
     with np.load(state / f"{job}.printer.npz", allow_pickle=False) as data:
-        np.testing.assert_array_equal(data["scan_nm"], sim.scans_nm[-1])     # the final topography scan
+        printer.restore(int(data["layer"]), data["topography_nm"])
+    np.testing.assert_array_equal(printer.scan(), sim.scans_nm[-1])     # the final topography, scanned

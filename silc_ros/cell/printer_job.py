@@ -13,7 +13,8 @@ decides, for every decoded event, what the printer does:
   are idempotent); stale, future, wrong-job and malformed maps are refused with a
   reason, and nothing is printed;
 * after a print the state is saved (before the scan is published), so a printer
-  killed at any point prints no layer twice;
+  killed at any point prints no layer twice; the scan is not stored, it is
+  reproduced from the restored topography;
 * a printer restored mid-job re-publishes its latest scan once a map writer and a
   scan reader are matched (``tick(now, matched=...)``), or after
   :data:`DEFER_LIMIT_S`;
@@ -144,7 +145,8 @@ class PrinterJob:
         printer = EjetPrinter(self.config)
         if state is not None:
             printer.restore(int(scalar(state, "layer")), state["topography_nm"])
-            scan = np.asarray(state["scan_nm"], dtype=np.float32)
+            # the scan of a layer is reproducible from its topography (older states also stored it)
+            scan = np.asarray(state["scan_nm"], dtype=np.float32) if "scan_nm" in state else printer.scan()
             self.last_uncertainty = float(scalar(state, "model_uncertainty"))
             self.last_increment = float(scalar(state, "mean_increment_nm"))
             log = state.get("print_log")
@@ -268,9 +270,13 @@ class PrinterJob:
         return [Log("debug", f"job {self.job_id}: printed layer {layer}")] + self.publish_latest(republished=False)
 
     def state(self) -> dict[str, Any]:
-        """The durable state of the active job (plain numbers, strings and arrays)."""
+        """The durable state of the active job (plain numbers, strings and arrays).
+
+        Not the latest scan: :meth:`EjetPrinter.scan` reproduces it from the layer and topography bit
+        for bit (4 MB less to write per layer at 1024 x 1024).
+        """
         return {"job_id": self.job_id, "layer": self.printer.layer, "topography_nm": self.printer.topography_nm,
-                "scan_nm": self.last_scan, "model_uncertainty": self.last_uncertainty,
+                "model_uncertainty": self.last_uncertainty,
                 "mean_increment_nm": self.last_increment, "config_json": self.fingerprint,
                 "print_log": np.asarray(self.print_log, dtype=np.int64).reshape(-1, 3)}
 
