@@ -15,10 +15,14 @@ from typing import Any
 from .bag_writer import DEFAULT_CHUNK_SIZE, BagExistsError, BagWriter
 from .graph import HIDDEN_TOPICS, offered_qos_profiles, topic_types
 from .qos import recording_qos
-from .runtime import ros_node, spin_until
+from .runtime import StopFlag, ros_node, spin_until
 from .typesupport import get_message_class
 
 RESCAN_PERIOD_S = 0.5
+#: After the stop signal, keep taking what DDS already holds until nothing came for this long (s) ...
+DRAIN_QUIET_S = 0.2
+#: ... or at most this long (s).
+DRAIN_LIMIT_S = 5.0
 
 
 def hold_recording_lock(mcap_path: str | os.PathLike[str]) -> int:
@@ -150,6 +154,7 @@ class Recorder:
         self._held: dict[str, list[tuple[bytes, int, int]]] = {}
         self._wanted = set(options.topics)
         self.status: RecordStatus | None = None
+        self.received = 0
 
     def register(self, topic: str, final: bool = False) -> bool:
         """Add ``topic`` to the bag once its publishers' QoS is known (or ``final``)."""
@@ -194,6 +199,7 @@ class Recorder:
 
         def on_message(data: bytes, info: Any) -> None:
             now = time.time_ns()
+            self.received += 1
             source = info.get("source_timestamp") if isinstance(info, dict) else None
             publish_time = int(source) if source else now
             if self.register(topic):
@@ -207,6 +213,21 @@ class Recorder:
             msg_class, topic, on_message, recording_qos(), raw=True)
         self.register(topic)
         print(f"record: subscribed to {topic} [{type_name}]", flush=True)
+
+
+def drain(node: Any, recorder: Recorder, quiet_s: float = DRAIN_QUIET_S, limit_s: float = DRAIN_LIMIT_S) -> None:
+    """Take the samples DDS already delivered before the stop signal (a slow recorder is behind its publishers).
+
+    Spins until no message arrived for ``quiet_s`` (at most ``limit_s``), so a bag closed on
+    SIGINT holds what reached this process, not only what its callbacks had taken.
+    """
+    mark = [recorder.received, time.monotonic()]
+
+    def quiet() -> bool:
+        if recorder.received != mark[0]:
+            mark[:] = [recorder.received, time.monotonic()]
+        return time.monotonic() - mark[1] >= quiet_s
+    spin_until(node, StopFlag(), done=quiet, timeout_s=limit_s, period_s=0.02)
 
 
 def run_record(options: RecordOptions) -> int:
@@ -238,6 +259,7 @@ def run_record(options: RecordOptions) -> int:
             node.create_timer(RESCAN_PERIOD_S, recorder.scan)
             node.create_timer(0.1, writer.flush_if_due)
             spin_until(node, flag)
+            drain(node, recorder)
             recorder.finish()
     finally:
         writer.close()
