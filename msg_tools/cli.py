@@ -9,13 +9,14 @@ import argparse
 import sys
 from typing import Sequence
 
-from . import echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
+from . import discovery, echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
 from .runtime import RosArgsError, split_ros_args
 
 DESCRIPTION = """\
 Echo, record, play and inspect ROS 2 topics and rosbag2 MCAP bags without ros2cli.
 
-DDS stays on loopback (shipped Fast DDS profile) unless SILC_DDS_LOOPBACK=0.
+DDS stays on loopback (shipped Fast DDS profile) unless ROS_DISCOVERY_SERVER or
+SILC_DDS_PEERS select a cell across hosts (msg-tools dds-profile), or SILC_DDS_LOOPBACK=0.
 The domain comes from ROS_DOMAIN_ID as usual. ROS arguments follow --ros-args
 (e.g. `--ros-args -r __ns:=/cell1` to resolve relative topic names in /cell1).
 See docs/msg_tools.md."""
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_parser(sub)
     lifecycle.add_parser(sub)
     foxglove.add_parser(sub)
+    discovery.add_parser(sub)
     return parser
 
 

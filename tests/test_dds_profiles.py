@@ -1,0 +1,84 @@
+"""The DDS profile a process gets (msg_tools.dds): loopback by default, generated for a cell across hosts.
+
+Pure logic (no participant is created): the selection from the environment, the profile's content as
+Fast DDS's XML parser sees it (parsed with ElementTree), ROS_DISCOVERY_SERVER's syntax and bad values.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from msg_tools import dds
+
+NS = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+
+def _profile(env: dict[str, str]) -> ET.Element:
+    path = dds.apply_dds_profile(env)
+    assert path is not None and env["FASTDDS_DEFAULT_PROFILES_FILE"] == path
+    return ET.fromstring(Path(path).read_text())
+
+
+def _texts(root: ET.Element, xpath: str) -> list[str]:
+    return [e.text for e in root.iterfind(xpath, NS)]
+
+
+def test_default_is_the_shipped_loopback_profile_and_equals_its_generator():
+    env: dict[str, str] = {}
+    assert dds.apply_dds_profile(env) == dds.loopback_profile_path()
+    assert Path(dds.loopback_profile_path()).read_text() == dds.profile_xml(dds.DdsSetup())
+    root = _profile({})
+    assert _texts(root, ".//p:interfaceWhiteList/p:address") == ["127.0.0.1"]
+    assert _texts(root, ".//p:initialPeersList//p:address") == ["127.0.0.1"]
+    assert _texts(root, ".//p:userTransports/p:transport_id") == ["silc_shm", "silc_udp"]
+    assert root.find(".//p:discovery_config", NS) is None
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+
+
+def test_discovery_server_makes_a_super_client_bound_to_the_route_source_without_shm():
+    env = {"ROS_DISCOVERY_SERVER": "127.0.0.1:11888", "SILC_DDS_SHM": "0"}
+    root = _profile(env)
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] != dds.loopback_profile_path()
+    assert _texts(root, ".//p:discoveryProtocol") == ["SUPER_CLIENT"]
+    server = root.find(".//p:RemoteServer", NS)
+    assert server.get("prefix") == "44.53.00.5f.45.50.52.4f.53.49.4d.41"     # fast-discovery-server -i 0
+    assert _texts(server, ".//p:address") == ["127.0.0.1"] and _texts(server, ".//p:port") == ["11888"]
+    assert _texts(root, ".//p:interfaceWhiteList/p:address") == ["127.0.0.1"]   # the route to 127.0.0.1
+    assert _texts(root, ".//p:userTransports/p:transport_id") == ["silc_udp"]
+    assert root.find(".//p:initialPeersList", NS) is None
+
+
+def test_peers_list_every_host_and_bind_the_given_interface():
+    root = _profile({"SILC_DDS_PEERS": "10.9.0.1, 10.9.0.2,10.9.0.1", "SILC_DDS_INTERFACE": "10.9.0.2"})
+    assert _texts(root, ".//p:initialPeersList//p:address") == ["10.9.0.1", "10.9.0.2"]
+    assert _texts(root, ".//p:interfaceWhiteList/p:address") == ["10.9.0.2"]
+    assert _texts(root, ".//p:metatrafficUnicastLocatorList//p:address") == ["10.9.0.2"]
+
+
+def test_own_profile_and_opt_out_are_respected():
+    env = {"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml", "ROS_DISCOVERY_SERVER": "10.0.0.1:1"}
+    assert dds.apply_dds_profile(env) == "/etc/mine.xml"
+    env = {"SILC_DDS_LOOPBACK": "0", "ROS_DISCOVERY_SERVER": "10.0.0.1:1"}
+    assert dds.apply_dds_profile(env) is None and "FASTDDS_DEFAULT_PROFILES_FILE" not in env
+
+
+@given(st.lists(st.one_of(st.none(), st.tuples(st.ip_addresses(v=4), st.integers(1, 65535))), min_size=1,
+                max_size=6).filter(lambda xs: any(xs)))
+def test_ros_discovery_server_positions_are_server_ids(entries):
+    text = ";".join("" if e is None else f"{e[0]}:{e[1]}" for e in entries)
+    servers = dds.parse_discovery_servers(text)
+    expected = [(i, str(e[0]), e[1]) for i, e in enumerate(entries) if e is not None]
+    assert [(s.server_id, s.address, s.port) for s in servers] == expected
+
+
+def test_default_port_and_bad_values_name_the_variable():
+    assert dds.parse_discovery_servers("127.0.0.1")[0].port == dds.DEFAULT_SERVER_PORT
+    for bad in ("127.0.0.1:port", ";", "no-such-host.invalid:11811", "127.0.0.1:70000"):
+        with pytest.raises(ValueError, match="ROS_DISCOVERY_SERVER|port"):
+            dds.apply_dds_profile({"ROS_DISCOVERY_SERVER": bad})
+    with pytest.raises(ValueError, match="SILC_DDS_INTERFACE"):
+        dds.apply_dds_profile({"ROS_DISCOVERY_SERVER": "127.0.0.1", "SILC_DDS_INTERFACE": "nowhere.invalid"})
