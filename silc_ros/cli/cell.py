@@ -46,13 +46,14 @@ from typing import Sequence
 
 from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
-from ..cell.auth import TOKEN_ENV, new_token
+from ..cell.auth import TOKEN_ENV
 from ..cell.jobdir import JobLock, JobLocked, holder_pid
 from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
 from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_key
 from ..ros.replay_config import law_params, param
+from .deploy import add_deployment_options, deployment_environment, run_token
 from .options import parse_float_list, parse_grid, parse_node_param, parse_test
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
@@ -91,8 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
                "  silc-cell --pattern stopping-staircase --grid 48x48 --bag out/stairs --force\n"
                "  silc-cell replay out/pad --node controller      # regression: recompute the maps from the bag\n"
                "  silc-cell ctl status                             # job control (silc-cell ctl --help)\n\n"
-               "DDS runs on loopback only; SILC_DDS_LOOPBACK=0 opts out (multi-host cells). "
-               "ROS_DOMAIN_ID is honoured.")
+               "a cell across hosts (README \"Deployment\"; the same SILC_CELL_TOKEN exported on each host):\n"
+               "  msg-tools discovery-server --address 10.0.0.3                 # on host C\n"
+               "  silc-cell --nodes printer --discovery-server 10.0.0.3:11811 --bag out/j   # host A\n"
+               "  silc-cell --nodes controller --discovery-server 10.0.0.3:11811 --bag out/j   # host B\n"
+               "  silc-cell --nodes supervisor,recorder --discovery-server 10.0.0.3:11811 --bag out/j   # host C\n\n"
+               "DDS runs on loopback unless --discovery-server / --peers (or ROS_DISCOVERY_SERVER, SILC_DDS_PEERS) "
+               "select a cell across hosts; SILC_DDS_LOOPBACK=0 leaves DDS to you. ROS_DOMAIN_ID is honoured.")
     p.add_argument("--test", default="4", type=parse_test,
                    help="seed A Table 1 preset 1..6 (default 4: SILC-MPC N=2 P_N=1)")
     p.add_argument("--layers", type=int, default=25, help="layers of the job (default 25)")
@@ -147,6 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shortest time between two layers, s (emulated print time; default 0; kept by --resume; "
                         "change it live with: silc-cell ctl pace S)")
     p.add_argument("--summary-json", help="write the supervisor's JSON summary here")
+    p.add_argument("--bag-compression", choices=("auto", "zstd", "none"), default="auto",
+                   help="MCAP chunk compression of the bag (default auto: zstd up to 512x512, none above, where "
+                        "zstd costs the recorder about 50 ms per 4 MB map or scan and saves a third of the bytes)")
+    add_deployment_options(p)
     p.add_argument("--log-level", choices=("debug", "info", "warn", "error"),
                    help="ROS log level of printer and controller (default warn; kept by --resume)")
     p.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
@@ -155,6 +165,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "The job starts once the bridge is subscribed to every cell topic, so every layer reaches "
                         "it; a bridge that exits (port taken) stops the job")
     return p
+
+
+#: Largest grid (pixels) whose bag ``--bag-compression auto`` compresses (a 512 x 512 map is 1 MiB).
+ZSTD_MAX_PIXELS = 512 * 512
+
+
+def bag_compression(choice: str, grid: tuple[int, int]) -> str:
+    """The recorder's ``--compression`` for ``--bag-compression choice`` on ``grid`` (``auto``: by size)."""
+    if choice != "auto":
+        return choice
+    return "zstd" if grid[0] * grid[1] <= ZSTD_MAX_PIXELS else "none"
 
 
 def _param(name: str, value: object) -> list[str]:
@@ -573,6 +594,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         apply_run_defaults(args)
         design, reference, error_weights = validate_job(args)
         job_id = args.job_id
+        env = dict(os.environ)
+        deployment_environment(args, env)     # loopback, or the multi-host switch (msg_tools.dds)
+        # this run's key: the cell's processes sign what they publish and refuse what is unsigned
+        token = run_token(args, env)         # kept in the job directory (0600) once the recorder runs
     except ValueError as exc:
         print(f"silc-cell: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS
@@ -603,15 +628,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary_json = Path(args.summary_json).resolve() if args.summary_json else \
         (bag / CELL_DIR / "summary.json").resolve()
 
-    from msg_tools.dds import apply_loopback_profile
-    env = dict(os.environ)
-    apply_loopback_profile(env)
     package_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
-    # this run's key: the cell's processes sign what they publish and refuse what is unsigned
-    token = new_token()
-    env[TOKEN_ENV] = token          # kept in the job directory (0600) once the recorder runs: bag readers need it
+    hosted = tuple(args.nodes)                 # the processes of the cell that run on this host
+    serving = "supervisor" not in hosted       # then this host serves its nodes until stopped
 
     # kept with the bag (so --resume finds it); a given --state-dir is stored in the job file
     state_dir = args.state_dir or str((bag / CELL_DIR / "state").resolve())
@@ -673,27 +694,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     recording = threading.Event()
     try:
         what = f"resuming into {part}" if resume_parts is not None else f"bag {bag}"
-        print(f"silc-cell: job {job_id}: {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
+        title = f"job {job_id}"
+        if serving:     # the job (and its id) is the supervisor's host's
+            title, what = f"serving {', '.join(hosted)}", f"job directory {bag}, until Ctrl-C / SIGTERM"
+        print(f"silc-cell: {title}: {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
               f"namespace {ns}, ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}; {what}", flush=True)
         # the recorder creates its (empty) part directory itself and refuses a non-empty one
-        rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics,
-                                      "--status-topic", ri.topic_path(args.namespace, ri.RECORDER_STATUS),
-                                      "--status-key-env", TOKEN_ENV,
-                                      *job_custom_data(args, design, printer, controller)], stdout=subprocess.PIPE)
-        _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
+        record = [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics,
+                  "--compression", bag_compression(args.bag_compression, args.grid),
+                  "--status-topic", ri.topic_path(args.namespace, ri.RECORDER_STATUS), "--status-key-env", TOKEN_ENV,
+                  *job_custom_data(args, design, printer, controller)]
+        rec = cell.start("recorder", record, stdout=subprocess.PIPE) if "recorder" in hosted else None
+        if rec is not None:
+            _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
         if args.foxglove is not None:
             _start_foxglove(cell, args.foxglove, args.namespace, bag, recording)
         for name in NODES:
-            launch(name)
+            if name in hosted:
+                launch(name)
         parts = (resume_parts or []) + [str(part.relative_to(bag)) if part != bag else "."]
         job_written = False
         while True:
             if not job_written and recording.is_set():
                 _write_job_file(bag, args, parts)
                 _save_reference(bag, reference, error_weights)
-                save_part_key(bag, part, token)
+                if token is not None:
+                    save_part_key(bag, part, token)
                 job_written = True
-            rc = cell.procs["supervisor"].poll()
+            if serving and interrupted:      # stopped by a signal, or a node lost for good
+                code = 0 if interrupted[0].startswith("SIG") and len(interrupted) == 1 else \
+                    EXIT_BAD_ARGS if any(i.endswith(" configuration") for i in interrupted) else EXIT_FAILED
+                break
+            rc = cell.procs["supervisor"].poll() if not serving else None
             if rc is not None:
                 if rc not in SUPERVISOR_OUTCOMES and respawn("supervisor", rc):
                     continue
@@ -713,12 +745,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             time.sleep(0.1)
         if not job_written and recording.is_set():
             _write_job_file(bag, args, parts)
-            save_part_key(bag, part, token)
+            if token is not None:
+                save_part_key(bag, part, token)
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
         cell.stop(["recorder", "foxglove"])
         configuration = code == EXIT_BAD_ARGS or any(i.endswith(" configuration") for i in interrupted)
-        if interrupted and interrupted[0].startswith("SIG"):
+        if serving:
+            pass                   # decided above
+        elif interrupted and interrupted[0].startswith("SIG"):
             code = EXIT_INTERRUPTED
         elif configuration:        # a node refused its parameters: resuming cannot help
             code = EXIT_BAD_ARGS
@@ -726,8 +761,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = EXIT_FAILED
         wall = time.monotonic() - started
         restarted = ", ".join(f"{n} {k}x" for n, k in restarts.items() if k)
-        print(f"silc-cell: job {job_id} {'done' if code == 0 else f'FAILED (exit code {code})'} in {wall:.1f} s"
-              f"{'; restarted ' + restarted if restarted else ''}; bag: {bag}", flush=True)
+        outcome = ("stopped" if serving else "done") if code == 0 else f"FAILED (exit code {code})"
+        print(f"silc-cell: {title} {outcome} in {wall:.1f} s"
+              f"{'; restarted ' + restarted if restarted else ''}; {'job directory' if serving else 'bag'}: {bag}",
+              flush=True)
         if code == EXIT_BAD_ARGS:
             print("silc-cell: a node refused the job's configuration (its line above says why); fix the options "
                   "and start the job again", file=sys.stderr, flush=True)
