@@ -1,10 +1,13 @@
 """Shared fixtures: every test graph gets its own ROS_DOMAIN_ID and the loopback DDS profile."""
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import itertools
 import os
 import random
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -15,27 +18,55 @@ if str(REPO) not in sys.path:
 
 from msg_tools.dds import apply_loopback_profile  # noqa: E402
 
-# Domain ids 1..200 keep every RTPS port below 65535. A random start per pytest
-# process plus a counter keeps parallel runs (and tests within a run) apart.
+# Domain ids 1..200 keep every RTPS port below 65535. A random start per pytest process plus a counter
+# spreads the graphs; a lock file per domain (flock, released when the graph's test ends or its process
+# dies) makes sure no two graphs on this machine share a domain, even across concurrent pytest runs.
 _DOMAINS = itertools.count(random.SystemRandom().randrange(200))
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "silc-ros-test-domains"
 
 
 def next_domain_id() -> int:
     return 1 + next(_DOMAINS) % 200
 
 
-@pytest.fixture
-def ros_env(tmp_path):
-    """Environment for subprocesses of one test graph: own domain, loopback DDS, repo importable."""
+@contextlib.contextmanager
+def claimed_domain():
+    """A ROS_DOMAIN_ID that no other test graph on this machine holds, for the duration of the block."""
+    DOMAIN_LOCKS.mkdir(exist_ok=True)
+    for _ in range(400):
+        domain = next_domain_id()
+        fd = os.open(DOMAIN_LOCKS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        try:
+            yield domain
+        finally:
+            os.close(fd)
+        return
+    raise RuntimeError("no free ROS_DOMAIN_ID in 1..200: too many test graphs at once on this machine")
+
+
+def graph_env(domain: int, log_dir: Path) -> dict[str, str]:
+    """Environment for the subprocesses of one test graph: its domain, loopback DDS, the repository importable."""
     env = dict(os.environ)
     env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     apply_loopback_profile(env)
-    env["ROS_DOMAIN_ID"] = str(next_domain_id())
+    env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     env["PYTHONUNBUFFERED"] = "1"
-    env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
+    env["ROS_LOG_DIR"] = str(log_dir)
     return env
+
+
+@pytest.fixture
+def ros_env(tmp_path):
+    """Environment for subprocesses of one test graph: own domain, loopback DDS, repo importable."""
+    with claimed_domain() as domain:
+        yield graph_env(domain, tmp_path / "ros_log")
 
 
 @pytest.fixture

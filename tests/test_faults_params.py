@@ -41,19 +41,12 @@ CASES = [   # (node, parameters, words the message must contain)
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     """Run every case at once (each node exits before touching DDS) and collect (code, stderr)."""
-    import os
+    from conftest import claimed_domain, graph_env
+    with claimed_domain() as domain:   # module scope: one domain for all cases
+        yield _run_cases(graph_env(domain, tmp_path_factory.mktemp("ros_log")))
 
-    from conftest import next_domain_id
 
-    from msg_tools.dds import apply_loopback_profile
-    from ros_cell_helpers import REPO
-    env = dict(os.environ)   # as the ros_env fixture (module scope: one domain for all cases)
-    env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
-    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
-    apply_loopback_profile(env)
-    env["ROS_DOMAIN_ID"] = str(next_domain_id())
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
+def _run_cases(env):
     procs = []
     try:
         for node, params, _ in CASES:
