@@ -12,6 +12,8 @@ LAYERS = 8
 
 
 def ctl(env: dict, *args: str) -> subprocess.CompletedProcess:
+    if "--timeout" not in args:
+        args = (*args, "--timeout", "30")      # a loaded box: start-up and discovery of a fresh process take seconds
     return subprocess.run(cell_cmd("ctl", *args), cwd=REPO, env=env, capture_output=True, text=True, timeout=90)
 
 
@@ -43,7 +45,7 @@ def test_status_pause_pace_resume_leave_one_bag_and_the_same_part(ros_env, tmp_p
 
 def test_abort_ends_cleanly_and_the_job_resumes(ros_env, tmp_path):
     bag, seed = tmp_path / "bag", 12
-    run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "1.5"))
+    run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "4"))   # the abort comes long before the end
     wait_until(lambda: len(run.layers_seen) >= 1, 120, "layer 1")
     status = ctl(ros_env, "status")
     assert status.returncode == 0 and "state: running" in status.stdout, status
@@ -53,7 +55,7 @@ def test_abort_ends_cleanly_and_the_job_resumes(ros_env, tmp_path):
     assert f"continue it with: silc-cell --resume {bag}" in run.stdout
     summary = json.loads((bag / "cell" / "summary.json").read_text())
     assert summary["outcome"] == "aborted" and 1 <= summary["completed_layers"] < LAYERS
-    resumed = subprocess.run(cell_cmd("--resume", str(bag)), cwd=REPO, env=ros_env, capture_output=True, text=True,
-                             timeout=180)
+    resumed = subprocess.run(cell_cmd("--resume", str(bag), "--pace", "0"), cwd=REPO, env=ros_env,
+                             capture_output=True, text=True, timeout=180)   # a run option given again wins
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     assert_job_equals_simulation(bag, LAYERS, seed)
