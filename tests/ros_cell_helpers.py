@@ -26,6 +26,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from msg_tools_helpers import Processes, procs  # noqa: F401  (fixture re-exported)
+from silc_ros.cell.campaign import BuildMemory, CampaignSupervisor, build_job_id
 from silc_ros.cell.controller_job import ControllerJob
 from silc_ros.cell.durable_state import MemoryStore
 from silc_ros.cell.events import CommandOut, Diag, Finished, Log, MapOut, Say, ScanOut, SummaryOut
@@ -33,6 +34,7 @@ from silc_ros.cell.messages import GridMessage, Status, scan_image_digest
 from silc_ros.cell.printer_job import PrinterJob
 from silc_ros.cell.supervisor_job import GraphView, SupervisorJob, SupervisorOptions
 from silc_ros.laws.presets import preset
+from silc_ros.loop.campaign import CampaignLaw, run_campaign
 from silc_ros.loop.simulator import design_law, preprint_pulse_width_us, simulate
 from silc_ros.model.plant import PrinterConfig
 from silc_ros.model.references import flat_film
@@ -223,20 +225,27 @@ class MemoryCell:
     The recorder gets a copy of every scan, image, map and diagnostic (through the same channel, so
     it can lag or miss them) and reports the sample keys it "wrote" to the supervisor, as
     ``msg-tools record --status-topic`` does; ``recorder=False`` leaves it out.
+
+    ``builds=K`` makes it a campaign of ``K`` builds (``job_id`` is the campaign's id): a
+    :class:`CampaignSupervisor` and a controller with a :class:`BuildMemory`; a killed
+    controller gets a new ``CampaignLaw`` (a new process knows only its checkpoints).
     """
 
     def __init__(self, *, rows: int = 12, cols: int = 12, seed: int = 3, layers: int = 5, job_id: str = "job-mem",
                  layer_timeout_s: float = 2.0, max_retries: int = 3, discovery_timeout_s: float = 30.0,
-                 pace_s: float = 0.0, test: str = "test4", recorder: bool = True) -> None:
+                 pace_s: float = 0.0, test: str = "test4", recorder: bool = True, builds: int = 0) -> None:
         self.config = PrinterConfig(rows=rows, cols=cols, seed=seed)
         self.design = preset(test)
         self.reference = flat_film(self.config.shape)
         self.law = design_law(self.design, self.config)
         self.first = preprint_pulse_width_us(self.config)
-        self.options = SupervisorOptions(job_id=job_id, layers=layers, layer_timeout_s=layer_timeout_s,
+        self.builds = builds
+        self.options = SupervisorOptions(job_id=build_job_id(job_id, 0) if builds else job_id, layers=layers,
+                                         layer_timeout_s=layer_timeout_s,
                                          max_retries=max_retries, discovery_timeout_s=discovery_timeout_s,
                                          settle_s=0.0, pace_s=pace_s, shape=(rows, cols),
-                                         require_recorded=recorder)
+                                         require_recorded=recorder, campaign=job_id if builds else "",
+                                         builds=builds)
         self.recorder = recorder
         self.bag: list[tuple[str, Any]] = []          # what the recorder wrote: (role, content)
         self.stores = {role: MemoryStore(role) for role in ("printer", "controller", "supervisor")}
@@ -245,6 +254,9 @@ class MemoryCell:
         self._seq = itertools.count()
         self.latest_command: Any = None
         self.scans_out: dict[int, list[np.ndarray]] = {}
+        self.job_scans: dict[tuple[str, int], list[np.ndarray]] = {}   # (job, layer) -> every scan sent
+        self.job_maps: dict[tuple[str, int], list[np.ndarray]] = {}    # (job, layer) -> every map sent
+        self.commands: list[Any] = []                                  # every job command sent
         self.maps_out: dict[int, list[np.ndarray]] = {}
         self.said: list[Say] = []
         self.logs: list[tuple[str, Log]] = []
@@ -263,10 +275,17 @@ class MemoryCell:
         return PrinterJob(self.config, store=self.stores["printer"], pid=1 + sum(self.kills.values()))
 
     def _controller(self) -> ControllerJob:
+        if self.builds:
+            campaign = CampaignLaw(self.design, self.config, self.reference, self.options.layers)
+            return ControllerJob(campaign, self.config, self.reference, self.first, campaign.law, fingerprint="mem",
+                                 store=self.stores["controller"],
+                                 memory=BuildMemory(campaign, self.config, self.reference))
         return ControllerJob(self.design, self.config, self.reference, self.first, self.law, fingerprint="mem",
                              store=self.stores["controller"])
 
-    def _supervisor(self) -> SupervisorJob:
+    def _supervisor(self) -> SupervisorJob | CampaignSupervisor:
+        if self.builds:
+            return CampaignSupervisor(self.options, self.now, store=self.stores["supervisor"])
         return SupervisorJob(self.options, self.now, store=self.stores["supervisor"])
 
     def kill(self, role: str) -> None:
@@ -301,14 +320,17 @@ class MemoryCell:
         for out in outputs:
             if isinstance(out, ScanOut):
                 self.scans_out.setdefault(out.layer, []).append(out.array.copy())
+                self.job_scans.setdefault((out.job_id, out.layer), []).append(out.array.copy())
                 grid = GridMessage(out.job_id, out.layer, out.array.copy())
                 self.publish(("scan", grid), "controller", "supervisor")
                 self.publish(("image", scan_image_digest(out.array)), "supervisor")
             elif isinstance(out, MapOut):
                 self.maps_out.setdefault(out.layer, []).append(out.array.copy())
+                self.job_maps.setdefault((out.job_id, out.layer), []).append(out.array.copy())
                 self.publish(("map", GridMessage(out.job_id, out.layer, out.array.copy())), "printer", "supervisor")
             elif isinstance(out, CommandOut):
                 self.latest_command = out.command
+                self.commands.append(out.command)
                 self.post("printer", out.command)
                 self.post("controller", out.command)
             elif isinstance(out, Diag):
@@ -386,25 +408,38 @@ class MemoryCell:
             self.advance(0.5)
 
     # -- what happened -----------------------------------------------------------------------
-    def print_log(self) -> list[int]:
-        state = self.stores["printer"].load(self.options.job_id)
+    def jobs(self) -> list[str]:
+        """The job ids: the one job, or every build's of a campaign."""
+        if not self.builds:
+            return [self.options.job_id]
+        return [build_job_id(self.options.campaign, b) for b in range(self.builds)]
+
+    def print_log(self, job_id: str | None = None) -> list[int]:
+        state = self.stores["printer"].load(job_id or self.options.job_id)
         return [] if state is None else [int(v) for v in state["print_log"].reshape(-1, 3)[:, 0]]
 
-    def bag_identities(self) -> set[tuple[str, int]]:
-        """What the recorder holds, as (kind, layer): scans, images (by content), maps, per-layer diagnostics."""
-        digests = {scan_image_digest(c.array): c.layer for k, c in self.bag if k == "scan"}
+    def bag_identities(self, job_id: str | None = None) -> set[tuple[str, int]]:
+        """What the recorder holds of a job (default: the one job), as (kind, layer): scans, images (by
+        content), maps, per-layer diagnostics."""
+        job_id = job_id or self.options.job_id
+        digests = {scan_image_digest(c.array): c.layer for k, c in self.bag if k == "scan" and c.job_id == job_id}
         out = set()
         for kind, content in self.bag:
-            if kind in ("scan", "map"):
+            if kind in ("scan", "map") and content.job_id == job_id:
                 out.add((kind, content.layer))
             elif kind == "image" and content in digests:
                 out.add(("image", digests[content]))
-            elif kind == "diagnostics" and content.name in ("printer/layer", "controller/update"):
+            elif kind == "diagnostics" and content.name in ("printer/layer", "controller/update") \
+                    and content.values.get("job") == job_id:
                 out.add((content.name.split("/")[0], int(content.values["layer"])))
         return out
 
     def simulation(self):
         return simulate(self.design, self.config, self.options.layers, keep_maps=True)
+
+    def campaign_run(self):
+        """The headless campaign of the same builds (``run_campaign``, maps and scans kept)."""
+        return run_campaign(self.design, self.config, self.options.layers, self.builds, self.reference, keep_maps=True)
 
 
 def _format(value: Any) -> str:

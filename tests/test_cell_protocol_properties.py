@@ -13,6 +13,12 @@ bag, or aborted with a reason.
 Liveness (:class:`TransientFaultCell`): with only transient faults (a bounded number of drops,
 delays shorter than the retry budget and kills that are restored; duplicates and reordering
 free) the job must end ``done``; an abort, even with a reason, is a failure.
+
+Campaigns (:class:`AdversarialCampaign`): the same adversary on a campaign of
+:data:`BUILDS` builds (a new ``CampaignLaw`` in every restarted controller). After every
+step no layer of any build is printed twice or skipped and no build prints before the
+previous one is complete; a campaign that ends done has printed every build with the scans
+of an uninterrupted ``run_campaign`` bit for bit, and every build's layers are in the bag.
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 from ros_cell_helpers import MemoryCell
 
 LAYERS, TIMEOUT, RETRIES, DISCOVERY = 4, 2.0, 2, 6.0
+BUILDS, BUILD_LAYERS = 3, 3
 #: The longest a job may go without progress before it must have ended (``bound_s``): a supervisor
 #: restart's discovery (ready announcements come after 1 s idle), every retry of one layer, tick granularity.
 
@@ -35,15 +42,23 @@ def reference_scans() -> tuple[np.ndarray, ...]:
     return tuple(MemoryCell(layers=LAYERS).simulation().scans_nm)
 
 
+@functools.lru_cache(maxsize=None)
+def campaign_scans() -> tuple[tuple[np.ndarray, ...], ...]:
+    """Per build, the scans of layers 1..L of the uninterrupted headless campaign."""
+    run = MemoryCell(layers=BUILD_LAYERS, builds=BUILDS).campaign_run()
+    return tuple(tuple(build.scans_nm) for build in run.builds)
+
+
 class AdversarialCell(RuleBasedStateMachine):
     retries = RETRIES
     faults = float("inf")          # drops, delays and kills the adversary may make in one example
     pace_s = 0.0                   # time between grants (a longer job gives the adversary more to hit)
+    layers, builds = LAYERS, 0     # builds > 0: a campaign
 
     @initialize()
     def start(self) -> None:
-        self.cell = MemoryCell(layers=LAYERS, layer_timeout_s=TIMEOUT, max_retries=self.retries,
-                               discovery_timeout_s=DISCOVERY, pace_s=self.pace_s)
+        self.cell = MemoryCell(layers=self.layers, layer_timeout_s=TIMEOUT, max_retries=self.retries,
+                               discovery_timeout_s=DISCOVERY, pace_s=self.pace_s, builds=self.builds)
         self.disturbed = 0.0
         self.faults_left = self.faults
         self.bound_s = DISCOVERY + (self.retries + 1) * TIMEOUT + self.pace_s + 2.0
@@ -135,8 +150,9 @@ class AdversarialCell(RuleBasedStateMachine):
             assert cell.summaries[-1].outcome == "failed"
 
 
-class TransientFaultCell(AdversarialCell):
-    """Liveness: at most ``faults`` drops / delays / kills, each costing at most one retry of a generous budget."""
+class TransientFaults:
+    """Liveness: at most ``faults`` drops / delays / kills, each costing at most one retry of a generous budget;
+    the job (every build of a campaign) must end done."""
 
     retries = 8
     faults = 4
@@ -148,9 +164,62 @@ class TransientFaultCell(AdversarialCell):
         assert self.cell.finished.exit_code == 0, f"only transient faults, yet the job ended {outcome}: {failure}"
 
 
+class TransientFaultCell(TransientFaults, AdversarialCell):
+    """Liveness of one job."""
+
+
 AdversarialCell.TestCase.settings = settings(max_examples=60, stateful_step_count=40, deadline=None,
                                              suppress_health_check=[HealthCheck.too_slow])
 TransientFaultCell.TestCase.settings = settings(max_examples=40, stateful_step_count=40, deadline=None,
                                                 suppress_health_check=[HealthCheck.too_slow])
 test_adversarial_cell = AdversarialCell.TestCase
 test_transient_faults_end_done = TransientFaultCell.TestCase
+
+
+class AdversarialCampaign(AdversarialCell):
+    """The adversary on a campaign: builds in order, each printed exactly once, ``run_campaign``'s part."""
+
+    layers, builds = BUILD_LAYERS, BUILDS
+
+    @invariant()
+    def printed_once_in_order(self) -> None:
+        complete = True
+        for job in self.cell.jobs():
+            log = self.cell.print_log(job)
+            assert log == list(range(1, len(log) + 1)), f"print log of {job}: {log}"
+            assert complete or not log, f"{job} printed {log} before the previous build was complete"
+            complete = log == list(range(1, self.layers + 1))
+
+    def teardown(self) -> None:
+        cell = self.cell
+        cell.run(cell.now + 10 * self.builds * self.bound_s)
+        assert cell.finished is not None, "the campaign never ended"
+        self.printed_once_in_order()
+        if cell.finished.exit_code != 0:
+            assert cell.supervisor.failure, "aborted without a reason"
+            assert cell.summaries[-1].outcome == "failed"
+            return
+        summary = cell.summaries[-1].summary
+        assert (cell.summaries[-1].outcome, summary["completed_builds"]) == ("done", self.builds), summary
+        for build, (job, scans) in enumerate(zip(cell.jobs(), campaign_scans())):
+            assert cell.print_log(job) == list(range(1, self.layers + 1)), job
+            for layer, scan in enumerate(scans, start=1):
+                for sent in cell.job_scans[(job, layer)]:
+                    np.testing.assert_array_equal(sent, scan, err_msg=f"scan of build {build} layer {layer}")
+            needs = {need for n in range(self.layers + 1) for need in cell.supervisor.bag_needs(n)}
+            missing = needs - cell.bag_identities(job)
+            assert not missing, f"done, but the bag lacks {sorted(missing)} of {job}"
+
+
+AdversarialCampaign.TestCase.settings = settings(max_examples=25, stateful_step_count=40, deadline=None,
+                                                 suppress_health_check=[HealthCheck.too_slow])
+test_adversarial_campaign = AdversarialCampaign.TestCase
+
+
+class TransientFaultCampaign(TransientFaults, AdversarialCampaign):
+    """Liveness of a campaign: with only transient faults every build ends done (the campaign too)."""
+
+
+TransientFaultCampaign.TestCase.settings = settings(max_examples=20, stateful_step_count=40, deadline=None,
+                                                    suppress_health_check=[HealthCheck.too_slow])
+test_transient_faults_end_campaign_done = TransientFaultCampaign.TestCase

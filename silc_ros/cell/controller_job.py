@@ -26,6 +26,11 @@
   the recorded scans through the same :class:`LayerController`, every rebuilt map
   checked against the recorded one; the job continues with the maps an
   uninterrupted run computes.
+* a **campaign** controller (``memory``: a :class:`~silc_ros.cell.campaign.BuildMemory`)
+  takes only the builds of a campaign (job commands with ``campaign``/``build``); every
+  checkpoint holds the build-to-build memory too, and a build starts from the memory in
+  the checkpoint of the previous build's last layer (build 0: the memory before any
+  build), so every build's maps are those of an uninterrupted campaign.
 
 Every method returns the outputs of :mod:`silc_ros.cell.events`.
 """
@@ -44,6 +49,7 @@ from ..loop.simulator import build_controller
 from ..model.plant import PrinterConfig
 from ..model.references import Reference
 from .auth import UNSIGNED, CellKey
+from .campaign import BuildMemory, previous_build_state
 from .durable_state import scalar
 from .events import INFO, Diag, Log, MapOut, Output, StateStore, refusal
 from .messages import (
@@ -98,6 +104,9 @@ class ControllerJob:
         (default: the reference's largest increment).
     follow_scans : bool
         Without an active job, take the job of a substrate scan (see the module docstring).
+    memory : BuildMemory, optional
+        The build-to-build memory of a campaign controller (``design`` is then the
+        :class:`~silc_ros.loop.campaign.CampaignLaw` and ``law`` its law).
     key : CellKey, optional
         The cell run's key: scans and job commands without its tag are refused (foreign publishers).
     """
@@ -108,7 +117,8 @@ class ControllerJob:
                  first_pulse_width_us: float | np.ndarray, law: UpdateLaw, *, fingerprint: str,
                  store: StateStore | None = None, history: HistorySource | None = None,
                  max_scan_abs_nm: float = 1e6, increment_nm: float | None = None,
-                 follow_scans: bool = False, key: CellKey | None = None) -> None:
+                 follow_scans: bool = False, memory: BuildMemory | None = None,
+                 key: CellKey | None = None) -> None:
         if not max_scan_abs_nm > 0:
             raise ValueError(f"max_scan_abs_nm must be positive, got {max_scan_abs_nm!r}")
         self.design, self.config, self.reference = design, config, reference
@@ -119,6 +129,8 @@ class ControllerJob:
         self.follow_scans = bool(follow_scans)
         self.told_missing: set[str] = set()
         self.key = key
+        self.memory = memory
+        self.campaign, self.build = "", 0          # of the active job (a build of a campaign)
         self.job_id: str | None = None
         self.layers = 0
         self.controller: LayerController | None = None
@@ -134,13 +146,26 @@ class ControllerJob:
                        log_suffix=f" (job {self.job_id or '-'})", job=self.job_id or "", layer=layer)
 
     # -- job ---------------------------------------------------------------------------------
-    def _fresh(self) -> LayerController:
+    def _controller(self, first_pulse_width_us: float | np.ndarray) -> LayerController:
         if isinstance(self.law, StatefulLaw):
             self.law.reset()                              # no warm start carried over from another job
-        return build_controller(self.design, self.config, self.reference, self.first_pulse_width_us, self.law)
+        return build_controller(self.design, self.config, self.reference, first_pulse_width_us, self.law)
+
+    def _fresh(self) -> LayerController:
+        """A controller at the start of the active job (a campaign's build: ``ValueError`` without its memory)."""
+        if self.memory is None:
+            return self._controller(self.first_pulse_width_us)
+        previous = previous_build_state(self.memory, self.store, self.campaign, self.build, self.fingerprint)
+        first = self.memory.begin_build(previous)         # the learner at the start of the build (resets the law)
+        return self._controller(first)
 
     def _restore(self, job_id: str, state: dict) -> tuple[LayerController, list[Output]]:
-        controller = self._fresh()
+        controller = self._controller(self.first_pulse_width_us)
+        if self.memory is not None:
+            if (str(scalar(state, "campaign")), int(scalar(state, "build"))) != (self.campaign, self.build):
+                raise ValueError(f"it is the checkpoint of build {int(scalar(state, 'build'))} of campaign "
+                                 f"{str(scalar(state, 'campaign'))!r}")
+            self.memory.restore(state)
         controller.restore(int(scalar(state, "layer")), state["input_um"], state["previous_scan_nm"])
         if "warm_horizon_um" in state and isinstance(controller.law, StatefulLaw):
             controller.law.restore_warm_start({"horizon_um": state["warm_horizon_um"], "dual": state["warm_dual"]})
@@ -179,8 +204,23 @@ class ControllerJob:
             Diag(OK, DIAG_CONTROLLER_JOB, f"job {job_id}: state rebuilt from the bag after layer {controller.layer}",
                  {"job": job_id, "layer": controller.layer, "rebuilt": True})]
 
-    def activate(self, job_id: str, now: float) -> tuple[bool, list[Output]]:
-        """Make ``job_id`` active: restore its checkpoint, else rebuild it from the bag, else wait for layer 0."""
+    def activate(self, job_id: str, now: float, campaign: str = "", build: int = 0) -> tuple[bool, list[Output]]:
+        """Make ``job_id`` active: restore its checkpoint, else rebuild it from the bag, else wait for layer 0.
+
+        ``campaign``, ``build``: the job is that build of that campaign (a campaign controller's jobs).
+        """
+        if (self.memory is not None) != bool(campaign):
+            return False, self._refuse(f"job {job_id}", "this controller learns across builds (b2b_model) and takes "
+                                       "only the builds of a campaign, from job_command" if self.memory is not None
+                                       else f"it is build {build} of campaign {campaign}, and this controller has no "
+                                       "build-to-build learner (b2b_model)")
+        self.campaign, self.build = campaign, build
+        try:
+            return self._activate(job_id, now)
+        except ValueError as exc:
+            return False, self._refuse(f"job {job_id}", str(exc))
+
+    def _activate(self, job_id: str, now: float) -> tuple[bool, list[Output]]:
         out: list[Output] = []
         state, problem = None, ""
         if self.store is not None:
@@ -233,10 +273,13 @@ class ControllerJob:
             return [Log(INFO, f"job {cmd.job_id}: stopped")]
         if abs(cmd.increment_nm - self.increment_nm) > 1e-9 or cmd.run_to_run != self.config.run_to_run:
             return self._refuse(f"job {cmd.job_id}", "the job's increment_nm/run_to_run differ from this controller's")
+        if self.memory is not None and cmd.campaign and cmd.layers != self.memory.layers:
+            return self._refuse(f"job {cmd.job_id}", f"the builds of this controller's campaign have "
+                                f"{self.memory.layers} layers (b2b_layers), the job {cmd.layers}")
         self.layers = cmd.layers
         out: list[Output] = []
         if cmd.job_id != self.job_id:
-            ok, out = self.activate(cmd.job_id, now)
+            ok, out = self.activate(cmd.job_id, now, cmd.campaign, cmd.build)
             if not ok:
                 return out
         early, self.early_scan = self.early_scan, None
@@ -252,6 +295,8 @@ class ControllerJob:
         warm = self.controller.law.warm_start_state() if isinstance(self.controller.law, StatefulLaw) else None
         if warm is not None:   # constrained SILC-MPC: without its warm start a restart is not bit-identical
             extra = {"warm_horizon_um": warm["horizon_um"], "warm_dual": warm["dual"]}
+        if self.memory is not None:    # a campaign: the build-to-build memory, at this layer of this build
+            extra.update(self.memory.state(), campaign=self.campaign, build=self.build)
         self.store.save(self.job_id, {
             "job_id": self.job_id, "layer": state["layer"], "input_um": state["input_um"],
             "previous_scan_nm": state["previous_scan_nm"], "map_layer": self.last_map[0], "map_us": self.last_map[1],

@@ -11,6 +11,10 @@ Job commands (``std_msgs/String`` holding a JSON object, parsed with
 
     {"command": "start" | "grant" | "republish" | "stop", "job_id": "...", "layers": L,
      "grant": n, "seq": k, "increment_nm": 150.0, "run_to_run": false}
+
+A build of a print campaign (``silc-cell --builds K``) adds ``"campaign": "<id>", "build": b,
+"builds": K`` (``b`` = 0..K-1, the printer's ``PrinterConfig.build``); a lone job's command has
+none of them (its JSON and tag are those of earlier versions).
 """
 from __future__ import annotations
 
@@ -121,6 +125,9 @@ class JobCommand:
     increment_nm: float = 150.0
     run_to_run: bool = False
     auth: str = ""
+    campaign: str = ""         # the campaign this job is a build of ("" = a lone job)
+    build: int = 0             # its build index 0..builds-1 (PrinterConfig.build)
+    builds: int = 0            # builds of the campaign (0 for a lone job)
 
     def __post_init__(self) -> None:
         if self.command not in COMMANDS:
@@ -134,11 +141,24 @@ class JobCommand:
             raise ValueError(f"need 1 <= layers and grant <= layers, got layers={self.layers} grant={self.grant}")
         if not np.isfinite(self.increment_nm) or self.increment_nm <= 0:
             raise ValueError(f"increment_nm must be positive, got {self.increment_nm!r}")
+        for name in ("build", "builds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a nonnegative integer, got {value!r}")
+        if self.campaign:
+            check_job_id(self.campaign)
+            if not self.build < self.builds:
+                raise ValueError(f"build {self.build} of a campaign of {self.builds} builds (need build < builds)")
+        elif self.build or self.builds:
+            raise ValueError("build and builds need a campaign")
 
     def fields(self) -> dict[str, Any]:
         """The command's fields without its tag (what the tag covers)."""
-        return {"command": self.command, "job_id": self.job_id, "layers": self.layers, "grant": self.grant,
-                "seq": self.seq, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run}
+        fields = {"command": self.command, "job_id": self.job_id, "layers": self.layers, "grant": self.grant,
+                  "seq": self.seq, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run}
+        if self.campaign:
+            fields.update(campaign=self.campaign, build=self.build, builds=self.builds)
+        return fields
 
     def to_json(self) -> str:
         """The JSON text of this command (what ``std_msgs/String.data`` carries)."""
@@ -155,7 +175,8 @@ def parse_command(text: str) -> JobCommand:
         raise ValueError(f"job command is not JSON: {exc}") from None
     if not isinstance(obj, dict):
         raise ValueError("job command must be a JSON object")
-    unknown = set(obj) - {"command", "job_id", "layers", "grant", "seq", "increment_nm", "run_to_run", "auth"}
+    unknown = set(obj) - {"command", "job_id", "layers", "grant", "seq", "increment_nm", "run_to_run", "auth",
+                          "campaign", "build", "builds"}
     if unknown:
         raise ValueError(f"job command has unknown fields {sorted(unknown)}")
     try:
@@ -165,12 +186,13 @@ def parse_command(text: str) -> JobCommand:
     run_to_run = obj.get("run_to_run", False)
     if not isinstance(run_to_run, bool):
         raise ValueError("run_to_run must be true or false")
-    auth = obj.get("auth", "")
-    if not isinstance(auth, str):
-        raise ValueError("auth must be a string")
+    auth, campaign = obj.get("auth", ""), obj.get("campaign", "")
+    if not isinstance(auth, str) or not isinstance(campaign, str):
+        raise ValueError("auth and campaign must be strings")
     return JobCommand(command=str(obj.get("command")), job_id=obj.get("job_id"), layers=obj.get("layers"),
                       grant=obj.get("grant", 0), seq=obj.get("seq", 0), increment_nm=increment,
-                      run_to_run=run_to_run, auth=auth)
+                      run_to_run=run_to_run, auth=auth, campaign=campaign, build=obj.get("build", 0),
+                      builds=obj.get("builds", 0))
 
 
 # -- diagnostics ---------------------------------------------------------------------------------

@@ -5,7 +5,9 @@ decides, for every decoded event, what the printer does:
 
 * a **job command** (``start`` / ``grant`` / ``republish`` / ``stop``) makes its job
   active (restored from the durable state, or on a fresh substrate), raises the
-  granted layer, and answers ``start``/``republish`` with the latest scan;
+  granted layer, and answers ``start``/``republish`` with the latest scan; the job
+  of build ``b`` of a campaign prints on ``config.with_(build=b)`` (a fresh
+  substrate and fresh noise every build; build 0 is a lone job's printer);
 * a **map** of job ``j`` layer ``n`` is printed only if ``j`` is the active job,
   ``n = printed + 1``, ``n <= granted`` and ``n <= layers`` and the map is within
   the pulse-width limits; a map not yet granted waits (pending); a duplicate of
@@ -100,6 +102,7 @@ class PrinterJob:
         self.pid = int(pid)
         self.key = key
         self.fingerprint = config_fingerprint(config)
+        self.job_fingerprint = self.fingerprint       # of the active job's printer (a campaign build's differs)
         self.job_id: str | None = None
         self.layers = 0
         self.granted = 0
@@ -130,18 +133,23 @@ class PrinterJob:
             state = self.store.load(job_id)
         except ValueError as exc:
             return False, None, self._refuse(f"job {job_id}", str(exc))
-        if state is not None and (str(scalar(state, "config_json")) != self.fingerprint
+        if state is not None and (str(scalar(state, "config_json")) != self.job_fingerprint
                                   or str(scalar(state, "job_id")) != job_id):
             return False, None, self._refuse(f"job {job_id}", f"state {self.store.where(job_id)} was written "
                                              "with another configuration or job")
         return True, state, []
 
-    def activate(self, job_id: str, now: float) -> tuple[bool, list[Output]]:
-        """Make ``job_id`` the active job: resume it from durable state, or start on a fresh substrate."""
+    def activate(self, job_id: str, now: float, build: int = 0) -> tuple[bool, list[Output]]:
+        """Make ``job_id`` the active job: resume it from durable state, or start on a fresh substrate.
+
+        ``build``: the job is build ``build`` of a campaign (0: a lone job, or a campaign's first build).
+        """
+        config = self.config.with_(build=build) if build != self.config.build else self.config
+        self.job_fingerprint = config_fingerprint(config)
         ok, state, out = self._load(job_id)
         if not ok:
             return False, out
-        printer = EjetPrinter(self.config)
+        printer = EjetPrinter(config)
         if state is not None:
             printer.restore(int(scalar(state, "layer")), state["topography_nm"])
             scan = np.asarray(state["scan_nm"], dtype=np.float32)
@@ -159,7 +167,8 @@ class PrinterJob:
         self.granted = 0
         out.append(Diag(OK, DIAG_PRINTER_JOB, f"job {job_id} active at layer {printer.layer}",
                         {"job": job_id, "layer": printer.layer, "resumed": state is not None,
-                         "seed": self.config.seed, "printer_config": self.fingerprint}))
+                         "seed": self.config.seed, "printer_config": self.job_fingerprint,
+                         **({"build": build} if build else {})}))
         if state is not None and printer.layer > 0:
             self.deferred_until = now + DEFER_LIMIT_S   # answer once the controller can hear the scan
         return True, out
@@ -185,7 +194,7 @@ class PrinterJob:
         out: list[Output] = []
         newly = cmd.job_id != self.job_id
         if newly:
-            ok, out = self.activate(cmd.job_id, now)
+            ok, out = self.activate(cmd.job_id, now, cmd.build)
             if not ok:
                 return out
         self.layers = cmd.layers
@@ -271,7 +280,7 @@ class PrinterJob:
         """The durable state of the active job (plain numbers, strings and arrays)."""
         return {"job_id": self.job_id, "layer": self.printer.layer, "topography_nm": self.printer.topography_nm,
                 "scan_nm": self.last_scan, "model_uncertainty": self.last_uncertainty,
-                "mean_increment_nm": self.last_increment, "config_json": self.fingerprint,
+                "mean_increment_nm": self.last_increment, "config_json": self.job_fingerprint,
                 "print_log": np.asarray(self.print_log, dtype=np.int64).reshape(-1, 3)}
 
     def publish_latest(self, republished: bool = True) -> list[Output]:

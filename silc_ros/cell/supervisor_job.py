@@ -60,6 +60,7 @@ from .messages import (
     JobCommand,
     Status,
     belongs,
+    check_job_id,
     collect_layer_reports,
     scan_image_digest,
 )
@@ -104,6 +105,9 @@ class SupervisorOptions:
     shape: tuple[int, int] | None = None      # the job's grid (rows, cols); None = taken from the first scan
     reference: Reference | None = None        # the job's desired topography; None = flat film of increment_nm
     require_recorded: bool = False            # a layer completes only once the recorder reports it has it all
+    campaign: str = ""                        # this job is build ``build`` of ``builds`` of that campaign
+    build: int = 0
+    builds: int = 0
 
     def __post_init__(self) -> None:
         if self.layers < 1:
@@ -120,9 +124,19 @@ class SupervisorOptions:
             raise ValueError(f"the grid must be at least 1x1, got {self.shape}")
         if self.reference is not None and self.shape is not None and self.reference.shape != tuple(self.shape):
             raise ValueError(f"the reference is {self.reference.shape}, the grid {self.shape}")
+        if self.campaign:
+            check_job_id(self.campaign)
+            if not 0 <= self.build < self.builds:
+                raise ValueError(f"build {self.build} of a campaign of {self.builds} builds")
+            if self.run_to_run:
+                raise ValueError("a campaign prints whole builds; run_to_run is seed B's one-layer mode")
+        elif self.build or self.builds:
+            raise ValueError("build and builds need a campaign")
 
     def fingerprint(self) -> str:
         job = {"layers": self.layers, "increment_nm": self.increment_nm, "run_to_run": self.run_to_run}
+        if self.campaign:
+            job.update(campaign=self.campaign, build=self.build, builds=self.builds)
         if self.reference is not None:
             job["reference_total_nm"] = [float(self.reference.total_nm(n).sum()) for n in (1, self.layers)]
         return json.dumps(job, sort_keys=True)
@@ -232,22 +246,31 @@ class SupervisorJob:
     def begin(self, now: float) -> list[Output]:
         """The first lines of the job (and, for a job already done, its end)."""
         resumed = "" if self.resumed_from is None else f" (resumed: layers 1..{self.resumed_from} done)"
-        out: list[Output] = [Say(f"job {self.job_id}: {self.layers} layers{resumed}; waiting for printer and "
-                                 f"controller in namespace {self.namespace}")]
+        out: list[Output] = [Say(f"job {self.job_id}: {self.layers} layers{self._of_campaign()}{resumed}; waiting "
+                                 f"for printer and controller in namespace {self.namespace}")]
         if self.already_done:
             self.phase = "done"
             out += [Say(f"job {self.job_id} was already done: {len(self.metrics)}/{self.layers} layers"),
                     SummaryOut("done", self.summary("done", now)), Finished(EXIT_OK)]
         return out
 
+    def _of_campaign(self) -> str:
+        """`` (build b+1/K of campaign c)`` for a build of a campaign, else ``""``."""
+        return f" (build {self.o.build + 1}/{self.o.builds} of campaign {self.o.campaign})" if self.o.campaign else ""
+
+    def _campaign_values(self) -> dict[str, Any]:
+        return {"campaign": self.o.campaign, "build": self.o.build, "builds": self.o.builds} if self.o.campaign \
+            else {}
+
     def _diag(self, level: int, name: str, message: str, **values: Any) -> Diag:
-        return Diag(level, name, message, {"job": self.job_id, **values})
+        return Diag(level, name, message, {"job": self.job_id, **self._campaign_values(), **values})
 
     def send(self, command: str) -> CommandOut:
         self.seq += 1
         grant = max(0, min(self.layer, self.layers))
         return CommandOut(JobCommand(command, self.job_id, self.layers, grant, self.seq, self.o.increment_nm,
-                                     self.o.run_to_run))
+                                     self.o.run_to_run, campaign=self.o.campaign, build=self.o.build,
+                                     builds=self.o.builds))
 
     # -- inputs ------------------------------------------------------------------------------
     def _refuse(self, what: str, reason: str) -> list[Output]:
@@ -394,7 +417,8 @@ class SupervisorJob:
         state = "paused" if self.paused and self.phase == "running" else self.phase
         return {"job_id": self.job_id, "state": state, "layer": self.layer, "layers": self.layers,
                 "completed_layers": len(self.metrics), "retries": self.total_retries, "pace_s": self.pace_s,
-                "nodes": {name: m.state for name, m in self.nodes.items()}, "failure": self.failure}
+                "nodes": {name: m.state for name, m in self.nodes.items()}, "failure": self.failure,
+                **self._campaign_values()}
 
     def pause(self, now: float) -> tuple[bool, str, list[Output]]:
         if self.phase not in ("discovery", "running"):
@@ -544,7 +568,8 @@ class SupervisorJob:
                 self.metrics.append(m)
                 if not self.o.run_to_run:
                     self.previous_scan = scan
-                out += [Say(f"layer {n:3d}/{self.layers}  layer_error {m.layer_error:.5f}  total_error "
+                build = f"build {self.o.build + 1}/{self.o.builds} " if self.o.campaign else ""
+                out += [Say(f"{build}layer {n:3d}/{self.layers}  layer_error {m.layer_error:.5f}  total_error "
                             f"{m.total_error:.5f}  roughness {m.roughness_nm:.3f} nm  uncertainty "
                             f"{m.model_uncertainty:.5f}  update {m.update_ms:.2f} ms"),
                         self._diag(OK, DIAG_SUPERVISOR_METRICS, f"layer {n} metrics", **m.as_dict()),
@@ -563,7 +588,7 @@ class SupervisorJob:
         return {"job_id": self.job_id, "outcome": outcome, "layers": self.layers,
                 "completed_layers": len(self.metrics), "wall_s": now - self.started_at,
                 "retries": self.total_retries, "error_reports": self.error_reports,
-                "failure": self.failure, "metrics": [m.as_dict() for m in self.metrics]}
+                "failure": self.failure, "metrics": [m.as_dict() for m in self.metrics], **self._campaign_values()}
 
     def finish(self, now: float) -> list[Output]:
         self.phase = "done"
