@@ -53,7 +53,8 @@ from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
 from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_key
 from ..ros.replay_config import law_params, param
-from .options import parse_float_list, parse_grid, parse_node_param, parse_test
+from . import campaign as camp
+from .options import add_campaign_arguments, parse_float_list, parse_grid, parse_node_param, parse_test
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
 #: Exit codes of the supervisor that are the job's outcome (any other exit is a crash and is restarted).
@@ -89,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n"
                "  silc-cell --algorithm silc_mpc_constrained --pattern pad --margin-weight 0.2 --bag out/pad --force\n"
                "  silc-cell --pattern stopping-staircase --grid 48x48 --bag out/stairs --force\n"
+               "  silc-cell --builds 3 --pattern pad --layers 25 --bag out/pad_campaign --force   # a print campaign\n"
                "  silc-cell replay out/pad --node controller      # regression: recompute the maps from the bag\n"
                "  silc-cell ctl status                             # job control (silc-cell ctl --help)\n\n"
                "DDS runs on loopback only; SILC_DDS_LOOPBACK=0 opts out (multi-host cells). "
@@ -154,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "8765; layout: share/silc_ros/config/foxglove_layout.json, or <bag>/cell/ for this cell). "
                         "The job starts once the bridge is subscribed to every cell topic, so every layer reaches "
                         "it; a bridge that exits (port taken) stops the job")
+    add_campaign_arguments(p, "a print campaign: K builds of the same part in one run, one bag; build b (0..K-1) is "
+                              "the job <id>-b<b> on a fresh substrate, the controller learns from build to build "
+                              "(--b2b-*); kept by --resume (docs/ros_cell.md#print-campaigns)")
     return p
 
 
@@ -227,7 +232,7 @@ def _forward(stream, prefix: str = "", only: str | None = None,
 #: Job options stored in ``<bag>/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
                "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir",
-               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight")
+               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight", *camp.CAMPAIGN_OPTIONS)
 #: Files of the job's reference and error weights in ``<bag>/cell/`` (what --resume's nodes read).
 REFERENCE_FILE, WEIGHTS_FILE = "reference.npz", "error_weights.npy"
 CELL_DIR, JOB_FILE = "cell", "job.json"
@@ -266,6 +271,8 @@ def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Pa
         run = dict(job.get("run_options", {}))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"cannot resume {bag}: {path} is unreadable ({exc})") from None
+    for name in camp.CAMPAIGN_OPTIONS:       # a job of an earlier version: not a campaign, whatever is given now
+        options.setdefault(name, "lpv" if name == "b2b_model" else None)
     unknown = set(options) - set(JOB_OPTIONS)
     if unknown:
         raise ValueError(f"cannot resume {bag}: unknown options {sorted(unknown)} in {path}")
@@ -419,6 +426,9 @@ def ctl_main(argv: Sequence[str]) -> int:
     if args.verb == "status" and ok:
         status = json.loads(message)
         nodes = ", ".join(f"{k} {v}" for k, v in status.pop("nodes", {}).items())
+        if status.get("campaign"):       # a build of a campaign: its index, and which of how many it is
+            status["build"] = f"{status['build']} (build {status['build'] + 1} of {status.pop('builds')}, " \
+                              f"{status.pop('completed_builds', 0)} done)"
         for key, value in status.items():
             if value not in ("", None):
                 print(f"{key}: {value}")
@@ -443,6 +453,7 @@ def validate_job(args: argparse.Namespace):
     from ..model.plant import PrinterConfig
     if args.layers < 1:
         raise ValueError("--layers must be at least 1")
+    camp.validate_campaign(args)
     if args.max_restarts < 0 or args.pace < 0 or args.max_retries < 0 or args.layer_timeout <= 0:
         raise ValueError("--max-restarts, --max-retries and --pace must be nonnegative, --layer-timeout positive")
     explicit = any(v is not None for v in (args.q, args.s, args.r))
@@ -530,6 +541,9 @@ def job_custom_data(args: argparse.Namespace, design, printer: list[str], contro
             "pattern": pattern, "namespace": ri.topic_path(args.namespace, "")[:-1] or "/",
             "printer_params": _node_params_text(printer), "controller_params": _node_params_text(controller),
             "silc_ros_version": package_version}
+    if camp.is_campaign(args):         # a campaign's jobs are its builds: <id>-b0 ..
+        del data["job_id"]
+        data = {**camp.custom_data(args), **data}
     return [arg for key, value in data.items() for arg in ("--custom-data", f"{key}={value}")]
 
 
@@ -568,7 +582,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.resume:
             args, bag, part, resume_parts = _load_resume(args)
         else:
-            args.job_id = ri.check_job_id(args.job_id) if args.job_id else ri.new_job_id()
+            args.job_id = ri.check_job_id(args.job_id) if args.job_id else \
+                camp.new_campaign_id() if camp.is_campaign(args) else ri.new_job_id()
             bag = part = Path(args.bag or f"out/cell-{args.job_id}")
         apply_run_defaults(args)
         design, reference, error_weights = validate_job(args)
@@ -629,14 +644,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     controller_reference, supervisor_reference = reference_params(args)
     controller = ros_common + ["--log-level", args.log_level] + grid + job + managed \
         + _param("history_bag", str(bag.resolve())) + controller_reference \
-        + [arg for item in law_params(vars(args)) for arg in ("-p", item)]
+        + [arg for item in law_params(vars(args)) + camp.controller_params(args) for arg in ("-p", item)]
     supervisor = ros_common + _param("layers", args.layers) + _param("rows", rows) + _param("cols", cols) \
         + _param("job_id", job_id) \
         + _param("extra_subscribers", 1 + (args.foxglove is not None)) + _param("run_to_run", args.run_to_run) \
         + _param("layer_timeout_s", float(args.layer_timeout)) + _param("max_retries", args.max_retries) \
         + job + _param("pace_s", float(args.pace)) + _param("summary_json", str(summary_json)) \
         + ["-p", "managed_nodes:=[printer_node,controller_node]"] + supervisor_reference \
-        + _param("recorder_status", ri.topic_path(args.namespace, ri.RECORDER_STATUS))
+        + _param("recorder_status", ri.topic_path(args.namespace, ri.RECORDER_STATUS)) \
+        + [arg for item in camp.supervisor_params(args) for arg in ("-p", item)]
     topics = [ri.topic_path(args.namespace, t) for t in ri.CELL_TOPICS]
     py = sys.executable
     commands = {"printer": [py, "-m", "silc_ros.ros.printer_node", *printer],
@@ -673,7 +689,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     recording = threading.Event()
     try:
         what = f"resuming into {part}" if resume_parts is not None else f"bag {bag}"
-        print(f"silc-cell: job {job_id}: {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
+        kind = f"campaign {job_id}: {args.builds} builds of" if camp.is_campaign(args) else f"job {job_id}:"
+        print(f"silc-cell: {kind} {design.label}, {args.layers} layers, grid {rows}x{cols}, seed {args.seed}, "
               f"namespace {ns}, ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}; {what}", flush=True)
         # the recorder creates its (empty) part directory itself and refuses a non-empty one
         rec = cell.start("recorder", [py, "-m", "msg_tools.cli", "record", "-o", str(part), *topics,
@@ -726,14 +743,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = EXIT_FAILED
         wall = time.monotonic() - started
         restarted = ", ".join(f"{n} {k}x" for n, k in restarts.items() if k)
-        print(f"silc-cell: job {job_id} {'done' if code == 0 else f'FAILED (exit code {code})'} in {wall:.1f} s"
+        kind = "campaign" if camp.is_campaign(args) else "job"
+        print(f"silc-cell: {kind} {job_id} {'done' if code == 0 else f'FAILED (exit code {code})'} in {wall:.1f} s"
               f"{'; restarted ' + restarted if restarted else ''}; bag: {bag}", flush=True)
         if code == EXIT_BAD_ARGS:
             print("silc-cell: a node refused the job's configuration (its line above says why); fix the options "
                   "and start the job again", file=sys.stderr, flush=True)
         elif code != 0 and job_written:
             print(f"silc-cell: continue it with: silc-cell --resume {bag}", flush=True)
-        if report is not None and (bag / "metadata.yaml").exists():
+        if report is not None and (bag / "metadata.yaml").exists() and camp.is_campaign(args):
+            camp.write_campaign_report(bag, report, args.namespace, job_id, args.builds,
+                                       f"{design.label} + build-to-build ({args.b2b_model}), seed {args.seed}",
+                                       summary_json)
+        elif report is not None and (bag / "metadata.yaml").exists():
             _write_report(bag, report, args.namespace,
                           f"{design.label if not args.algorithm else args.algorithm} — job {job_id}, seed {args.seed}",
                           summary_json)

@@ -52,3 +52,29 @@ def parse_test(text: str) -> str:
     if preset_key(text) not in PRESETS:
         raise argparse.ArgumentTypeError(f"{text!r} is not a seed A test; choose 1..6")
     return text
+
+
+def add_campaign_arguments(parser: argparse.ArgumentParser, builds_help: str) -> None:
+    """``--builds K`` and the learner's options ``--b2b-*`` (``silc-sim``, ``silc-cell``; docs/build_to_build.md)."""
+    from ..laws.build_to_build import BuildToBuildOptions
+    from ..laws.build_to_build_lpv import LpvBuildToBuildOptions
+    campaign = parser.add_argument_group("campaign (build-to-build learning, docs/build_to_build.md)")
+    campaign.add_argument("--builds", type=int, metavar="K", help=builds_help)
+    lpv, h0 = LpvBuildToBuildOptions(), BuildToBuildOptions()
+    campaign.add_argument("--b2b-model", choices=("lpv", "h0"), default="lpv",
+                          help="the learner: lpv (default) = a feed-forward learned with the nominal LPV kernels of "
+                               "the recorded scans, the law acting on the deviation from it (eq. L1-L8); h0 = a "
+                               "correction through the nominal h0 closed loop (eq. B1-B6)")
+    campaign.add_argument("--b2b-input-weight", type=float, metavar="S",
+                          help=f"input weight > 0 of the build-domain cost, dimensionless (µm): mu of (L4) "
+                               f"(default {lpv.input_weight:g}) or s_b of (B4) (default {h0.input_weight:g}); "
+                               "larger = smaller steps")
+    campaign.add_argument("--b2b-roughness-weight", type=float, metavar="L",
+                          help=f"lpv only: weight lambda >= 0 of n_film x (film roughness)^2 against the squared "
+                               f"total error in (L4) (default {lpv.roughness_weight:g}); larger = smoother film, "
+                               "more total error")
+    campaign.add_argument("--b2b-iterations", type=int, metavar="N",
+                          help=f"lpv only: solver iterations of (L5) after each build (default {lpv.iterations})")
+    campaign.add_argument("--b2b-gain", type=float, metavar="G",
+                          help="constant estimator gain (L3: in (0, 1]; B5: > 0, > 2 diverges); default 1/k, the "
+                               "mean over all builds")

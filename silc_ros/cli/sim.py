@@ -25,14 +25,14 @@ from ..laws.build_to_build import BuildToBuildOptions
 from ..laws.build_to_build_lpv import LpvBuildToBuildOptions
 from ..laws.design import DesignOptions, build_design
 from ..laws.presets import ALGORITHMS
-from ..loop.campaign import CampaignResult, run_campaign
+from ..loop.campaign import CampaignResult, learner_options, run_campaign
 from ..loop.controller import UpdateInfo
 from ..loop.simulator import SimulationResult, simulate
 from ..model.metrics import LayerMetrics
 from ..model.patterns import PATTERNS, job_reference, read_error_weights
 from ..model.plant import NOISE_MODES, PrinterConfig
 from ..model.references import DEFAULT_INCREMENT_NM, Reference
-from .options import parse_grid, parse_int_list
+from .options import add_campaign_arguments, parse_grid, parse_int_list
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,28 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "predicted error, added to the cost (8): L * n_film * (film roughness)^2 (eq. R1 of "
                           "docs/constrained.md). 0 = none (default); larger gives a flatter film and more "
                           "material outside it (higher total error). Combines with --margin-weight/--error-weights")
-    campaign = parser.add_argument_group("campaign (build-to-build learning, docs/build_to_build.md)")
-    campaign.add_argument("--builds", type=int, metavar="K",
-                          help="print the same part K times on fresh substrates; from build 2 on every layer gets "
-                               "what the learner learned from the previous builds")
-    lpv, h0 = LpvBuildToBuildOptions(), BuildToBuildOptions()
-    campaign.add_argument("--b2b-model", choices=("lpv", "h0"), default="lpv",
-                          help="the learner: lpv (default) = a feed-forward learned with the nominal LPV kernels of "
-                               "the recorded scans, the law acting on the deviation from it (eq. L1-L8); h0 = a "
-                               "correction through the nominal h0 closed loop (eq. B1-B6)")
-    campaign.add_argument("--b2b-input-weight", type=float, metavar="S",
-                          help=f"input weight > 0 of the build-domain cost, dimensionless (µm): mu of (L4) "
-                               f"(default {lpv.input_weight:g}) or s_b of (B4) (default {h0.input_weight:g}); "
-                               "larger = smaller steps")
-    campaign.add_argument("--b2b-roughness-weight", type=float, metavar="L",
-                          help=f"lpv only: weight lambda >= 0 of n_film x (film roughness)^2 against the squared "
-                               f"total error in (L4) (default {lpv.roughness_weight:g}); larger = smoother film, "
-                               "more total error")
-    campaign.add_argument("--b2b-iterations", type=int, metavar="N",
-                          help=f"lpv only: solver iterations of (L5) after each build (default {lpv.iterations})")
-    campaign.add_argument("--b2b-gain", type=float, metavar="G",
-                          help="constant estimator gain (L3: in (0, 1]; B5: > 0, > 2 diverges); default 1/k, the "
-                               "mean over all builds")
+    add_campaign_arguments(parser, "print the same part K times on fresh substrates; from build 2 on every layer "
+                                   "gets what the learner learned from the previous builds")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
     plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
@@ -224,14 +204,8 @@ def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, re
 
 def build_to_build_options(args: argparse.Namespace) -> LpvBuildToBuildOptions | BuildToBuildOptions:
     """The learner of ``--b2b-model`` with the weights given (the model's defaults for the rest)."""
-    given = {"input_weight": args.b2b_input_weight, "gain": args.b2b_gain}
-    lpv_only = {"roughness_weight": args.b2b_roughness_weight, "iterations": args.b2b_iterations}
-    if args.b2b_model == "h0":
-        extra = [f"--b2b-{name.replace('_', '-')}" for name, value in lpv_only.items() if value is not None]
-        if extra:
-            raise ValueError(f"{', '.join(extra)} needs --b2b-model lpv")
-        return BuildToBuildOptions(**{k: v for k, v in given.items() if v is not None or k == "gain"})
-    return LpvBuildToBuildOptions(**{k: v for k, v in {**given, **lpv_only}.items() if v is not None or k == "gain"})
+    return learner_options(args.b2b_model, input_weight=args.b2b_input_weight, gain=args.b2b_gain,
+                           roughness_weight=args.b2b_roughness_weight, iterations=args.b2b_iterations)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,6 +44,34 @@ from ..model.references import Reference, flat_film
 from .controller import UpdateInfo
 from .simulator import SimulationResult, preprint_pulse_width_us, simulate
 
+#: The build-to-build learners: the nominal LPV learner (eq. L1-L8, default) and the ``h0`` learner (eq. B1-B8).
+B2B_MODELS = ("lpv", "h0")
+
+
+def b2b_flag(option: str) -> str:
+    """``--b2b-<option>``: how ``silc-sim`` and ``silc-cell`` name a learner option."""
+    return f"--b2b-{option.replace('_', '-')}"
+
+
+def learner_options(model: str = "lpv", *, input_weight: float | None = None, roughness_weight: float | None = None,
+                    iterations: int | None = None, gain: float | None = None,
+                    name: Callable[[str], str] = b2b_flag) -> LpvBuildToBuildOptions | BuildToBuildOptions:
+    """The learner ``model`` (one of :data:`B2B_MODELS`) with the weights given (``None``: the model's default).
+
+    ``ValueError`` (options named by ``name``, e.g. ``--b2b-iterations``) for a value the learner
+    refuses or does not take (``roughness_weight`` and ``iterations`` are the LPV learner's).
+    """
+    if model not in B2B_MODELS:
+        raise ValueError(f"{name('model')} must be one of {', '.join(B2B_MODELS)}, got {model!r}")
+    given = {"input_weight": input_weight, "gain": gain}
+    lpv_only = {"roughness_weight": roughness_weight, "iterations": iterations}
+    if model == "h0":
+        extra = [name(option) for option, value in lpv_only.items() if value is not None]
+        if extra:
+            raise ValueError(f"{', '.join(extra)} needs {name('model')} lpv")
+        return BuildToBuildOptions(**{k: v for k, v in given.items() if v is not None})
+    return LpvBuildToBuildOptions(**{k: v for k, v in {**given, **lpv_only}.items() if v is not None})
+
 
 class CampaignLaw:
     """The design ``simulate`` builds every build: always the same wrapped law (the memory lives in it).

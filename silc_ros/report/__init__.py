@@ -14,9 +14,10 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..model.metrics import LayerMetrics
+from .campaign import CampaignPictures
 from .part import PartPictures
 
-__all__ = ["PartPictures", "write_report"]
+__all__ = ["CampaignPictures", "PartPictures", "write_campaign_report", "write_report"]
 
 
 def write_report(metrics: Sequence[LayerMetrics] | Mapping[str, Sequence[LayerMetrics]],
@@ -50,3 +51,37 @@ def write_report(metrics: Sequence[LayerMetrics] | Mapping[str, Sequence[LayerMe
     runs = dict(metrics) if isinstance(metrics, Mapping) else {label: list(metrics)}
     part = None if scans_nm is None else PartPictures(scans_nm, desired_nm, pitch_um, part_label)
     return render_report(runs, png, title, part=part).path
+
+
+def write_campaign_report(builds: Sequence[Sequence[LayerMetrics]], png: str | os.PathLike[str], title: str = "", *,
+                          first_scans_nm: Mapping[int, np.ndarray], last_scans_nm: Mapping[int, np.ndarray],
+                          desired_nm: np.ndarray | None = None, last_desired_nm: np.ndarray | None = None,
+                          pitch_um: float = 1.0, label: str = "") -> Path:
+    """Write the PNG report of a print campaign and return its path.
+
+    Parameters
+    ----------
+    builds
+        ``builds[b]``: the per-layer metrics of build ``b`` (0-based).
+    png, title
+        Output path, figure title.
+    first_scans_nm, last_scans_nm
+        Layer → AFM scan (nm) of the first and the last build (their final layers are drawn).
+    desired_nm, last_desired_nm
+        ``g_d`` (nm) after the last layer of the first and of the last build drawn (the same part every
+        build: ``last_desired_nm`` defaults to ``desired_nm``; it differs when the last build stopped early).
+    pitch_um
+        Pixel pitch (µm) of the map axes.
+    label
+        What the campaign is, under the title.
+
+    The figures against the build index, the per-layer curves of every build, and the final
+    heightmaps and total-error maps of the first and the last build on shared scales
+    (:func:`silc_ros.report.plots.render_campaign_report`).
+    """
+    from .plots import render_campaign_report  # matplotlib (Agg) only when a report is drawn
+
+    last_desired_nm = desired_nm if last_desired_nm is None else last_desired_nm
+    pictures = CampaignPictures(builds, PartPictures(first_scans_nm, desired_nm, pitch_um),
+                                PartPictures(last_scans_nm, last_desired_nm, pitch_um), label)
+    return render_campaign_report(pictures, png, title).path

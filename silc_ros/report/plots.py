@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..model.metrics import LayerMetrics  # noqa: E402
+from .campaign import BUILD_PANELS, CampaignPictures  # noqa: E402
 from .part import PartPictures  # noqa: E402
 
 FIG4_PANELS = (
@@ -191,6 +192,82 @@ def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, 
     draw_fig4(fig4, runs)
     axes.update({f"fig4_{field}": ax for ax, (field, _) in zip(fig4, FIG4_PANELS)})
     heading = title if part is None or not part.label else f"{title}\n{part.label}" if title else part.label
+    if heading:
+        fig.suptitle(heading)
+    fig.savefig(path, dpi=dpi)
+    width, height = (int(round(v)) for v in fig.get_size_inches() * dpi)
+    panels = {name: _box_px(ax, height) for name, ax in axes.items()}
+    plt.close(fig)
+    return RenderedReport(path, (height, width), panels)
+
+
+def render_campaign_report(campaign: CampaignPictures, path: str | Path, title: str = "", *,
+                           dpi: int = DPI) -> RenderedReport:
+    """Draw the report PNG of a print campaign.
+
+    Row 1: the figures against the build index (:data:`~silc_ros.report.campaign.BUILD_PANELS`).
+    Row 2: total error and film roughness against the layer, one curve per build. Row 3: the
+    final heightmaps of the first and the last build on one colour scale (nm) and their
+    total-error maps ``g_d(L) − s_L`` on one symmetric scale. Panel names: ``build_total_error``,
+    ``build_roughness_nm``, ``build_mean_layer_error``, ``build_mean_total_error``,
+    ``layers_total_error``, ``layers_roughness_nm``, ``first_height``, ``last_height``,
+    ``first_error``, ``last_error``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig = plt.figure(figsize=(17, 13), dpi=dpi)
+    grid = fig.add_gridspec(3, 4, height_ratios=(0.8, 0.9, 1.0), left=0.05, right=0.96, bottom=0.05, top=0.91,
+                            wspace=0.38, hspace=0.36)
+    axes: dict[str, Any] = {}
+    builds = campaign.indices
+    names = ("build_total_error", "build_roughness_nm", "build_mean_layer_error", "build_mean_total_error")
+    for column, ((_, label), values, name) in enumerate(zip(BUILD_PANELS, campaign.panel_values(), names)):
+        ax = fig.add_subplot(grid[0, column])
+        ax.plot(builds, values, marker="o")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("build b")
+        ax.set_xticks(builds)
+        ax.grid(True, alpha=0.3)
+        axes[name] = ax
+    colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(builds)))
+    for column, (field, label) in enumerate((("total_error", "total error ‖e_l‖/‖g_d(l)‖ by layer"),
+                                             ("roughness_nm", "film roughness by layer (nm)"))):
+        ax = fig.add_subplot(grid[1, 2 * column:2 * column + 2])
+        for build, metrics, colour in zip(builds, campaign.builds, colours):
+            ax.plot([m.layer for m in metrics], [getattr(m, field) for m in metrics], marker=".", color=colour,
+                    label=f"build {build}")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("layer l")
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, ncol=max(1, len(builds) // 8))
+        axes[f"layers_{field}"] = ax
+    low, high = campaign.height_range_nm()
+    span = campaign.error_range_nm()
+    last_build = builds[-1]
+    heights, errors = [], []
+    for column, (name, part, build) in enumerate((("first", campaign.first, 0), ("last", campaign.last, last_build))):
+        extent, layer = part.extent_um(), part.last_layer
+        ax = fig.add_subplot(grid[2, column])
+        heights.append(ax.imshow(part.scans_nm[layer], cmap=HEIGHT_CMAP, vmin=low, vmax=high, extent=extent,
+                                 interpolation="nearest"))
+        _map_axes(ax, f"build {build}: printed topography s_{layer}")
+        axes[f"{name}_height"] = ax
+        ax = fig.add_subplot(grid[2, 2 + column])
+        error = part.error_nm()
+        if error is None:
+            ax.axis("off")
+            ax.text(0.5, 0.5, "no reference: no error map", ha="center", va="center", transform=ax.transAxes)
+        else:
+            errors.append(ax.imshow(error, cmap=ERROR_CMAP, vmin=-span, vmax=span, extent=extent,
+                                    interpolation="nearest"))
+            _map_axes(ax, f"build {build}: total error g_d({layer}) − s_{layer}")
+        axes[f"{name}_error"] = ax
+    fig.colorbar(heights[0], ax=[axes["first_height"], axes["last_height"]], label="height (nm)", shrink=0.9)
+    if errors:
+        fig.colorbar(errors[0], ax=[axes["first_error"], axes["last_error"]], label="g_d − s (nm)", shrink=0.9,
+                     extend="both")
+    heading = "\n".join(text for text in (title, campaign.label) if text)
     if heading:
         fig.suptitle(heading)
     fig.savefig(path, dpi=dpi)

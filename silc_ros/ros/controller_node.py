@@ -16,10 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from ..cell.campaign import BuildMemory
 from ..cell.controller_job import ControllerJob, JobHistory
 from ..cell.events import MapOut
 from ..laws.design import DesignOptions, build_design
 from ..laws.presets import ALGORITHMS, PRESETS, ControllerDesign
+from ..loop.campaign import B2B_MODELS, CampaignLaw, learner_options
 from ..loop.simulator import design_law, preprint_pulse_width_us
 from ..model.patterns import read_error_weights, reference_planes
 from ..model.references import DEFAULT_INCREMENT_NM, Reference
@@ -70,7 +72,20 @@ LAW_SPECS = (
               "the job's bag directory (with its resume_<k> parts): a lost or corrupt checkpoint is rebuilt "
               "from its recorded scans ('' = none)"),
 )
-SPECS = LAW_SPECS + REFERENCE_SPECS + GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + JOB_SPECS \
+CAMPAIGN_SPECS = (
+    ParamSpec("b2b_model", "", "str", "",
+              "build-to-build learner of a print campaign (silc-cell --builds): lpv (eq. L1-L8) or h0 (eq. B1-B8); "
+              "the controller then takes only the builds of a campaign and keeps the learner's memory in its "
+              "checkpoints ('' = none: one job at a time)", ("",) + B2B_MODELS),
+    ParamSpec("b2b_layers", 0, "int", "layers", "layers of every build of the campaign (with b2b_model)"),
+    ParamSpec("b2b_input_weight", -1.0, "float", "",
+              "input weight > 0 of the build-domain cost (mu of L4, s_b of B4; -1 = the learner's default)"),
+    ParamSpec("b2b_roughness_weight", -1.0, "float", "",
+              "lpv only: roughness weight lambda >= 0 of (L4) (-1 = the default)"),
+    ParamSpec("b2b_iterations", 0, "int", "", "lpv only: solver iterations of (L5) after each build (0 = the default)"),
+    ParamSpec("b2b_gain", -1.0, "float", "", "constant estimator gain (L3, B5; -1 = 1/k, the mean over builds)"),
+)
+SPECS = LAW_SPECS + CAMPAIGN_SPECS + REFERENCE_SPECS + GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + JOB_SPECS \
     + (LOG_LEVEL_SPEC, AUTOSTART_SPEC)
 DESCRIPTION = """\
 Between-layer SILC controller: learns from each topography scan (nm) and publishes the next
@@ -134,6 +149,22 @@ def reference_digest(reference: Reference, error_weight: np.ndarray | None = Non
     return digest(reference_planes(reference, error_weight)[1])
 
 
+def campaign_from_values(values: dict[str, Any], design: ControllerDesign, config: Any,
+                         reference: Reference) -> CampaignLaw | None:
+    """The campaign's wrapped law of the ``b2b_*`` parameters (``None`` without ``b2b_model``)."""
+    if not values["b2b_model"]:
+        return None
+    if values["b2b_layers"] < 1:
+        raise ParameterError("b2b_model needs b2b_layers >= 1 (the layers of every build)")
+    unset = {"b2b_input_weight": -1.0, "b2b_roughness_weight": -1.0, "b2b_iterations": 0, "b2b_gain": -1.0}
+    given = {name[len("b2b_"):]: None if values[name] == default else values[name] for name, default in unset.items()}
+    try:
+        options = learner_options(values["b2b_model"], name=lambda option: f"b2b_{option}", **given)
+        return CampaignLaw(design, config, reference, values["b2b_layers"], options)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+
+
 def bag_history(bag: str, namespace: str) -> Any:
     """``history(job_id)`` over the recorded parts of the job directory ``bag`` (see :class:`ControllerJob`)."""
     def history(job_id: str) -> JobHistory | None:
@@ -162,10 +193,14 @@ class ControllerNode(CellNode):
         reference = reference_from_values(values, config.shape)
         options = design_options_from_values(values)
         design = design_from_options(options, config, reference)
+        campaign = campaign_from_values(values, design, config, reference)
+        if campaign is not None:
+            design = campaign                  # the wrapped law, with the build-to-build memory in it
         first = values["first_pulse_width_us"]
         first = first_pulse(config, reference) if first < 0 else first
         weight = options.error_weight_map      # the given map (a margin weight's map follows from the film)
         fingerprint = json.dumps({"design": design.as_dict(), "printer": config.as_dict(),
+                                  **({"b2b_layers": values["b2b_layers"]} if campaign is not None else {}),
                                   "first": first if np.ndim(first) == 0 else digest(first),
                                   "increment_nm": values["increment_nm"],
                                   "reference": reference_digest(reference, weight)},
@@ -176,17 +211,21 @@ class ControllerNode(CellNode):
         self.error_weight = weight
         # standalone without a job (no supervisor manages it): follow the job of the first substrate scan
         follow = values["autostart"] and not values["job_id"]
-        return ControllerJob(design, config, reference, first, design_law(design, config), fingerprint=fingerprint,
+        law = design_law(design, config) if campaign is None else campaign.law
+        memory = None if campaign is None else BuildMemory(campaign, config, reference)
+        return ControllerJob(design, config, reference, first, law, fingerprint=fingerprint,
                              store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"],
-                             increment_nm=values["increment_nm"], follow_scans=follow, key=self.key)
+                             increment_nm=values["increment_nm"], follow_scans=follow, memory=memory, key=self.key)
 
     def describe(self) -> str:
         j = self.job
         first = np.asarray(j.first_pulse_width_us)
         pulse = f"{first.flat[0]:.6g} µs" if np.all(first == first.flat[0]) else \
             f"map {first.min():.6g}..{first.max():.6g} µs"
+        model = "" if j.memory is None else getattr(j.memory.campaign.learner.options, "model", "h0")
+        learner = f", build-to-build {model} over builds of {j.memory.layers} layers" if model else ""
         return (f"controller: {j.design.label or j.design.algorithm}, grid {j.config.rows}x{j.config.cols}, "
-                f"pattern {getattr(j.reference, 'name', 'flat film')}, first pulse {pulse}")
+                f"pattern {getattr(j.reference, 'name', 'flat film')}, first pulse {pulse}{learner}")
 
     def emit(self, outputs: list) -> None:
         super().emit(outputs)

@@ -27,6 +27,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from ..cell.auth import CellKey
+from ..cell.campaign import CampaignSupervisor, build_job_id, check_campaign
 from ..cell.durable_state import FileStore
 from ..cell.events import CommandOut, Diag, Finished, Say, SummaryOut, Throttle, Transition
 from ..cell.jobdir import better_summary
@@ -49,7 +50,11 @@ from .params import (
 
 SPECS = (
     ParamSpec("layers", 25, "int", "layers", "layers of the job"),
-    ParamSpec("job_id", "", "str", "", "job id ('' = generated, e.g. job-20261213-075500-3fa2)"),
+    ParamSpec("job_id", "", "str", "", "job id ('' = generated, e.g. job-20261213-075500-3fa2); of a campaign "
+              "(builds >= 1) the campaign's id"),
+    ParamSpec("builds", 0, "int", "",
+              "0 = one job; K >= 1 = a print campaign: K builds of the same part in order, build b (0..K-1) the job "
+              "<job_id>-b<b> on a fresh substrate (the controller needs b2b_model)"),
     ParamSpec("layer_timeout_s", 10.0, "float", "s", "wait for a layer's scan and diagnostics before a retry"),
     ParamSpec("max_retries", 3, "int", "", "re-publication requests per layer before the job is aborted"),
     ParamSpec("discovery_timeout_s", 30.0, "float", "s", "wait for printer and controller to appear"),
@@ -100,22 +105,25 @@ class SupervisorNode(Node):
         self.param_values = v
         set_log_level(self, v["log_level"])
         try:
+            job_id = ri.check_job_id(v["job_id"] or ri.new_job_id())
+            campaign = check_campaign(job_id, v["builds"]) if v["builds"] else ""
             options = SupervisorOptions(
-                job_id=ri.check_job_id(v["job_id"] or ri.new_job_id()), layers=v["layers"],
+                job_id=build_job_id(campaign, 0) if campaign else job_id, layers=v["layers"],
                 layer_timeout_s=v["layer_timeout_s"], max_retries=v["max_retries"],
                 discovery_timeout_s=v["discovery_timeout_s"], settle_s=v["settle_s"],
                 extra_subscribers=v["extra_subscribers"], increment_nm=v["increment_nm"],
                 run_to_run=v["run_to_run"], pace_s=v["pace_s"], managed=tuple(v["managed_nodes"]),
                 shape=(v["rows"], v["cols"]), require_recorded=bool(v["recorder_status"]),
                 reference=None if v["pattern"] == "flat" and not v["keep_out"]
-                else reference_from_values(v, (v["rows"], v["cols"])))
+                else reference_from_values(v, (v["rows"], v["cols"])), campaign=campaign, builds=v["builds"])
             self.key = CellKey.from_env()
-            self.job = SupervisorJob(options, time.monotonic(),
-                                     store=FileStore(v["state_dir"], "supervisor") if v["state_dir"] else None,
-                                     namespace=self.get_namespace(), key=self.key)
+            job = CampaignSupervisor if campaign else SupervisorJob
+            self.job = job(options, time.monotonic(),
+                           store=FileStore(v["state_dir"], "supervisor") if v["state_dir"] else None,
+                           namespace=self.get_namespace(), key=self.key)
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
-        self.job_id = options.job_id
+        self.job_id = job_id
         self.throttle = Throttle()
         self.done = False
         self.exit_code = EXIT_OK
