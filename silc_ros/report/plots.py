@@ -165,6 +165,17 @@ def _box_px(ax: Any, height_px: int) -> tuple[int, int, int, int]:
     return (int(round(box.x0)), int(round(height_px - box.y1)), int(round(box.x1)), int(round(height_px - box.y0)))
 
 
+def _save(fig: Any, path: Path, heading: str, axes: dict[str, Any], dpi: int) -> RenderedReport:
+    """Title, write and close ``fig``; where each named panel landed."""
+    if heading:
+        fig.suptitle(heading)
+    fig.savefig(path, dpi=dpi)
+    width, height = (int(round(v)) for v in fig.get_size_inches() * dpi)
+    panels = {name: _box_px(ax, height) for name, ax in axes.items()}
+    plt.close(fig)
+    return RenderedReport(path, (height, width), panels)
+
+
 def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "", *,
                   part: PartPictures | None = None, dpi: int = DPI) -> RenderedReport:
     """Draw the report PNG: seed A Fig. 4 panels, and the part's pictures when ``part`` is given.
@@ -192,13 +203,7 @@ def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, 
     draw_fig4(fig4, runs)
     axes.update({f"fig4_{field}": ax for ax, (field, _) in zip(fig4, FIG4_PANELS)})
     heading = title if part is None or not part.label else f"{title}\n{part.label}" if title else part.label
-    if heading:
-        fig.suptitle(heading)
-    fig.savefig(path, dpi=dpi)
-    width, height = (int(round(v)) for v in fig.get_size_inches() * dpi)
-    panels = {name: _box_px(ax, height) for name, ax in axes.items()}
-    plt.close(fig)
-    return RenderedReport(path, (height, width), panels)
+    return _save(fig, path, heading, axes, dpi)
 
 
 def render_campaign_report(campaign: CampaignPictures, path: str | Path, title: str = "", *,
@@ -268,10 +273,4 @@ def render_campaign_report(campaign: CampaignPictures, path: str | Path, title: 
         fig.colorbar(errors[0], ax=[axes["first_error"], axes["last_error"]], label="g_d − s (nm)", shrink=0.9,
                      extend="both")
     heading = "\n".join(text for text in (title, campaign.label) if text)
-    if heading:
-        fig.suptitle(heading)
-    fig.savefig(path, dpi=dpi)
-    width, height = (int(round(v)) for v in fig.get_size_inches() * dpi)
-    panels = {name: _box_px(ax, height) for name, ax in axes.items()}
-    plt.close(fig)
-    return RenderedReport(path, (height, width), panels)
+    return _save(fig, path, heading, axes, dpi)
