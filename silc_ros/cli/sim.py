@@ -187,7 +187,8 @@ def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, re
             show = None if args.quiet else (
                 lambda b, m, i, name=name: print(progress_line(f"{name} build {b + 1}", m, i), flush=True))
             campaigns.setdefault(label, []).append(run_campaign(design, base.with_(seed=seed), args.layers, args.builds,
-                                                                reference, options, progress=show))
+                                                                reference, options, keep_maps=bool(args.plot),
+                                                                progress=show))
     rows = [row for label, results in campaigns.items() for row in campaign_rows(label, results)]
     print()
     print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.builds} builds of {args.layers} layers, "
@@ -199,7 +200,26 @@ def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, re
                                                   for label, results in campaigns.items()}}
         args.json.write_text(json.dumps(payload, indent=1))
         print(f"wrote {args.json}")
+    if args.plot:
+        plot_campaign(args, next(iter(campaigns.items())), reference, base)
     return 0
+
+
+def plot_campaign(args: argparse.Namespace, campaign: tuple[str, list[CampaignResult]], reference: Reference,
+                  base: PrinterConfig) -> None:
+    """``--builds K --plot FILE``: the campaign report (figures against the build index, first and last build)."""
+    from ..report import write_campaign_report  # matplotlib only when drawing
+    label, (result,) = campaign
+
+    def scans(run: SimulationResult) -> dict[int, np.ndarray]:
+        return {0: run.initial_scan_nm, **{n: scan for n, scan in enumerate(run.scans_nm, start=1)}}
+    write_campaign_report([run.metrics for run in result.builds], args.plot,
+                          f"{label} + build-to-build ({args.b2b_model}), seed {result.config['seed']}",
+                          first_scans_nm=scans(result.builds[0]), last_scans_nm=scans(result.builds[-1]),
+                          desired_nm=reference.total_nm(args.layers), pitch_um=base.pitch_um,
+                          label=f"silc-sim: {args.builds} builds of {args.layers} layers"
+                                + ("" if args.pattern == "flat" else f", pattern {args.pattern}"))
+    print(f"wrote {args.plot}")
 
 
 def build_to_build_options(args: argparse.Namespace) -> LpvBuildToBuildOptions | BuildToBuildOptions:
@@ -224,8 +244,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.builds is not None:
             if args.builds < 1:
                 raise ValueError("--builds must be at least 1")
-            if args.plot:
-                raise ValueError("--plot draws one build; use benchmarks/compare_builds.py for figures over builds")
+            if args.plot and (len(designs) > 1 or len(seeds) > 1):
+                raise ValueError("--plot with --builds draws one campaign (one law, one seed); use "
+                                 "benchmarks/compare_builds.py for several")
             b2b = build_to_build_options(args)
     except (ValueError, OSError) as error:
         parser.error(str(error))
