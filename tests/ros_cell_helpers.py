@@ -240,6 +240,7 @@ class MemoryCell:
         self.law = design_law(self.design, self.config)
         self.first = preprint_pulse_width_us(self.config)
         self.builds = builds
+        self.history: Any = None                       # the controllers' history source (a lost checkpoint)
         self.options = SupervisorOptions(job_id=build_job_id(job_id, 0) if builds else job_id, layers=layers,
                                          layer_timeout_s=layer_timeout_s,
                                          max_retries=max_retries, discovery_timeout_s=discovery_timeout_s,
@@ -278,10 +279,10 @@ class MemoryCell:
         if self.builds:
             campaign = CampaignLaw(self.design, self.config, self.reference, self.options.layers)
             return ControllerJob(campaign, self.config, self.reference, self.first, campaign.law, fingerprint="mem",
-                                 store=self.stores["controller"],
+                                 store=self.stores["controller"], history=self.history,
                                  memory=BuildMemory(campaign, self.config, self.reference))
         return ControllerJob(self.design, self.config, self.reference, self.first, self.law, fingerprint="mem",
-                             store=self.stores["controller"])
+                             store=self.stores["controller"], history=self.history)
 
     def _supervisor(self) -> SupervisorJob | CampaignSupervisor:
         if self.builds:
@@ -417,6 +418,16 @@ class MemoryCell:
     def print_log(self, job_id: str | None = None) -> list[int]:
         state = self.stores["printer"].load(job_id or self.options.job_id)
         return [] if state is None else [int(v) for v in state["print_log"].reshape(-1, 3)[:, 0]]
+
+    def recorded_history(self, job_id: str) -> Any:
+        """What the recorder holds of a job, as a controller's history source gets it from the bag."""
+        from silc_ros.cell.controller_job import JobHistory
+        scans: dict[int, np.ndarray] = {}
+        maps: dict[int, np.ndarray] = {}
+        for kind, content in self.bag:
+            if kind in ("scan", "map") and content.job_id == job_id:
+                (scans if kind == "scan" else maps).setdefault(content.layer, content.array)
+        return JobHistory(scans, maps) if scans else None
 
     def bag_identities(self, job_id: str | None = None) -> set[tuple[str, int]]:
         """What the recorder holds of a job (default: the one job), as (kind, layer): scans, images (by

@@ -218,3 +218,18 @@ def test_the_controller_memory_is_checkpointed_and_build_independent():
         assert int(state["b2b_builds_done"]) == build + 1 and str(state["campaign"]) == "camp"
         sizes.append(sum(v.nbytes for k, v in state.items() if k.startswith("b2b_")))
     assert len(set(sizes)) == 1, sizes                   # the memory does not grow with the builds
+
+
+def test_a_lost_checkpoint_of_a_build_is_rebuilt_from_its_record_and_the_previous_build(headless):
+    """The controller's checkpoint of build 1 is lost mid-build: rebuilt from the build's recorded scans,
+    starting from the memory in build 0's checkpoint; the campaign is the uninterrupted one."""
+    cell = MemoryCell(layers=LAYERS, builds=BUILDS, job_id="camp")
+    cell.history = cell.recorded_history
+    while not (cell.supervisor.build == 1 and len(cell.supervisor.metrics) == 2):
+        step(cell)
+    del cell.stores["controller"].states["camp-b1"]
+    cell.kill("controller")
+    cell.run(300)
+    assert any("rebuilt the learning state from the bag" in log.text for role, log in cell.logs
+               if role == "controller"), [log.text for _, log in cell.logs][-10:]
+    assert_campaign_equals(cell, headless)

@@ -171,6 +171,10 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tm
     assert info.returncode == 0
     assert f"campaign: {campaign}" in info.stdout and "builds: 3" in info.stdout, info.stdout
     assert f"jobs: {campaign}-b0,{campaign}-b1,{campaign}-b2" in info.stdout
+    # a replay restarts one node for one lone job: a campaign is refused with the reason (nothing started)
+    replay = subprocess.run(cell_cmd("replay", str(bag)), cwd=REPO, env=ros_env, capture_output=True, text=True,
+                            timeout=60)
+    assert replay.returncode == 2 and "is a print campaign (3 builds" in replay.stderr, replay
 
 
 @pytest.mark.parametrize("args, message", [

@@ -86,6 +86,11 @@ def plan_replay(bag: str | os.PathLike[str], node: str = "controller", *, namesp
         raise ReplayError(f"cannot read the job in {bag}: {exc}") from None
     if not record.job_id or 0 not in record.scans:
         raise ReplayError(f"{bag} holds no cell job (no substrate scan of a job)")
+    if record.custom_data.get("campaign"):
+        raise ReplayError(f"{bag} is a print campaign ({record.custom_data.get('builds', '?')} builds of campaign "
+                          f"{record.custom_data['campaign']}); a replay restarts one node for one lone job, and a "
+                          "build's maps depend on every build before it: compare the campaign with run_campaign "
+                          "(silc-sim --builds K) instead, as docs/ros_cell.md#print-campaigns shows")
     layers = record.layers or max(record.scans)
     try:
         if node == "controller":
