@@ -14,9 +14,9 @@ by the learner that keeps the build-to-build memory:
 
 Build 1 of a campaign is a lone job's build, bit for bit.
 
-The cell's campaign (``silc-cell --builds K``) must reproduce these per-build,
-per-layer metrics to float32 rounding: its controller holds the same learner
-and checkpoints :meth:`~silc_ros.laws.build_to_build.BuildToBuildLearner.state`.
+The cell's campaign (``silc-cell --builds K``, :mod:`silc_ros.cell.campaign`) reproduces
+these per-build maps, scans and metrics: its controller holds the same learner and
+checkpoints :meth:`~silc_ros.laws.build_to_build.BuildToBuildLearner.state`.
 
 Example
 -------
