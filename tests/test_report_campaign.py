@@ -48,7 +48,18 @@ def test_campaign_pictures_values_follow_the_builds():
     low, high = pictures.height_range_nm()
     assert low == min(part(200.0)[LAYERS].min(), part(20.0)[LAYERS].min())
     assert high == max(part(200.0)[LAYERS].max(), part(20.0)[LAYERS].max())
-    assert pictures.error_range_nm() == PartPictures(part(200.0), desired()).error_range_nm()
+    film = desired() > 0
+    assert pictures.error_range_nm() == np.percentile(np.abs(desired() - part(200.0)[LAYERS])[film], 99)
+
+
+def test_the_error_scale_is_the_films_not_the_run_off_at_a_pad_edge():
+    spilled = part(200.0)
+    spilled[LAYERS] = spilled[LAYERS].copy()
+    spilled[LAYERS][5, :] = 3000.0                   # material far off the film (g_d = 0 there)
+    pictures = CampaignPictures([build_metrics(0)], PartPictures(spilled, desired()),
+                                PartPictures(part(20.0), desired()))
+    film = desired() > 0
+    assert pictures.error_range_nm() == np.percentile(np.abs(desired() - part(200.0)[LAYERS])[film], 99) < 150
 
 
 @pytest.mark.parametrize("builds, first, last, message", [

@@ -80,8 +80,19 @@ class CampaignPictures:
         return (low, high) if high > low else (low - 0.5, high + 0.5)
 
     def error_range_nm(self) -> float:
-        """Half-width of the symmetric colour range of both total-error maps (the larger 99th percentile, nm)."""
-        return max(part.error_range_nm() for part in (self.first, self.last))
+        """Half-width of the symmetric colour range of both total-error maps (nm, > 0): the larger 99th percentile
+        of ``|e_L|`` on the film (``g_d > 0``; every pixel of a flat film), so that the edge of a pad, where
+        material runs off the film, does not wash out the film's error, which is what builds improve (the
+        colour bar extends beyond it)."""
+        peaks = []
+        for part in (self.first, self.last):
+            error = part.error_nm()
+            if error is None:
+                continue
+            film = part.desired_nm > 0
+            peaks.append(float(np.percentile(np.abs(error[film] if film.any() else error), 99)))
+        peak = max(peaks, default=0.0)
+        return peak if peak > 0 else 1.0
 
 
 __all__ = ["BUILD_PANELS", "CampaignPictures"]
