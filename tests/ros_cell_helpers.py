@@ -233,13 +233,14 @@ class MemoryCell:
 
     def __init__(self, *, rows: int = 12, cols: int = 12, seed: int = 3, layers: int = 5, job_id: str = "job-mem",
                  layer_timeout_s: float = 2.0, max_retries: int = 3, discovery_timeout_s: float = 30.0,
-                 pace_s: float = 0.0, test: str = "test4", recorder: bool = True, builds: int = 0) -> None:
+                 pace_s: float = 0.0, test: str = "test4", recorder: bool = True, builds: int = 0,
+                 learner: Any = None) -> None:
         self.config = PrinterConfig(rows=rows, cols=cols, seed=seed)
         self.design = preset(test)
         self.reference = flat_film(self.config.shape)
         self.law = design_law(self.design, self.config)
         self.first = preprint_pulse_width_us(self.config)
-        self.builds = builds
+        self.builds, self.learner = builds, learner    # learner: the campaign's options (None: the LPV default)
         self.history: Any = None                       # the controllers' history source (a lost checkpoint)
         self.options = SupervisorOptions(job_id=build_job_id(job_id, 0) if builds else job_id, layers=layers,
                                          layer_timeout_s=layer_timeout_s,
@@ -277,7 +278,7 @@ class MemoryCell:
 
     def _controller(self) -> ControllerJob:
         if self.builds:
-            campaign = CampaignLaw(self.design, self.config, self.reference, self.options.layers)
+            campaign = CampaignLaw(self.design, self.config, self.reference, self.options.layers, self.learner)
             return ControllerJob(campaign, self.config, self.reference, self.first, campaign.law, fingerprint="mem",
                                  store=self.stores["controller"], history=self.history,
                                  memory=BuildMemory(campaign, self.config, self.reference))
@@ -450,7 +451,8 @@ class MemoryCell:
 
     def campaign_run(self):
         """The headless campaign of the same builds (``run_campaign``, maps and scans kept)."""
-        return run_campaign(self.design, self.config, self.options.layers, self.builds, self.reference, keep_maps=True)
+        return run_campaign(self.design, self.config, self.options.layers, self.builds, self.reference, self.learner,
+                            keep_maps=True)
 
 
 def _format(value: Any) -> str:

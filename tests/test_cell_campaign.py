@@ -233,3 +233,17 @@ def test_a_lost_checkpoint_of_a_build_is_rebuilt_from_its_record_and_the_previou
     assert any("rebuilt the learning state from the bag" in log.text for role, log in cell.logs
                if role == "controller"), [log.text for _, log in cell.logs][-10:]
     assert_campaign_equals(cell, headless)
+
+
+def test_the_h0_learner_campaign_with_a_controller_killed_mid_build_is_run_campaign():
+    from silc_ros.laws.build_to_build import BuildToBuildOptions
+    cell = MemoryCell(layers=LAYERS, builds=BUILDS, job_id="camp", learner=BuildToBuildOptions(input_weight=0.1))
+    expected = cell.campaign_run()
+    while cell.finished is None and cell.now < 300:
+        if (cell.supervisor.build, len(cell.supervisor.metrics)) >= (1, 2) and not cell.kills["controller"]:
+            cell.kill("controller")
+        step(cell)
+    assert cell.kills["controller"] == 1
+    assert_campaign_equals(cell, expected)
+    state = cell.stores["controller"].load("camp-b2")
+    assert "b2b_estimate" in state and int(state["b2b_builds_done"]) == BUILDS     # the h0 learner's memory
