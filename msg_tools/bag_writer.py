@@ -13,6 +13,7 @@ readable up to its last complete chunk (``msg-tools reindex`` completes it).
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import time
@@ -33,6 +34,32 @@ LIBRARY = "msg_tools"
 
 class BagExistsError(FileExistsError):
     """The output directory exists and is not empty (and ``force`` was not given)."""
+
+
+class BagBeingRecordedError(OSError):
+    """A live ``msg-tools record`` still writes the bag (it must not be reindexed or rewritten)."""
+
+
+def hold_recording_lock(mcap_path: str | os.PathLike[str]) -> int:
+    """Take an exclusive ``flock`` on the MCAP file being written; the kernel drops it when the recorder dies."""
+    fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def recorder_alive(mcap_path: str | os.PathLike[str]) -> bool:
+    """Whether a live ``msg-tools record`` still writes ``mcap_path`` (then it must not be reindexed)."""
+    try:
+        fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
 
 
 class _UnbufferedFile:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import fcntl
 import hashlib
 import hmac
 import json
@@ -12,35 +11,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from .bag_writer import DEFAULT_CHUNK_SIZE, BagExistsError, BagWriter
+from .bag_writer import DEFAULT_CHUNK_SIZE, BagExistsError, BagWriter, hold_recording_lock
 from .graph import HIDDEN_TOPICS, offered_qos_profiles, topic_types
 from .qos import recording_qos
 from .runtime import ros_node, spin_until
 from .typesupport import get_message_class
 
 RESCAN_PERIOD_S = 0.5
-
-
-def hold_recording_lock(mcap_path: str | os.PathLike[str]) -> int:
-    """Take an exclusive ``flock`` on the MCAP file being written; the kernel drops it when the recorder dies."""
-    fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
-    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    return fd
-
-
-def recorder_alive(mcap_path: str | os.PathLike[str]) -> bool:
-    """Whether a live ``msg-tools record`` still writes ``mcap_path`` (then it must not be reindexed)."""
-    try:
-        fd = os.open(mcap_path, os.O_RDONLY | os.O_CLOEXEC)
-    except FileNotFoundError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        return False
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
 
 
 @dataclass

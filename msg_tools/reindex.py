@@ -20,7 +20,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
 from .bag_reader import find_mcap_files, has_footer, iter_stream_records, open_bag_summary
-from .bag_writer import DEFAULT_CHUNK_SIZE, LIBRARY
+from .bag_writer import DEFAULT_CHUNK_SIZE, LIBRARY, BagBeingRecordedError, recorder_alive
 from .metadata import METADATA_FILE, BagMetadata, FileInfo, TopicInfo, read_metadata, write_metadata
 
 
@@ -95,9 +95,17 @@ def reindex(bag: str | os.PathLike[str], compression: str = "zstd", force: bool 
         Chunk compression of the rebuilt files (``zstd`` or ``none``).
     force
         Rewrite complete files too.
+
+    Raises
+    ------
+    BagBeingRecordedError
+        A live recorder still writes the bag.
     """
     paths = find_mcap_files(bag)
     bag_dir = paths[0].parent
+    if recorder_alive(paths[0]):  # the recorder holds a lock on its first file while it runs
+        raise BagBeingRecordedError(f"{bag_dir} is still being recorded (a live `msg-tools record` holds "
+                                    f"{paths[0].name}); stop the recorder first")
     todo = [p for p in paths if force or not has_footer(p)]
     if not todo:
         return ReindexResult(paths[0], None, -1, True)

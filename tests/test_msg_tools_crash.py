@@ -40,6 +40,10 @@ def test_sigkill_then_reindex(procs, ros_env, tmp_path):
                                  "--topics", "/test/array"), ros_env)
     procs.wait_for_line(pub, "publisher: start", timeout=30)
     time.sleep(2.6)  # > 2 time-based flushes of the default-chunk recorder, many 4 KiB chunks
+    live = run_cli(ros_env, "reindex", str(small))  # a live recording is never rewritten under the recorder
+    assert live.returncode == 1 and "still being recorded" in live.stderr, live
+    assert len(live.stderr.strip().splitlines()) == 1 and "Traceback" not in live.stderr
+    assert not list(small.glob("*.orig")) and not list(small.glob("*.tmp"))
     for rec in recorders:
         os.kill(rec.pid, signal.SIGKILL)
         rec.wait(timeout=10)

@@ -290,7 +290,7 @@ def _load_resume(args: argparse.Namespace) -> tuple[argparse.Namespace, Path, Pa
 def _complete_parts(bag: Path) -> None:
     """Reindex every part of the job whose recorder was killed (no summary/footer)."""
     from msg_tools.bag_reader import find_mcap_file, has_footer
-    from msg_tools.record import recorder_alive
+    from msg_tools.bag_writer import recorder_alive
     from msg_tools.reindex import reindex
     for part in bag_parts(bag):
         try:
