@@ -54,6 +54,8 @@ def graph_env(domain: int, log_dir: Path) -> dict[str, str]:
     env = dict(os.environ)
     env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    for name in ("ROS_DISCOVERY_SERVER", "SILC_DDS_PEERS", "SILC_DDS_INTERFACE", "SILC_DDS_SHM"):
+        env.pop(name, None)          # the multi-host switch of the caller's shell: a test graph is on loopback
     apply_loopback_profile(env)
     env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
