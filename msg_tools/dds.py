@@ -31,7 +31,8 @@ of :data:`UDP_BUFFER_BYTES`, and a reliable writers' heartbeat every
 fragment of a large sample then stalled a layer for 3 s).
 
 Opt-out: ``SILC_DDS_LOOPBACK=0`` leaves the environment exactly as it is; a
-``FASTDDS_DEFAULT_PROFILES_FILE`` of your own is respected.
+``FASTDDS_DEFAULT_PROFILES_FILE`` of your own is respected (one of this module's, inherited
+from a parent process, is chosen again from the switch: :func:`is_own_profile`).
 """
 from __future__ import annotations
 
@@ -267,10 +268,20 @@ def loopback_profile_path() -> str:
     return str(resources.files("msg_tools").joinpath("data/fastdds_loopback.xml"))
 
 
+def _generated_folder() -> Path:
+    return Path(tempfile.gettempdir()) / "silc-dds"
+
+
+def is_own_profile(path: str) -> bool:
+    """True for a profile of this module (the shipped loopback one, a generated one): not the user's own,
+    so the environment's switch selects again (a child started with the parent's profile follows the switch)."""
+    return path == loopback_profile_path() or Path(path).parent == _generated_folder()
+
+
 def generated_profile_path(setup: DdsSetup) -> str:
     """Write the profile of ``setup`` once to ``<tmp>/silc-dds/<digest>.xml`` (atomically); its path."""
     text = profile_xml(setup)
-    folder = Path(tempfile.gettempdir()) / "silc-dds"
+    folder = _generated_folder()
     path = folder / f"{setup.mode}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml"
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)
@@ -293,6 +304,8 @@ def apply_dds_profile(environ: MutableMapping[str, str] | None = None) -> str | 
     if _false(env.get(OPT_OUT_VARIABLE, "1")):
         return None
     user_profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE") or env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+    if user_profile and is_own_profile(user_profile):
+        user_profile = None
     if user_profile:
         profile = user_profile
     else:

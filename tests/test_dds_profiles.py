@@ -82,3 +82,14 @@ def test_default_port_and_bad_values_name_the_variable():
             dds.apply_dds_profile({"ROS_DISCOVERY_SERVER": bad})
     with pytest.raises(ValueError, match="SILC_DDS_INTERFACE"):
         dds.apply_dds_profile({"ROS_DISCOVERY_SERVER": "127.0.0.1", "SILC_DDS_INTERFACE": "nowhere.invalid"})
+
+
+def test_a_profile_inherited_from_a_parent_follows_the_switch():
+    env: dict[str, str] = {}
+    dds.apply_dds_profile(env)                     # a parent on loopback ...
+    env["ROS_DISCOVERY_SERVER"] = "127.0.0.1:11888"
+    root = _profile(env)                           # ... its child with the switch set is a super-client
+    assert _texts(root, ".//p:discoveryProtocol") == ["SUPER_CLIENT"]
+    generated = env["FASTDDS_DEFAULT_PROFILES_FILE"]
+    del env["ROS_DISCOVERY_SERVER"]
+    assert dds.apply_dds_profile(env) == dds.loopback_profile_path() != generated
