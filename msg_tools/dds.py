@@ -56,6 +56,8 @@ SHM_VARIABLE = "SILC_DDS_SHM"
 #: Default port of a discovery server (Fast DDS's, as ``ROS_DISCOVERY_SERVER`` assumes).
 DEFAULT_SERVER_PORT = 11811
 LOOPBACK = "127.0.0.1"
+#: A discovery server's "every interface" (no interface white list then).
+ANY = "0.0.0.0"
 #: Shared-memory segment per participant: eight 4 MB samples in flight (Fast DDS default 512 KiB).
 SHM_SEGMENT_BYTES = 32 * 1024 * 1024
 #: Descriptors queued per shared-memory port (Fast DDS default 512).
@@ -95,7 +97,8 @@ class DiscoveryServer:
 
 @dataclass(frozen=True)
 class DdsSetup:
-    """What a profile says: ``mode`` ``loopback``, ``server`` or ``peers``, this host's address, transports."""
+    """What a profile says: ``mode`` ``loopback``, ``server`` (a client of discovery servers), ``peers`` or
+    ``serve`` (the discovery server ``servers[0]`` itself), this host's address, transports."""
 
     mode: str = "loopback"
     address: str = LOOPBACK
@@ -104,10 +107,10 @@ class DdsSetup:
     shm: bool = True
 
     def __post_init__(self) -> None:
-        if self.mode not in ("loopback", "server", "peers"):
+        if self.mode not in ("loopback", "server", "peers", "serve"):
             raise ValueError(f"unknown DDS mode {self.mode!r}")
         ipaddress.IPv4Address(self.address)
-        if self.mode == "server" and not self.servers:
+        if self.mode in ("server", "serve") and not self.servers:
             raise ValueError("a discovery-server profile needs at least one server")
         if self.mode == "peers" and not self.peers:
             raise ValueError("a unicast-peers profile needs at least one peer")
@@ -195,7 +198,9 @@ def profile_xml(setup: DdsSetup) -> str:
             "server": f"a cell across hosts: UDPv4 bound to {setup.address}, super-client of the Fast DDS "
                       "discovery server(s) below",
             "peers": f"a cell across hosts: UDPv4 bound to {setup.address}, discovery by unicast to the initial "
-                     "peers below"}[setup.mode]
+                     "peers below",
+            "serve": f"the Fast DDS discovery server of a cell across hosts, UDPv4 bound to {setup.address}"
+            }[setup.mode]
     shm = "shared memory and UDPv4" if setup.shm else "UDPv4 only (no shared memory)"
     transports = []
     if setup.shm:
@@ -212,13 +217,22 @@ def profile_xml(setup: DdsSetup) -> str:
         "      <type>UDPv4</type>\n"
         f"      <sendBufferSize>{UDP_BUFFER_BYTES}</sendBufferSize>\n"
         f"      <receiveBufferSize>{UDP_BUFFER_BYTES}</receiveBufferSize>\n"
-        f"      <interfaceWhiteList><address>{setup.address}</address></interfaceWhiteList>\n"
-        f"      <maxInitialPeersRange>{MAX_INITIAL_PEERS_RANGE}</maxInitialPeersRange>\n"
+        + ("" if setup.address == ANY else
+           f"      <interfaceWhiteList><address>{setup.address}</address></interfaceWhiteList>\n")
+        + f"      <maxInitialPeersRange>{MAX_INITIAL_PEERS_RANGE}</maxInitialPeersRange>\n"
         "    </transport_descriptor>\n")
     used = "".join(f"        <transport_id>{t}</transport_id>\n"
                    for t in (["silc_shm"] if setup.shm else []) + ["silc_udp"])
     own = _locator(setup.address)
-    if setup.mode == "server":
+    prefix = ""
+    if setup.mode == "serve":
+        server = setup.servers[0]
+        prefix = f"      <prefix>{server.prefix}</prefix>\n"
+        discovery = ("        <discovery_config>\n"
+                     "          <discoveryProtocol>SERVER</discoveryProtocol>\n"
+                     "        </discovery_config>\n")
+        own, peers = _locator(server.address, server.port), ""
+    elif setup.mode == "server":
         remote = "".join(
             f"            <RemoteServer prefix={quoteattr(s.prefix)}>\n"
             f"              <metatrafficUnicastLocatorList>{_locator(s.address, s.port)}"
@@ -246,6 +260,7 @@ def profile_xml(setup: DdsSetup) -> str:
         f"  <transport_descriptors>\n{''.join(transports)}  </transport_descriptors>\n"
         '  <participant profile_name="silc_participant" is_default_profile="true">\n'
         "    <rtps>\n"
+        f"{prefix}"
         f"      <userTransports>\n{used}      </userTransports>\n"
         "      <useBuiltinTransports>false</useBuiltinTransports>\n"
         "      <builtin>\n"

@@ -20,23 +20,33 @@ from .dds import (
     INTERFACE_VARIABLE,
     PEERS_VARIABLE,
     SHM_VARIABLE,
+    DdsSetup,
+    DiscoveryServer,
     apply_dds_profile,
     dds_setup,
+    generated_profile_path,
 )
 
 SERVER_BINARY = "fast-discovery-server"
 
 
 def server_command(address: str, port: int, server_id: int) -> tuple[list[str], dict[str, str]]:
-    """The command line and environment of the shipped discovery server (``FileNotFoundError`` if absent)."""
+    """The command line and environment of the shipped discovery server (``FileNotFoundError`` if absent).
+
+    The server reads a generated profile (``-x``; :func:`msg_tools.dds.profile_xml` mode ``serve``): besides
+    listening on ``address:port`` it then also sends from ``address`` only (its command-line options would
+    leave its sending sockets on 0.0.0.0). ``ValueError`` for an address that is not IPv4.
+    """
     binary = Path(sys.executable).with_name(SERVER_BINARY)
     if not binary.exists():
         raise FileNotFoundError(f"{binary} not found (it ships with the fastrtps wheel of requirements.txt)")
+    server = DiscoveryServer(server_id, address, port)
+    profile = generated_profile_path(DdsSetup("serve", address, servers=(server,), shm=False))
     libs = [Path(sys.prefix) / "lib", Path(sysconfig.get_paths()["purelib"]) / "ros_fastrtps.libs"]
     env = dict(os.environ)
     env["LD_LIBRARY_PATH"] = os.pathsep.join([str(p) for p in libs if p.is_dir()]
                                              + [p for p in [env.get("LD_LIBRARY_PATH", "")] if p])
-    return [str(binary), "-i", str(server_id), "-l", address, "-p", str(port)], env
+    return [str(binary), "-x", profile], env
 
 
 def add_parser(subparsers: Any) -> None:
@@ -64,6 +74,9 @@ def add_parser(subparsers: Any) -> None:
         except FileNotFoundError as exc:
             print(f"discovery-server: {exc}", file=sys.stderr)
             return 1
+        except ValueError as exc:
+            print(f"discovery-server: --address {a.address}: {exc}", file=sys.stderr)
+            return 2
         print(f"discovery-server: {' '.join(cmd)}", flush=True)
         os.execve(cmd[0], cmd, env)
         return 1  # pragma: no cover - execve does not return

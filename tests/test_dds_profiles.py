@@ -93,3 +93,14 @@ def test_a_profile_inherited_from_a_parent_follows_the_switch():
     generated = env["FASTDDS_DEFAULT_PROFILES_FILE"]
     del env["ROS_DISCOVERY_SERVER"]
     assert dds.apply_dds_profile(env) == dds.loopback_profile_path() != generated
+
+
+def test_the_discovery_servers_own_profile_listens_and_sends_on_its_address():
+    server = dds.DiscoveryServer(2, "10.9.0.3", 11900)
+    root = ET.fromstring(dds.profile_xml(dds.DdsSetup("serve", "10.9.0.3", servers=(server,), shm=False)))
+    assert _texts(root, ".//p:discoveryProtocol") == ["SERVER"]
+    assert _texts(root, ".//p:rtps/p:prefix") == ["44.53.02.5f.45.50.52.4f.53.49.4d.41"]
+    assert _texts(root, ".//p:metatrafficUnicastLocatorList//p:port") == ["11900"]
+    assert _texts(root, ".//p:interfaceWhiteList/p:address") == ["10.9.0.3"]
+    anywhere = dds.profile_xml(dds.DdsSetup("serve", dds.ANY, servers=(dds.DiscoveryServer(0, dds.ANY),)))
+    assert "interfaceWhiteList" not in anywhere
