@@ -34,15 +34,19 @@ def cmdline(pid: int) -> str:
 
 
 class CellRun:
-    """``silc-cell`` in a subprocess; ``on_line(run, line)`` sees every stdout line as it comes."""
+    """``silc-cell`` in a subprocess; ``on_line(run, line)`` sees every stdout line as it comes.
 
-    def __init__(self, env: dict, *args: str, on_line: Callable[["CellRun", str], None] | None = None) -> None:
+    ``prefix``: a command that execs the cell's (e.g. ``ip netns exec NS``: its pid is then the cell's).
+    """
+
+    def __init__(self, env: dict, *args: str, on_line: Callable[["CellRun", str], None] | None = None,
+                 prefix: tuple[str, ...] = ()) -> None:
         self.pids: dict[str, int] = {}
         self.layers_seen: list[int] = []
         self.out: list[str] = []
         self.err: list[str] = []
         self.on_line = on_line
-        self.proc = subprocess.Popen(cell_cmd(*args), cwd=REPO, env=env, stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([*prefix, *cell_cmd(*args)], cwd=REPO, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, start_new_session=True)
         self.tree: set[int] = {self.proc.pid}
         self._threads = [threading.Thread(target=self._read, args=(self.proc.stdout, self.out, True), daemon=True),
@@ -173,13 +177,17 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
             "final_scan_equal": bool(np.array_equal(record.scans[layers], sim.scans_nm[-1]))}
 
 
-def bag_missing(bag: Path, layers: int) -> list[str]:
+def bag_missing(bag: Path, layers: int, namespace: str = "") -> list[str]:
     """What the job's bag lacks (read with rosbags, the cell's signed messages only): for every layer its scan
-    and image (0..layers), its map and the printer's diagnostic (1..layers)."""
+    and image (0..layers), its map and the printer's diagnostic (1..layers); the cell in ROS ``namespace``."""
     from ros_cell_helpers import read_with_rosbags, rosbags_grid
     from silc_ros.cell.messages import GridMessage, Status, image_fields_digest, parse_label, scan_image_digest
     from silc_ros.cli.cell import bag_parts
+    from silc_ros.ros import interface as ri
     from silc_ros.ros.bag_record import part_key
+
+    scan_topic, map_topic, image_topic = (ri.topic_path(namespace, t) for t in
+                                          (ri.TOPOGRAPHY_SCAN, ri.PULSE_WIDTH_MAP, ri.TOPOGRAPHY_IMAGE))
 
     held: set[tuple[str, int]] = set()
     images: set[str] = set()
@@ -189,7 +197,7 @@ def bag_missing(bag: Path, layers: int) -> list[str]:
             continue
         key = part_key(bag, part)
         for topic, _type, msg in read_with_rosbags(part):
-            if topic in ("/topography_scan", "/pulse_width_map"):
+            if topic in (scan_topic, map_topic):
                 try:
                     job, layer, auth = parse_label(msg.layout.dim[0].label)
                     _job, _layer, array = rosbags_grid(msg)
@@ -197,8 +205,8 @@ def bag_missing(bag: Path, layers: int) -> list[str]:
                     continue
                 if key is None or key.grid_ok(GridMessage(job, layer, array, auth)):
                     held.add((topic, layer))
-                    scans.setdefault(layer, array) if topic == "/topography_scan" else None
-            elif topic == "/topography_image":
+                    scans.setdefault(layer, array) if topic == scan_topic else None
+            elif topic == image_topic:
                 images.add(image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
                                                msg.is_bigendian, bytes(msg.data)))
             elif topic == "/diagnostics":
@@ -207,9 +215,9 @@ def bag_missing(bag: Path, layers: int) -> list[str]:
                                     {kv.key: kv.value for kv in s.values})
                     if status.name == "printer/layer" and (key is None or key.status_ok(status)):
                         held.add(("printer", status.integer("layer")))
-    return [f"scan {n}" for n in range(layers + 1) if ("/topography_scan", n) not in held] \
+    return [f"scan {n}" for n in range(layers + 1) if (scan_topic, n) not in held] \
         + [f"image {n}" for n in range(layers + 1) if n not in scans or scan_image_digest(scans[n]) not in images] \
-        + [f"map {n}" for n in range(1, layers + 1) if ("/pulse_width_map", n) not in held] \
+        + [f"map {n}" for n in range(1, layers + 1) if (map_topic, n) not in held] \
         + [f"printer diagnostic {n}" for n in range(1, layers + 1) if ("printer", n) not in held]
 
 

@@ -18,6 +18,7 @@ import heapq
 import itertools
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,6 +60,45 @@ def descendants(root: int) -> set[int]:
         out.add(pid)
         todo.extend(children.get(pid, []))
     return out
+
+
+def inet_sockets(pid: int) -> dict[str, tuple[str, str]]:
+    """inode -> (protocol, local address hex) of every IPv4/IPv6 UDP/TCP socket of ``pid``'s network namespace."""
+    table = {}
+    for proto in ("udp", "udp6", "tcp", "tcp6"):
+        try:
+            lines = Path(f"/proc/{pid}/net/{proto}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            table[fields[9]] = (proto, fields[1].rsplit(":", 1)[0])
+    return table
+
+
+def ipv4_hex(address: str) -> str:
+    """``a.b.c.d`` as /proc/net/udp spells a local IPv4 address (little-endian hex)."""
+    return "".join(f"{int(part):02X}" for part in reversed(address.split(".")))
+
+
+def sample_sockets(pids: Callable[[], set[int]], seen: dict[int, set], stop: threading.Event) -> None:
+    """Until ``stop``: add the (protocol, local address hex) of every inet socket of every process of ``pids()``
+    to ``seen[pid]`` (each process's sockets looked up in its own network namespace)."""
+    while not stop.is_set():
+        tables: dict[str, dict[str, tuple[str, str]]] = {}
+        for pid in pids():
+            try:
+                netns = os.readlink(f"/proc/{pid}/ns/net")
+                table = tables.get(netns)
+                if table is None:
+                    table = tables[netns] = inet_sockets(pid)
+                for fd in os.listdir(f"/proc/{pid}/fd"):
+                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if target.startswith("socket:[") and target[8:-1] in table:
+                        seen.setdefault(pid, set()).add(table[target[8:-1]])
+            except OSError:
+                continue
+        time.sleep(0.05)
 
 
 def node_cmd(module: str, *ros_args: str, namespace: str = "") -> list[str]:

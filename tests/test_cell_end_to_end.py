@@ -4,12 +4,10 @@ from __future__ import annotations
 import os
 import subprocess
 import threading
-import time
-from pathlib import Path
 
 import numpy as np
 
-from ros_cell_helpers import REPO, cell_cmd, descendants, read_with_rosbags, rosbags_grid
+from ros_cell_helpers import REPO, cell_cmd, descendants, read_with_rosbags, rosbags_grid, sample_sockets
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig
@@ -18,20 +16,6 @@ from silc_ros.ros.bag_record import read_cell_bag
 LAYERS = 25
 GRID = (24, 24)
 METRICS = ("layer_error", "total_error", "roughness_nm", "model_uncertainty")
-
-
-def _inet_sockets() -> dict[str, tuple[str, str]]:
-    """inode -> (protocol, local address hex) of every IPv4/IPv6 UDP/TCP socket."""
-    table = {}
-    for proto in ("udp", "udp6", "tcp", "tcp6"):
-        try:
-            lines = Path(f"/proc/net/{proto}").read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            fields = line.split()
-            table[fields[9]] = (proto, fields[1].rsplit(":", 1)[0])
-    return table
 
 
 def _is_loopback(proto: str, address: str) -> bool:
@@ -44,22 +28,6 @@ def _is_loopback(proto: str, address: str) -> bool:
     return address[-2:] == "7F"                                      # 127.x.x.x (little-endian hex)
 
 
-def _sample_sockets(root: int, seen: dict[int, set], stop: threading.Event) -> None:
-    while not stop.is_set():
-        table = _inet_sockets()
-        for pid in descendants(root) - {root}:
-            try:
-                for fd in os.listdir(f"/proc/{pid}/fd"):
-                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                    if target.startswith("socket:["):
-                        inode = target[8:-1]
-                        if inode in table:
-                            seen.setdefault(pid, set()).add(table[inode])
-            except OSError:
-                continue
-        time.sleep(0.05)
-
-
 def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
     bag = tmp_path / "cell_bag"
     report = tmp_path / "report.png"
@@ -70,7 +38,8 @@ def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
                             start_new_session=True)
     seen: dict[int, set] = {}
     stop = threading.Event()
-    sampler = threading.Thread(target=_sample_sockets, args=(proc.pid, seen, stop), daemon=True)
+    sampler = threading.Thread(target=sample_sockets, args=(lambda: descendants(proc.pid) - {proc.pid}, seen, stop),
+                               daemon=True)
     sampler.start()
     try:
         out, err = proc.communicate(timeout=150)
