@@ -22,8 +22,8 @@ at 100 × 100 the whole job <= 15 s and the graph overhead per layer <= 20 ms.
      two hops on the layer's critical path (scan to the controller, map to the printer);
    * state write: the durable state of printer, controller and supervisor after the layer
      (atomic file, fsync);
-   * record: the recorder writing the layer's scan, image and map CDR into an MCAP bag (zstd) and
-     flushing it.
+   * record: the recorder writing the layer's scan, image and map CDR into an MCAP bag and flushing
+     it (compressed as ``silc-cell --bag-compression auto`` does: zstd up to 512², none above).
 
 2. **Cell jobs**: ``silc-cell --test 4 --layers L --seed 0 --grid G`` per grid, one after the other.
    Wall time of the job (process start to exit, report off), wall per layer, the layer period (scan
@@ -95,6 +95,7 @@ def stage_times(shape: tuple[int, int], rounds: int, tmp: Path, ping_ms: float) 
     from silc_ros.cell.auth import CellKey, new_token
     from silc_ros.cell.durable_state import FileStore
     from silc_ros.cell.messages import scan_image_digest
+    from silc_ros.cli.cell import bag_compression
     from silc_ros.laws.presets import preset
     from silc_ros.loop.simulator import build_controller
     from silc_ros.model.metrics import compute_layer_metrics
@@ -118,7 +119,8 @@ def stage_times(shape: tuple[int, int], rounds: int, tmp: Path, ping_ms: float) 
     t["metrics"] = _median_ms(lambda: compute_layer_metrics(reference, 2, previous, scan, 0.0, 1.0), rounds)
 
     def to_messages() -> tuple:
-        return (ri.grid_to_msg(scan, "job-bench", 3, key), ri.scan_image(scan), ri.grid_to_msg(pulse, "job-bench", 3, key))
+        return (ri.grid_to_msg(scan, "job-bench", 3, key), ri.scan_image(scan),
+                ri.grid_to_msg(pulse, "job-bench", 3, key))
 
     def to_messages_unsigned() -> tuple:
         return ri.grid_to_msg(scan, "job-bench", 3), ri.scan_image(scan), ri.grid_to_msg(pulse, "job-bench", 3)
@@ -148,7 +150,7 @@ def stage_times(shape: tuple[int, int], rounds: int, tmp: Path, ping_ms: float) 
     t["tags and digests"] = _median_ms(tags, rounds)
     t["DDS transfer"] = 2 * ping_ms
     stores = [FileStore(tmp / "state", role) for role in ("printer", "controller", "supervisor")]
-    printer_state = {"job_id": "job-bench", "layer": 3, "topography_nm": printer.topography_nm, "scan_nm": scan,
+    printer_state = {"job_id": "job-bench", "layer": 3, "topography_nm": printer.topography_nm,
                      "model_uncertainty": 0.1, "mean_increment_nm": 150.0, "config_json": "{}" * 400,
                      "print_log": np.zeros((3, 3), np.int64)}
     cstate = controller.state()
@@ -163,7 +165,7 @@ def stage_times(shape: tuple[int, int], rounds: int, tmp: Path, ping_ms: float) 
         for store, st in zip(stores, (printer_state, controller_state, supervisor_state)):
             store.save("job-bench", st)
     t["state write"] = _median_ms(save, rounds)
-    writer = BagWriter(tmp / "stage_bag", force=True)
+    writer = BagWriter(tmp / "stage_bag", compression=bag_compression("auto", shape), force=True)
     for name, kind in (("/s", "std_msgs/msg/Float32MultiArray"), ("/i", "sensor_msgs/msg/Image"),
                        ("/m", "std_msgs/msg/Float32MultiArray")):
         writer.add_topic(name, kind, [])
@@ -435,8 +437,8 @@ def main() -> int:
         if cells:
             crow = [["job wall time (s)"] + [f"{cells[g]['wall_s']:.1f}" for g in grids],
                     ["wall per layer (s)"] + [f"{cells[g]['wall_s'] / args.layers:.2f}" for g in grids],
-                    ["layer period median / max (ms)"] + [f"{cells[g]['period_ms']:.0f} / {cells[g]['max_period_ms']:.0f}"
-                                                         for g in grids]]
+                    ["layer period median / max (ms)"]
+                    + [f"{cells[g]['period_ms']:.0f} / {cells[g]['max_period_ms']:.0f}" for g in grids]]
             for node in NODES:
                 crow.append([f"{node}: peak RSS MB, CPU ms per layer"] + [
                     f"{cells[g]['rss_mb'].get(node, float('nan')):.0f}, "
