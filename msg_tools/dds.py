@@ -25,8 +25,8 @@ one host talk over UDP too). The multi-host profiles are generated
 ``FASTDDS_DEFAULT_PROFILES_FILE``; ``msg-tools dds-profile`` prints the one in force.
 
 Every profile carries the settings for 4 MB maps and scans: a shared-memory segment
-that holds several of them in flight (:data:`SHM_SEGMENT_BYTES`), UDP socket buffers
-of :data:`UDP_BUFFER_BYTES`, and a reliable writers' heartbeat every
+that holds several of them in flight (:data:`SHM_SEGMENT_BYTES`), a UDP receive
+buffer of :data:`UDP_RECEIVE_BUFFER_BYTES`, and a reliable writers' heartbeat every
 :data:`HEARTBEAT_PERIOD_NS` ns (Fast DDS defaults: 512 KiB, the OS's, 3 s: a lost
 fragment of a large sample then stalled a layer for 3 s).
 
@@ -62,8 +62,11 @@ ANY = "0.0.0.0"
 SHM_SEGMENT_BYTES = 32 * 1024 * 1024
 #: Descriptors queued per shared-memory port (Fast DDS default 512).
 SHM_PORT_QUEUE = 1024
-#: UDP send / receive socket buffers, bytes (bounded by the kernel's net.core.wmem_max / rmem_max).
-UDP_BUFFER_BYTES = 4 * 1024 * 1024
+#: UDP receive socket buffer, bytes (bounded by the kernel's net.core.rmem_max): the fragments of a 4 MB
+#: sample fit while the reader catches up. The send buffer stays the default: Fast DDS piggybacks a
+#: heartbeat on data once per send-buffer's worth of bytes, so a 4 MB send buffer would leave small samples'
+#: acknowledgements to the periodic heartbeat (``msg-tools play`` at ~80 instead of ~1300 msg/s, measured).
+UDP_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 #: Heartbeat period of reliable writers: how soon a lost fragment is repaired (Fast DDS default 3 s).
 HEARTBEAT_PERIOD_NS = 100_000_000
 #: Participant ids probed on every initial peer (Fast DDS default 4: too few for a cell plus tools).
@@ -215,8 +218,7 @@ def profile_xml(setup: DdsSetup) -> str:
         "    <transport_descriptor>\n"
         "      <transport_id>silc_udp</transport_id>\n"
         "      <type>UDPv4</type>\n"
-        f"      <sendBufferSize>{UDP_BUFFER_BYTES}</sendBufferSize>\n"
-        f"      <receiveBufferSize>{UDP_BUFFER_BYTES}</receiveBufferSize>\n"
+        f"      <receiveBufferSize>{UDP_RECEIVE_BUFFER_BYTES}</receiveBufferSize>\n"
         + ("" if setup.address == ANY else
            f"      <interfaceWhiteList><address>{setup.address}</address></interfaceWhiteList>\n")
         + f"      <maxInitialPeersRange>{MAX_INITIAL_PEERS_RANGE}</maxInitialPeersRange>\n"

@@ -15,7 +15,6 @@
     <transport_descriptor>
       <transport_id>silc_udp</transport_id>
       <type>UDPv4</type>
-      <sendBufferSize>4194304</sendBufferSize>
       <receiveBufferSize>4194304</receiveBufferSize>
       <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
       <maxInitialPeersRange>32</maxInitialPeersRange>
