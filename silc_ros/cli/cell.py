@@ -157,7 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", help="write the supervisor's JSON summary here")
     p.add_argument("--bag-compression", choices=("auto", "zstd", "none"), default="auto",
                    help="MCAP chunk compression of the bag (default auto: zstd up to 512x512, none above, where "
-                        "zstd costs the recorder about 50 ms per 4 MB map or scan and saves a third of the bytes)")
+                        "zstd costs the recorder ~50 ms per layer and saves ~40 %% of the bytes: 208 instead of "
+                        "357 MB for 25 layers at 1024x1024, benchmarks/bench_cell.py)")
     add_deployment_options(p)
     p.add_argument("--log-level", choices=("debug", "info", "warn", "error"),
                    help="ROS log level of printer and controller (default warn; kept by --resume)")
