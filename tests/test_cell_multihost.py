@@ -12,7 +12,8 @@ beside them on loopback. One set of namespaces serves every check (module-scoped
   discovery server listens on host C's cell address only;
 * the controller SIGKILLed on host B mid-job is restarted there and the job completes, every layer
   printed exactly once (host A's durable print log);
-* the second cell's bag is its own job, equal to ``simulate`` with its seed.
+* the second cell's bag is its own job, equal to ``simulate`` with its seed;
+* unicast initial peers (``SILC_DDS_PEERS``, no server) connect a publisher on A to an echo on C.
 
 Skips (saying why) where network namespaces cannot be created. Namespaces, links and processes are
 removed in the fixture's finalizer, also when a check fails; every name carries a per-run tag.
@@ -56,6 +57,8 @@ class Farm:
     """What the three hosts ran: the cells' runs per (cell, host), the reference run, sockets seen."""
 
     addresses: dict[str, str]
+    netns: dict[str, str]
+    env: dict[str, str]
     runs: dict[tuple[str, str], CellRun] = field(default_factory=dict)
     bags: dict[tuple[str, str], Path] = field(default_factory=dict)
     codes: dict[tuple[str, str], int | None] = field(default_factory=dict)
@@ -126,7 +129,7 @@ def farm(tmp_path_factory):
             _remove_namespaces([f"silc{tag}{h}" for h in HOSTS] + [f"silc{tag}s"])
             pytest.skip(f"network namespaces cannot be wired: {' '.join(exc.cmd)}: {exc.stderr.strip()}")
         created = [*hosts.values(), switch]
-        farm = Farm(addresses)
+        farm = Farm(addresses, hosts, graph_env(domain, tmp / "ros_log"))
         runs = farm.runs
         stop = threading.Event()
 
@@ -140,7 +143,7 @@ def farm(tmp_path_factory):
 
         sampler = threading.Thread(target=sample_sockets, args=(cell_pids, farm.sockets, stop), daemon=True)
         try:
-            base = graph_env(domain, tmp / "ros_log")
+            base = farm.env
             server_log = (tmp / "discovery_server.log").open("w")
             farm.server = subprocess.Popen(
                 ["ip", "netns", "exec", hosts["c"], sys.executable, "-m", "msg_tools.cli", "discovery-server",
@@ -251,3 +254,20 @@ def test_two_cells_on_three_hosts_do_not_interfere(farm):
                   {n: sim.scans_nm[n - 1] for n in range(1, LAYERS + 1)}, "cell2 scan")
     log = print_log(farm.bags[("cell2", "a")])
     assert sorted(log[:, 0].tolist()) == list(range(1, LAYERS + 1))
+
+
+def test_unicast_initial_peers_find_each_other_without_a_server(farm):
+    """The other switch: SILC_DDS_PEERS (every host of the cell listed), no discovery server involved."""
+    env = dict(farm.env, SILC_DDS_PEERS=",".join(farm.addresses.values()), SILC_DDS_SHM="0",
+               ROS_DOMAIN_ID=str((int(farm.env["ROS_DOMAIN_ID"]) + 100) % 200 + 1))   # not the server's graph
+    cli = [sys.executable, "-m", "msg_tools.cli"]
+    pub = subprocess.Popen(["ip", "netns", "exec", farm.netns["a"], *cli, "pub", "/peers_check", "std_msgs/msg/String",
+                            "data: from host A", "--rate", "5"], env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        echo = subprocess.run(["ip", "netns", "exec", farm.netns["c"], *cli, "echo", "/peers_check", "--once",
+                               "--timeout", "30"], env=env, capture_output=True, text=True, timeout=60)
+    finally:
+        os.killpg(pub.pid, signal.SIGKILL)
+        pub.wait(timeout=10)
+    assert echo.returncode == 0 and "data: from host A" in echo.stdout, echo.stdout + echo.stderr
