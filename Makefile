@@ -7,7 +7,7 @@ STAMP := $(VENV)/.silc_ros-installed
 SOURCES := $(shell find silc_ros msg_tools -name '*.py' -o -name '*.xml' 2>/dev/null) setup.py setup.cfg package.xml requirements.txt
 OUT ?= out
 
-.PHONY: setup run sim test bench soak clean
+.PHONY: setup run sim test bench soak soak-kills clean
 
 setup: $(STAMP)
 
@@ -43,10 +43,15 @@ bench: setup
 	$(PY) benchmarks/bench_cell.py
 	$(PY) benchmarks/bench_report.py
 	$(PY) benchmarks/bench_foxglove.py
+	$(PY) benchmarks/bench_b2b.py
 
 ## 50 consecutive cell jobs: no hang, no leaked process, flat fds and memory
 soak: setup
 	$(PY) benchmarks/soak_cell.py
+
+## 50 printer SIGKILLs at random layers (10 jobs): 0 messages missing from the bags
+soak-kills: setup
+	$(PY) benchmarks/soak_printer_kills.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info $(OUT)
