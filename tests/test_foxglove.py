@@ -87,10 +87,22 @@ def test_shipped_layout_is_the_cells():
         "print(json.dumps(json.loads(foxglove_layout_json('')), indent=2))\" > config/foxglove_layout.json")
     text = json.dumps(json.loads(foxglove_layout_json("cell1")))
     # diagnostics are the absolute /diagnostics of every cell (hardware_id = the cell's namespace)
-    assert "/cell1/topography_scan/grid" in text and "/diagnostics/values.supervisor_metrics" in text
+    assert "/cell1/topography_scan/grid" in text
+    # ... so every path into the shared values channel keeps this cell's statuses only
+    paths = [v for v in _strings(json.loads(foxglove_layout_json("cell1"))) if v.startswith("/diagnostics/values")]
+    assert len(paths) == 9 and all(p.split(".")[1] in ('supervisor_metrics{hardware_id=="/cell1"}',
+                                                       'supervisor_progress{hardware_id=="/cell1"}')
+                                   for p in paths), paths
     panels = [p["panelType"] for p in _panels(shipped["content"])]
     assert sorted(panels) == ["DiagnosticsSummary", "Image", "Plot", "Plot", "Plot", "RawMessages", "RawMessages",
                               "ThreeDee"]
+
+
+def _strings(node):
+    if isinstance(node, str):
+        return [node]
+    items = node.values() if isinstance(node, dict) else node if isinstance(node, list) else []
+    return [s for item in items for s in _strings(item)]
 
 
 def _panels(node):

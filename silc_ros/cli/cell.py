@@ -353,7 +353,7 @@ def foxglove_layout_json(namespace: str) -> str:
         image=ri.topic_path(namespace, ri.TOPOGRAPHY_IMAGE), values=values_topic(diagnostics),
         diagnostics=diagnostics, job_command=ri.topic_path(namespace, ri.JOB_COMMAND),
         metrics=status_key(ri.DIAG_SUPERVISOR_METRICS), progress=status_key(ri.DIAG_SUPERVISOR_PROGRESS),
-        grid_field=field_name(FOXGLOVE_UNITS[ri.TOPOGRAPHY_SCAN])))
+        grid_field=field_name(FOXGLOVE_UNITS[ri.TOPOGRAPHY_SCAN]), hardware_id="/" + namespace.strip("/")))
 
 
 def _start_foxglove(cell: Cell, port: int, namespace: str, bag: Path, recording: threading.Event) -> None:

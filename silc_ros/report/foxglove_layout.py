@@ -22,7 +22,9 @@ class CellTopics:
     """The channel names and message paths the layout refers to (as the bridge advertises them).
 
     ``values`` is the bridge's JSON channel of the diagnostics; ``metrics`` and ``progress`` are the
-    keys of the supervisor's statuses in it.
+    keys of the supervisor's statuses in it. Every cell publishes on the absolute ``/diagnostics``, so
+    ``hardware_id`` (the cell's namespace) filters the statuses of this cell out of the shared channel
+    (a message-path filter ``{hardware_id=="/cell1"}``); empty: no filter.
     """
 
     grid: str
@@ -33,6 +35,7 @@ class CellTopics:
     metrics: str = "supervisor_metrics"
     progress: str = "supervisor_progress"
     grid_field: str = "value_nm"
+    hardware_id: str = ""
 
     def __post_init__(self) -> None:
         for name in ("grid", "image", "values", "diagnostics", "job_command"):
@@ -43,12 +46,17 @@ class CellTopics:
         """Every channel a panel of the layout shows."""
         return {self.grid, self.image, self.values, self.diagnostics, self.job_command}
 
+    def status_path(self, key: str) -> str:
+        """The message path of one of the supervisor's statuses in ``values``, this cell's only."""
+        where = f'{{hardware_id=="{self.hardware_id}"}}' if self.hardware_id else ""
+        return f"{self.values}.{key}{where}"
+
 
 def _metric_plot(fl, topics: CellTopics, title: str, keys: tuple[str, ...]):
     return fl.PlotPanel(title=title, config=fl.PlotConfig(
-        paths=[fl.PlotSeries(value=f"{topics.values}.{topics.metrics}.values.{key}", label=key,
+        paths=[fl.PlotSeries(value=f"{topics.status_path(topics.metrics)}.values.{key}", label=key,
                              timestamp_method="receiveTime") for key in keys],
-        x_axis_val="custom", x_axis_path=fl.PlotXAxisPath(value=f"{topics.values}.{topics.metrics}.values.layer"),
+        x_axis_val="custom", x_axis_path=fl.PlotXAxisPath(value=f"{topics.status_path(topics.metrics)}.values.layer"),
         x_axis_label="layer", show_legend=True, legend_display="top"))
 
 
@@ -76,7 +84,7 @@ def cell_layout(topics: CellTopics, *, frame_id: str = "heightmap") -> str:
             fl.SplitItem(content=fl.DiagnosticsSummaryPanel(
                 title="diagnostics", config=fl.DiagnosticsSummaryConfig(topic_to_render=topics.diagnostics))),
             fl.SplitItem(content=fl.RawMessagesPanel(
-                title="job status", config=fl.RawMessagesConfig(topic_path=f"{topics.values}.{topics.progress}"))),
+                title="job status", config=fl.RawMessagesConfig(topic_path=topics.status_path(topics.progress)))),
             fl.SplitItem(content=fl.RawMessagesPanel(
                 title="job command", config=fl.RawMessagesConfig(topic_path=f"{topics.job_command}.data")))])),
     ])
