@@ -31,8 +31,10 @@ run: setup
 sim: setup
 	$(VENV)/bin/silc-sim --compare 1,2,3,4,5,6 --layers 25 --seed 0 --plot $(OUT)/compare.png --json $(OUT)/compare.json
 
+# one pytest worker per CPU, a test file per worker (its module fixtures stay together); every DDS graph
+# takes a ROS_DOMAIN_ID of its own (tests/conftest.py locks them), so workers never see each other
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile tests
 
 ## speed and memory benchmarks (tables + ratios; not tests)
 bench: setup

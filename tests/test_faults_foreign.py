@@ -119,7 +119,9 @@ def test_foreign_publishers_never_change_the_job(ros_domain, ros_env, tmp_path):
             forge_every_layer()
             p.spin_for(0.02)
 
-        run = CellRun(ros_env, *cell_args(bag, LAYERS, job_seed, "--pace", "0.4", "--job-id", JOB))
+        # the flood loads the box (and the recorder): layers get 6 s, not cell_args' 2 s, before a re-publication
+        run = CellRun(ros_env, *cell_args(bag, LAYERS, job_seed, "--pace", "0.4", "--job-id", JOB,
+                                          "--layer-timeout", "6"))
         try:
             p.spin_until(lambda: bool(run.layers_seen) or run.proc.poll() is not None, 90, "the first layer")
             fuzz()
