@@ -103,9 +103,15 @@ class CellRun:
         return "".join(self.err)
 
 
+#: Seconds a layer may take before the supervisor asks for re-publication (3 requests, then it aborts).
+#: A node SIGKILLed and restarted must be back within about 4 of these; under two pytest workers on
+#: 2 cores a restart took longer than 4 x 2 s twice (test_faults_kill), so the fault tests use 4 s.
+LAYER_TIMEOUT_S = 4
+
+
 def cell_args(bag: Path, layers: int, seed: int, *extra: str) -> list[str]:
     return ["--test", "4", "--layers", str(layers), "--seed", str(seed), "--bag", str(bag), "--grid",
-            f"{GRID[0]}x{GRID[1]}", "--layer-timeout", "2", "--no-report", *extra]
+            f"{GRID[0]}x{GRID[1]}", "--layer-timeout", str(LAYER_TIMEOUT_S), "--no-report", *extra]
 
 
 def print_log(bag: Path) -> np.ndarray:
