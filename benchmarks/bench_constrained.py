@@ -2,7 +2,8 @@
 
 Targets (issue 16 §1, after issue 6): at 100x100 with N_mpc = 5 and binding constraints, median
 ≤ 30 ms per layer update for the weighted law (spatial error weight, 1 on the pad and
-``--margin-weight`` off it; eq. W1-W7 of ``docs/constrained.md``) and ≤ 20 ms for the unweighted
+``--margin-weight`` off it; eq. W1-W7 of ``docs/constrained.md``; and the same with the film-roughness
+weight ``--roughness-weight``, eq. R1-R2) and ≤ 20 ms for the unweighted
 constrained law, with the ADMM iteration count; N = 2 rows beside them.
 
 Each row is a closed-loop job on the default printer printing a square pad
@@ -67,6 +68,8 @@ def main(argv=None):
     parser.add_argument("--margin-weight", type=float, default=0.2,
                         help="off-film error weight of the weighted rows (default 0.2, the choice of "
                              "benchmarks/compare_constrained.py)")
+    parser.add_argument("--roughness-weight", type=float, default=4.0,
+                        help="film-roughness weight λ_ρ (eq. R1) of the rows weighted on both (default 4)")
     args = parser.parse_args(argv)
     seeds, layers = (1, 8) if args.quick else (args.seeds, args.layers)
     shape = (args.size, args.size)
@@ -75,9 +78,13 @@ def main(argv=None):
     for test in ("test4", "test6"):
         weights = preset(test).weights
         weighted = constrained_design(weights, margin_weight=args.margin_weight, reference=reference)
+        both = constrained_design(weights, margin_weight=args.margin_weight,
+                                  roughness_weight=args.roughness_weight, reference=reference)
         designs += [(f"silc_mpc {test} (clipped)", weights.horizon, preset(test)),
                     (f"silc_mpc_constrained {test}", weights.horizon, constrained_design(weights)),
-                    (f"constrained {test} m={args.margin_weight:g}", weights.horizon, weighted)]
+                    (f"constrained {test} m={args.margin_weight:g}", weights.horizon, weighted),
+                    (f"constrained {test} m={args.margin_weight:g} λρ={args.roughness_weight:g}", weights.horizon,
+                     both)]
     samples = {label: [[], [], [], [], []] for label, _, _ in designs}
     for seed in range(seeds):            # seeds outer, laws inner: a burst of load on this shared box hits all rows
         config = PrinterConfig(rows=shape[0], cols=shape[1], seed=seed)
@@ -96,9 +103,10 @@ def main(argv=None):
         res = f"{max(residuals):.1e}" if residuals else "-"
         print(f"| {label:34s} | {horizon} | {statistics.median(times):.2f} | {np.percentile(times, 90):.2f} "
               f"| {statistics.median(cpu_times):.2f} | {its} | {res} | {100 * np.mean(active):.1f}% |")
-    unconstrained_n5 = statistics.median(rows[-3][2])
+    unconstrained_n5 = statistics.median(rows[-4][2])
     print()
-    for kind, (label, _, times, cpu_times, iterations, _, _) in zip(("unweighted", "weighted"), rows[-2:]):
+    for kind, (label, _, times, cpu_times, iterations, _, _) in zip(("unweighted", "weighted", "weighted"),
+                                                                    rows[-3:]):
         median_n5 = statistics.median(times)
         verdict = "meets" if median_n5 <= TARGET_MS[kind] else "MISSES"
         print(f"{label} (N=5): {median_n5:.2f} ms wall median ({statistics.median(cpu_times):.2f} ms CPU; "

@@ -141,6 +141,17 @@ DEFAULT_RELAXATION = 1.8
 DEFAULT_ERROR_PENALTY = 1.0
 
 
+def default_error_penalty(weight_max: float, roughness_weight: float) -> float:
+    """``κ`` of the error split: ``κ_0 sqrt(1 + λ_ρ / W_max)`` (exactly ``κ_0`` without a roughness weight).
+
+    ``Q`` of eq. (R1) has eigenvalues up to ``W_max + λ_ρ``; with ``κ_0`` alone the iterations
+    doubled at ``λ_ρ = 4`` (docs/constrained.md, "Penalties").
+    """
+    if roughness_weight == 0 or weight_max <= 0:
+        return DEFAULT_ERROR_PENALTY
+    return DEFAULT_ERROR_PENALTY * float(np.sqrt(1.0 + roughness_weight / weight_max))
+
+
 @dataclass(frozen=True, eq=False)
 class HorizonSolution:
     """What one constrained solve returns.
@@ -450,7 +461,8 @@ class WeightedHorizonSolver:
         if smallest <= 0:
             raise ValueError("weighted cost is not strongly convex: where W = 0 every layer needs s_j or r_j weight")
         self.penalty = float(np.sqrt(smallest * self.lipschitz)) if penalty is None else float(penalty)
-        self.error_penalty = DEFAULT_ERROR_PENALTY if error_penalty is None else float(error_penalty)
+        self.error_penalty = (default_error_penalty(float(self.weight.max()), self.norm.roughness_weight)
+                              if error_penalty is None else float(error_penalty))
         if not (self.penalty > 0 and self.error_penalty > 0):
             raise ValueError(f"ADMM penalties must be positive, got {penalty}, {error_penalty}")
         self.relaxation, self.tolerance, self.max_iterations = float(relaxation), float(tolerance), int(max_iterations)
