@@ -171,6 +171,20 @@ def route_source(address: str, port: int = DEFAULT_SERVER_PORT) -> str:
         return probe.getsockname()[0]
 
 
+def check_local_address(address: str, what: str) -> None:
+    """``ValueError`` unless this host can bind ``address`` (an address of one of its interfaces, or any).
+
+    A profile bound to another host's address would leave the process without a working transport:
+    it would start, discover nothing and wait.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind((address, 0))
+        except OSError as exc:
+            raise ValueError(f"{what}: {address} is not an address of this host ({exc.strerror or exc}); "
+                             "give this host's address on the cell network") from None
+
+
 def dds_setup(env: Mapping[str, str]) -> DdsSetup:
     """The :class:`DdsSetup` the environment asks for (``ValueError`` with the variable at fault)."""
     shm = not _false(env.get(SHM_VARIABLE))
@@ -310,12 +324,14 @@ def generated_profile_path(setup: DdsSetup) -> str:
     return str(path)
 
 
-def apply_dds_profile(environ: MutableMapping[str, str] | None = None) -> str | None:
+def apply_dds_profile(environ: MutableMapping[str, str] | None = None, *, check_address: bool = True) -> str | None:
     """Select the profile the environment asks for in ``environ`` (default ``os.environ``).
 
     Returns the profile path in force, or ``None`` when the user opted out. Must run before the
     first DDS participant is created (``rclpy.init``). ``ValueError`` when a variable of the
-    multi-host switch is malformed (the message names it).
+    multi-host switch is malformed (the message names it), or, with ``check_address``, when the
+    address the profile binds is not one of this host's (``msg-tools dds-profile`` prints another
+    host's profile without that check).
     """
     env = os.environ if environ is None else environ
     if _false(env.get(OPT_OUT_VARIABLE, "1")):
@@ -327,6 +343,9 @@ def apply_dds_profile(environ: MutableMapping[str, str] | None = None) -> str | 
         profile = user_profile
     else:
         setup = dds_setup(env)
+        if check_address:
+            check_local_address(setup.address, INTERFACE_VARIABLE if env.get(INTERFACE_VARIABLE, "").strip()
+                                else "the cell address")
         profile = loopback_profile_path() if setup == DdsSetup() else generated_profile_path(setup)
     for name in PROFILE_VARIABLES:
         env[name] = profile

@@ -23,6 +23,7 @@ from .dds import (
     DdsSetup,
     DiscoveryServer,
     apply_dds_profile,
+    check_local_address,
     dds_setup,
     generated_profile_path,
 )
@@ -70,6 +71,11 @@ def add_parser(subparsers: Any) -> None:
             print("discovery-server: --id must be in 0..255 and --port in 1..65535", file=sys.stderr)
             return 2
         try:
+            check_local_address(a.address, "--address")
+        except ValueError as exc:
+            print(f"discovery-server: {exc}", file=sys.stderr)
+            return 2
+        try:
             cmd, env = server_command(a.address, a.port, a.server_id)
         except FileNotFoundError as exc:
             print(f"discovery-server: {exc}", file=sys.stderr)
@@ -105,7 +111,7 @@ def add_parser(subparsers: Any) -> None:
                 env[name] = value
         try:
             setup = dds_setup(env)
-            path = apply_dds_profile(env)
+            path = apply_dds_profile(env, check_address=False)
         except ValueError as exc:
             print(f"dds-profile: {exc}", file=sys.stderr)
             return 2

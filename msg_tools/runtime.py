@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
@@ -62,9 +63,14 @@ def ros_node(name: str, ros_args: Sequence[str] = ()) -> Iterator[tuple[Any, Sto
     ``ros_args`` are ROS arguments (what follows ``--ros-args``: ``-r
     __ns:=/cell1``, ``-r /a:=/b``, ``-p ...``) applied to the context, as rcl
     applies them to any node. SIGINT and SIGTERM set the flag instead of
-    raising; the previous handlers are restored on exit.
+    raising; the previous handlers are restored on exit. A bad DDS switch in the environment
+    (``ROS_DISCOVERY_SERVER``, ``SILC_DDS_*``) is one line on stderr and exit 2.
     """
-    apply_loopback_profile()
+    try:
+        apply_loopback_profile()
+    except ValueError as exc:
+        print(f"msg-tools: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 

@@ -5,6 +5,9 @@ Fast DDS's XML parser sees it (parsed with ElementTree), ROS_DISCOVERY_SERVER's 
 """
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -17,8 +20,8 @@ from msg_tools import dds
 NS = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
 
-def _profile(env: dict[str, str]) -> ET.Element:
-    path = dds.apply_dds_profile(env)
+def _profile(env: dict[str, str], **options) -> ET.Element:
+    path = dds.apply_dds_profile(env, **options)
     assert path is not None and env["FASTDDS_DEFAULT_PROFILES_FILE"] == path
     return ET.fromstring(Path(path).read_text())
 
@@ -53,7 +56,9 @@ def test_discovery_server_makes_a_super_client_bound_to_the_route_source_without
 
 
 def test_peers_list_every_host_and_bind_the_given_interface():
-    root = _profile({"SILC_DDS_PEERS": "10.9.0.1, 10.9.0.2,10.9.0.1", "SILC_DDS_INTERFACE": "10.9.0.2"})
+    # another host's profile, as `msg-tools dds-profile --interface` prints it (10.9.0.2 is not on this host)
+    root = _profile({"SILC_DDS_PEERS": "10.9.0.1, 10.9.0.2,10.9.0.1", "SILC_DDS_INTERFACE": "10.9.0.2"},
+                    check_address=False)
     assert _texts(root, ".//p:initialPeersList//p:address") == ["10.9.0.1", "10.9.0.2"]
     assert _texts(root, ".//p:interfaceWhiteList/p:address") == ["10.9.0.2"]
     assert _texts(root, ".//p:metatrafficUnicastLocatorList//p:address") == ["10.9.0.2"]
@@ -82,6 +87,28 @@ def test_default_port_and_bad_values_name_the_variable():
             dds.apply_dds_profile({"ROS_DISCOVERY_SERVER": bad})
     with pytest.raises(ValueError, match="SILC_DDS_INTERFACE"):
         dds.apply_dds_profile({"ROS_DISCOVERY_SERVER": "127.0.0.1", "SILC_DDS_INTERFACE": "nowhere.invalid"})
+
+
+def test_a_process_refuses_an_address_that_is_not_this_hosts():
+    """A profile bound to another host's address would start a process that discovers nothing and waits."""
+    dds.check_local_address("127.0.0.1", "x")
+    dds.check_local_address(dds.ANY, "x")
+    env = {"SILC_DDS_PEERS": "127.0.0.1,192.0.2.7", "SILC_DDS_INTERFACE": "192.0.2.7"}   # TEST-NET-1
+    with pytest.raises(ValueError, match="SILC_DDS_INTERFACE: 192.0.2.7 is not an address of this host"):
+        dds.apply_dds_profile(dict(env))
+    assert dds.apply_dds_profile(dict(env), check_address=False)            # dds-profile prints it all the same
+
+
+def test_a_bad_switch_is_one_line_and_exit_2_for_every_entry_point():
+    bad = {"ROS_DISCOVERY_SERVER": "no-such-host.invalid:11811"}
+    for cmd in ([sys.executable, "-m", "msg_tools.cli", "list"],
+                [sys.executable, "-m", "silc_ros.ros.printer_node"],
+                [sys.executable, "-m", "msg_tools.cli", "discovery-server", "--address", "192.0.2.7"]):
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("ROS_", "SILC_DDS", "FASTDDS", "FASTRTPS"))}
+        done = subprocess.run(cmd, env={**env, **bad}, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2, (cmd, done)
+        assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr, done.stderr
+        assert "no-such-host.invalid" in done.stderr or "192.0.2.7 is not an address of this host" in done.stderr
 
 
 def test_a_profile_inherited_from_a_parent_follows_the_switch():

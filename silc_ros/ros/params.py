@@ -463,7 +463,11 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
     from msg_tools.dds import apply_loopback_profile
     from msg_tools.runtime import StopFlag, spin_until
 
-    apply_loopback_profile()
+    try:
+        apply_loopback_profile()
+    except ValueError as exc:            # a bad DDS switch (ROS_DISCOVERY_SERVER, SILC_DDS_*): one line
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return EXIT_BAD_PARAMETERS
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
