@@ -40,18 +40,23 @@ class CellRecord:
         """The printer's recorded random seed."""
         return int(self.printer_config["seed"])
 
+    def _no_substrate(self) -> str:
+        if not self.job_id:
+            return "the bag holds no scan of a job (it ended before the first scan)"
+        return f"the bag has no substrate scan (layer 0) of job {self.job_id}"
+
     def job_reference(self) -> Reference:
         """The job's desired topography: as recorded, else (bags of older versions) the flat film."""
         if self.reference is not None:
             return self.reference
         if 0 not in self.scans:
-            raise ValueError(f"the bag has no substrate scan (layer 0) of job {self.job_id}")
+            raise ValueError(self._no_substrate())
         return flat_film(self.scans[0].shape, self.increment_nm)
 
     def metrics(self) -> list[LayerMetrics]:
         """Per-layer metrics of layers ``1..max`` recorded (consecutive from the substrate)."""
         if 0 not in self.scans:
-            raise ValueError(f"the bag has no substrate scan (layer 0) of job {self.job_id}")
+            raise ValueError(self._no_substrate())
         reference = self.job_reference()
         out, previous, layer = [], self.scans[0], 1
         while layer in self.scans:
