@@ -11,14 +11,16 @@ from silc_ros.laws.build_to_build_lpv import (
     DropletKernels,
     LpvBuildToBuildLearner,
     LpvBuildToBuildOptions,
+    invariant_axes,
     solve_feed_forward,
+    symmetrize,
 )
 from silc_ros.laws.design import DesignOptions, build_design
 from silc_ros.laws.presets import preset
 from silc_ros.loop.campaign import CampaignLaw, run_campaign
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.kernels import SpectralGrid, kernel_transfer
-from silc_ros.model.patterns import pattern_reference, square_pad, with_keep_out
+from silc_ros.model.patterns import pattern_reference, square_pad, staircase, with_keep_out
 from silc_ros.model.plant import EjetPrinter, PrinterConfig
 from silc_ros.model.references import flat_film
 
@@ -191,6 +193,51 @@ def test_lpv_input_is_always_feasible(seed, keep_out, weight):
 
 def test_lpv_options_refuse_bad_values():
     for kwargs in ({"roughness_weight": -1}, {"input_weight": 0}, {"gain": 0}, {"gain": 1.5}, {"iterations": 0},
-                   {"iterations": 2.5}, {"roughness_weight": np.nan}, {"kernels": "h0"}):
+                   {"iterations": 2.5}, {"roughness_weight": np.nan}, {"kernels": "h0"}, {"symmetric": "yes"}):
         with pytest.raises(ValueError):
             LpvBuildToBuildOptions(**kwargs)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 7), cols=st.integers(1, 7),
+       axes=st.sampled_from([(), (-2,), (-1,), (-2, -1)]))
+def test_symmetrize_is_the_average_over_the_invariant_translations(seed, rows, cols, axes):
+    """(L9): invariant along the axes, idempotent (to rounding), the same mean, an invariant map unchanged."""
+    x = np.random.default_rng(seed).normal(size=(2, rows, cols))
+    y = symmetrize(x, axes)
+    assert set(invariant_axes(y)) >= set(axes)
+    np.testing.assert_allclose(symmetrize(y, axes), y, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(y.mean(axis=(-2, -1)), x.mean(axis=(-2, -1)), rtol=0, atol=1e-12)
+    invariant = np.broadcast_to(x[..., :1, :1], x.shape)
+    np.testing.assert_allclose(symmetrize(invariant, (-2, -1)), invariant, rtol=0, atol=1e-15)
+
+
+def test_the_learner_finds_the_parts_translations():
+    """A flat film is invariant under every translation, a staircase along its steps, a pad under none."""
+    def axes(reference):
+        config = PrinterConfig(rows=24, cols=24)
+        return CampaignLaw(preset("test4"), config, reference, 6).learner.symmetric_axes
+    assert axes(flat_film((24, 24))) == (-2, -1)
+    assert len(axes(staircase((24, 24)))) == 1
+    assert axes(square_pad((24, 24))) == ()
+    off = CampaignLaw(preset("test4"), PrinterConfig(rows=24, cols=24), flat_film((24, 24)), 6,
+                      LpvBuildToBuildOptions(symmetric=False))
+    assert off.learner.symmetric_axes == ()
+
+
+def test_a_flat_film_is_not_made_rougher_by_learning():
+    """Paired builds (the same printer noise with and without the learner): on a flat film (L9) leaves the
+    learner only the film's mean to learn, so every build's film roughness equals the law alone's to
+    1e-3 nm; without (L9) the feed-forward carries build 1's substrate and every build is rougher."""
+    config, layers, builds = PrinterConfig(rows=32, cols=32, seed=3), 12, 4
+    reference = flat_film((32, 32))
+    design = build_design(DesignOptions(preset="test4", algorithm="silc_mpc_constrained"), reference=reference)
+    alone = [simulate(design, config.with_(build=b), layers, reference=reference).metrics[-1].roughness_nm
+             for b in range(builds)]
+    learned = run_campaign(design, config, layers, builds, reference)
+    unsym = run_campaign(design, config, layers, builds, reference, LpvBuildToBuildOptions(symmetric=False))
+    rough = [run.metrics[-1].roughness_nm for run in learned.builds]
+    rough_unsym = [run.metrics[-1].roughness_nm for run in unsym.builds]
+    assert rough[0] == alone[0] and rough_unsym[0] == alone[0]        # build 1 is the law alone
+    np.testing.assert_allclose(rough[1:], alone[1:], rtol=0, atol=1e-3)
+    assert all(u > a + 2e-3 for u, a in zip(rough_unsym[1:], alone[1:])), (rough_unsym, alone)

@@ -53,6 +53,17 @@ pixels where the feed-forward is inside its box::
 chosen). The stopping residual of (L5) is the natural residual (L8) of
 ``docs/build_to_build.md``.
 
+Only the repeatable part can be learned, and the printer is translation-invariant in
+distribution (periodic BCCB grid, stationary substrate and noise, the same repetitive
+kernel error at every pixel). So the repeatable part of ``F`` and ``ĝ_L`` is invariant
+under every grid translation ``T`` that leaves the part unchanged (``φ``, ``g_d(L)``,
+the film and the bounds), and the learner keeps only that part::
+
+    F^{k+1} ← mean_T T F^{k+1},   ĝ_L ← mean_T T ĝ_L                                 (L9)
+
+A flat film is invariant under every translation: it learns its mean only. A staircase
+is invariant along its steps; a pad, a ring or a keep-out under none (unchanged).
+
 Work per layer (right after the layer's scan): one kernel map ``H_l``, one
 convolution for ``a``, the running sum ``H̃``, and (L7) (three forward FFTs, one
 inverse). After the last layer of a build: (L3) and the iterations of (L5).
@@ -93,6 +104,10 @@ class LpvBuildToBuildOptions:
         Where (L2) takes the kernels: ``"layers"`` (default), ``H_l = h(s_{l-1})`` of every layer's
         scan (one kernel map per layer); ``"final"``, ``H_l = h(s_L)`` for every layer, the kernels of
         the build's final scan (one kernel map per build, as (S2) of ``benchmarks/edge_tradeoff.py``).
+    symmetric : bool
+        (L9): average the next feed-forward and predicted final over the grid translations that
+        leave the part (reference, film, bounds) unchanged (default ``True``; a flat film learns
+        its mean only). ``False`` keeps every pixel as (L5) left it.
     """
 
     roughness_weight: float = 11.0
@@ -100,6 +115,7 @@ class LpvBuildToBuildOptions:
     gain: float | None = None
     iterations: int = 40
     kernels: str = "layers"
+    symmetric: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.roughness_weight) and self.roughness_weight >= 0):
@@ -114,6 +130,8 @@ class LpvBuildToBuildOptions:
             raise ValueError(f"build-to-build solver iterations must be an integer >= 1, got {self.iterations!r}")
         if self.kernels not in KERNEL_SOURCES:
             raise ValueError(f"build-to-build kernels must be one of {', '.join(KERNEL_SOURCES)}, got {self.kernels!r}")
+        if not isinstance(self.symmetric, (bool, np.bool_)):
+            raise ValueError(f"build-to-build symmetric must be True or False, got {self.symmetric!r}")
 
     model = "lpv"
 
@@ -124,7 +142,7 @@ class LpvBuildToBuildOptions:
     def as_dict(self) -> dict:
         return {"model": self.model, "roughness_weight": self.roughness_weight, "input_weight": self.input_weight,
                 "gain": "1/k" if self.gain is None else self.gain, "iterations": int(self.iterations),
-                "kernels": self.kernels}
+                "kernels": self.kernels, "symmetric": bool(self.symmetric)}
 
 
 class DropletKernels:
@@ -246,6 +264,23 @@ def solve_feed_forward(model: DropletKernels, operator_kernels: np.ndarray, base
     return FeedForwardSolution(f, cost, float(natural), count)
 
 
+def invariant_axes(*maps: np.ndarray) -> tuple[int, ...]:
+    """The grid axes along which every one of ``maps`` (``(..., M, N)``) is invariant under a one-pixel shift.
+
+    Invariance under the periodic shift by one pixel along an axis is invariance under every shift
+    along it (they generate that translation group of the periodic grid).
+    """
+    return tuple(axis for axis in (-2, -1)
+                 if all(np.array_equal(np.roll(m, 1, axis=axis), m) for m in maps))
+
+
+def symmetrize(x: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """(L9): the mean of ``x`` over the translations along ``axes`` (the Reynolds average of that group)."""
+    if not axes:
+        return x
+    return np.broadcast_to(x.mean(axis=axes, keepdims=True), x.shape).copy()
+
+
 def _layer_shares(reference: Reference, layers: int) -> tuple[np.ndarray, np.ndarray]:
     """``φ_l`` and ``Φ_l = Σ_{j<=l} φ_j`` of (L1), (L6), shape ``(L, M, N)``."""
     final = np.asarray(reference.total_nm(layers), dtype=float)
@@ -298,6 +333,8 @@ class LpvBuildToBuildLearner:
         self.total_upper_um = np.where(self.upper > 0, self.upper / self.share.max(axis=0), 0.0)
         self.target_um = np.asarray(reference.total_nm(self.layers), dtype=float) / COST_UNIT_NM
         self.film = np.asarray(reference.film_mask, dtype=bool)
+        self.symmetric_axes = invariant_axes(self.share, self.target_um, self.film, self.lower, self.upper) \
+            if self.options.symmetric else ()
         shape = config.shape
         taps = len(self.model.offsets)
         self.builds_done = 0
@@ -408,9 +445,9 @@ class LpvBuildToBuildLearner:
         solution = solve_feed_forward(self.model, operator, base, self.target_um, self.film, start,
                                       self.total_upper_um, self.options)
         self.last_solution = solution
-        self.next_feed_forward = solution.total_input_um
-        self.next_predicted_final = self.residual + COST_UNIT_NM * self.model.forward(operator,
-                                                                                      solution.total_input_um)
+        predicted = self.residual + COST_UNIT_NM * self.model.forward(operator, solution.total_input_um)
+        self.next_feed_forward = symmetrize(solution.total_input_um, self.symmetric_axes)      # (L9)
+        self.next_predicted_final = symmetrize(predicted, self.symmetric_axes)
         self.layer = self.layers
         self.builds_done += 1
 
