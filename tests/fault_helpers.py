@@ -105,7 +105,8 @@ class CellRun:
 
 #: Seconds a layer may take before the supervisor asks for re-publication (3 requests, then it aborts).
 #: A node SIGKILLed and restarted must be back within about 4 of these; under two pytest workers on
-#: 2 cores a restart took longer than 4 x 2 s twice (test_faults_kill), so the fault tests use 4 s.
+#: 2 cores a restart took longer than 4 x 2 s (test_faults_kill twice, the campaign kill test once), so
+#: every test that kills or resumes a node uses 4 s.
 LAYER_TIMEOUT_S = 4
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fault_helpers import GRID, CellRun, error_statuses
+from fault_helpers import GRID, LAYER_TIMEOUT_S, CellRun, error_statuses
 from msg_tools_helpers import cli_cmd
 from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
 from silc_ros.cell.campaign import build_job_id
@@ -33,7 +33,7 @@ BUILD_PROGRESS = re.compile(r"^\[supervisor\] build (\d+)/(\d+) layer\s+(\d+)/(\
 
 def campaign_args(bag: Path, builds: int, layers: int, seed: int, *extra: str) -> list[str]:
     return ["--builds", str(builds), "--layers", str(layers), "--seed", str(seed), "--bag", str(bag), "--grid",
-            f"{GRID[0]}x{GRID[1]}", "--layer-timeout", "2", *extra]
+            f"{GRID[0]}x{GRID[1]}", "--layer-timeout", str(LAYER_TIMEOUT_S), *extra]
 
 
 class Progress:

@@ -11,7 +11,7 @@ import subprocess
 
 import pytest
 
-from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, print_log
+from fault_helpers import LAYER_TIMEOUT_S, CellRun, assert_job_equals_simulation, cell_args, print_log
 from msg_tools.bag_reader import find_mcap_file, has_footer
 from msg_tools_helpers import cli_cmd
 from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
@@ -51,7 +51,7 @@ def test_signal_finalises_the_bag_and_resume_completes_the_job(sig, ros_env, tmp
     assert printed_before and len(printed_before) < LAYERS
     if sig == signal.SIGINT:
         return   # resuming is the same for both signals: do it once
-    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", "2")
+    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", str(LAYER_TIMEOUT_S))
     code = resumed.wait(timeout=120)
     assert code == 0, f"stdout:\n{resumed.stdout}\nstderr:\n{resumed.stderr}"
     assert f"resuming at layer {printed_before[-1] + 1}" in resumed.stdout or \
@@ -82,7 +82,7 @@ def test_recorder_sigkill_mid_job_reindex_and_resume(ros_env, tmp_path):
     scans = sorted({m.layout.dim[0].label for t, _, m in recovered if t == "/topography_scan"})
     assert scans, "no scan survived in the complete chunks"
     print(f"recorder killed after layer {sent[0]}: {len(recovered)} messages, {len(scans)} scans recovered")
-    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", "2")
+    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", str(LAYER_TIMEOUT_S))
     assert resumed.wait(timeout=120) == 0, f"stdout:\n{resumed.stdout}\nstderr:\n{resumed.stderr}"
     log = print_log(bag)
     assert sorted(log[:, 0].tolist()) == list(range(1, LAYERS + 1))     # exactly once across both runs

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, wait_until
+from fault_helpers import LAYER_TIMEOUT_S, CellRun, assert_job_equals_simulation, cell_args, wait_until
 from msg_tools.bag_reader import find_mcap_file, has_footer
 from msg_tools_helpers import cli_cmd
 from ros_cell_helpers import REPO, cell_cmd, descendants
@@ -56,7 +56,7 @@ def test_sigkill_of_silc_cell_ends_its_children_and_the_job_resumes(ros_env, tmp
     # the bag is left reindexable and --resume reindexes it
     finalised = has_footer(find_mcap_file(bag))
     print(f"bag {'finalised' if finalised else 'left for reindexing'}")
-    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", "2")
+    resumed = CellRun(ros_env, "--resume", str(bag), "--layer-timeout", str(LAYER_TIMEOUT_S))
     assert resumed.wait(timeout=120) == 0, f"stdout:\n{resumed.stdout}\nstderr:\n{resumed.stderr}"
     assert ("reindexed" in resumed.stdout) == (not finalised), resumed.stdout
     assert_job_equals_simulation(bag, LAYERS, 5)
