@@ -123,19 +123,51 @@ def print_log(bag: Path) -> np.ndarray:
         return data["print_log"].reshape(-1, 3)
 
 
+def _cell_messages(bag: Path):
+    """``(key, topic, msg)`` of every message of the job's bag (all parts), read with rosbags; ``key`` is the
+    part's run key (``None`` for an unsigned run)."""
+    from ros_cell_helpers import read_with_rosbags
+    from silc_ros.cli.cell import bag_parts
+    from silc_ros.ros.bag_record import part_key
+    for part in bag_parts(bag):
+        if not (part / "metadata.yaml").exists():
+            continue
+        key = part_key(bag, part)
+        for topic, _type, msg in read_with_rosbags(part):
+            yield key, topic, msg
+
+
+def _signed_grid(msg, key) -> tuple[int, np.ndarray] | None:
+    """``(layer, array)`` of a map or scan signed with the run's key (``None``: malformed or foreign)."""
+    from ros_cell_helpers import rosbags_grid
+    from silc_ros.cell.messages import GridMessage, parse_label
+    try:
+        job, layer, auth = parse_label(msg.layout.dim[0].label)
+        _job, _layer, array = rosbags_grid(msg)
+    except (ValueError, IndexError, KeyError, AssertionError):
+        return None
+    return (layer, array) if key is None or key.grid_ok(GridMessage(job, layer, array, auth)) else None
+
+
+def _signed_statuses(msg, key):
+    """The statuses of a rosbags ``DiagnosticArray`` signed with the run's key, as :class:`Status`."""
+    from silc_ros.cell.messages import Status
+    for s in msg.status:
+        status = Status(int(s.level), s.name, s.message, s.hardware_id, {kv.key: kv.value for kv in s.values})
+        if key is None or key.status_ok(status):
+            yield status
+
+
 def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
     """Every layer printed exactly once; recorded maps and scans equal ``simulate`` bit for bit.
 
     Returns counts for the fault table (scans per layer, duplicates, printers that printed).
     """
-    from ros_cell_helpers import read_with_rosbags, rosbags_grid
-    from silc_ros.cell.messages import GridMessage, Status, parse_label
-    from silc_ros.cli.cell import bag_parts, merged_record
+    from silc_ros.cli.cell import merged_record
     from silc_ros.laws.presets import preset
     from silc_ros.loop.simulator import simulate
     from silc_ros.model.plant import PrinterConfig
     from silc_ros.ros import interface as ri
-    from silc_ros.ros.bag_record import part_key
 
     log = print_log(bag)
     assert sorted(log[:, 0].tolist()) == list(range(1, layers + 1)), f"print log layers {log[:, 0].tolist()}"
@@ -151,26 +183,15 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
     # key, i.e. from other participants, are left out)
     scans: dict[int, list[np.ndarray]] = {}
     printed: dict[int, int] = {}
-    for part in bag_parts(bag):
-        if not (part / "metadata.yaml").exists():
-            continue
-        key = part_key(bag, part)
-        for topic, _type, msg in read_with_rosbags(part):
-            if topic == "/topography_scan":
-                try:
-                    job, layer, auth = parse_label(msg.layout.dim[0].label)
-                    _job, _layer, array = rosbags_grid(msg)
-                except (ValueError, IndexError, KeyError, AssertionError):
-                    continue
-                if key is None or key.grid_ok(GridMessage(job, layer, array, auth)):
-                    scans.setdefault(layer, []).append(array)
-            elif topic == "/diagnostics":
-                for status in msg.status:
-                    values = {kv.key: kv.value for kv in status.values}
-                    decoded = Status(int(status.level), status.name, status.message, status.hardware_id, values)
-                    if status.name == ri.DIAG_PRINTER_LAYER and (key is None or key.status_ok(decoded)) and \
-                            values.get("republished") == "false":
-                        printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
+    for key, topic, msg in _cell_messages(bag):
+        if topic == "/topography_scan":
+            if (grid := _signed_grid(msg, key)) is not None:
+                scans.setdefault(grid[0], []).append(grid[1])
+        elif topic == "/diagnostics":
+            for status in _signed_statuses(msg, key):
+                values = status.values
+                if status.name == ri.DIAG_PRINTER_LAYER and values.get("republished") == "false":
+                    printed[int(values["layer"])] = printed.get(int(values["layer"]), 0) + 1
     for layer, arrays in scans.items():
         for array in arrays[1:]:
             np.testing.assert_array_equal(array, arrays[0], err_msg=f"re-published scan {layer}")
@@ -187,11 +208,8 @@ def assert_job_equals_simulation(bag: Path, layers: int, seed: int) -> dict:
 def bag_missing(bag: Path, layers: int, namespace: str = "") -> list[str]:
     """What the job's bag lacks (read with rosbags, the cell's signed messages only): for every layer its scan
     and image (0..layers), its map and the printer's diagnostic (1..layers); the cell in ROS ``namespace``."""
-    from ros_cell_helpers import read_with_rosbags, rosbags_grid
-    from silc_ros.cell.messages import GridMessage, Status, image_fields_digest, parse_label, scan_image_digest
-    from silc_ros.cli.cell import bag_parts
+    from silc_ros.cell.messages import image_fields_digest, scan_image_digest
     from silc_ros.ros import interface as ri
-    from silc_ros.ros.bag_record import part_key
 
     scan_topic, map_topic, image_topic = (ri.topic_path(namespace, t) for t in
                                           (ri.TOPOGRAPHY_SCAN, ri.PULSE_WIDTH_MAP, ri.TOPOGRAPHY_IMAGE))
@@ -199,29 +217,18 @@ def bag_missing(bag: Path, layers: int, namespace: str = "") -> list[str]:
     held: set[tuple[str, int]] = set()
     images: set[str] = set()
     scans: dict[int, np.ndarray] = {}
-    for part in bag_parts(bag):
-        if not (part / "metadata.yaml").exists():
-            continue
-        key = part_key(bag, part)
-        for topic, _type, msg in read_with_rosbags(part):
-            if topic in (scan_topic, map_topic):
-                try:
-                    job, layer, auth = parse_label(msg.layout.dim[0].label)
-                    _job, _layer, array = rosbags_grid(msg)
-                except (ValueError, IndexError, KeyError, AssertionError):
-                    continue
-                if key is None or key.grid_ok(GridMessage(job, layer, array, auth)):
-                    held.add((topic, layer))
-                    scans.setdefault(layer, array) if topic == scan_topic else None
-            elif topic == image_topic:
-                images.add(image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
-                                               msg.is_bigendian, bytes(msg.data)))
-            elif topic == "/diagnostics":
-                for s in msg.status:
-                    status = Status(int(s.level), s.name, s.message, s.hardware_id,
-                                    {kv.key: kv.value for kv in s.values})
-                    if status.name == "printer/layer" and (key is None or key.status_ok(status)):
-                        held.add(("printer", status.integer("layer")))
+    for key, topic, msg in _cell_messages(bag):
+        if topic in (scan_topic, map_topic):
+            if (grid := _signed_grid(msg, key)) is not None:
+                held.add((topic, grid[0]))
+                if topic == scan_topic:
+                    scans.setdefault(*grid)
+        elif topic == image_topic:
+            images.add(image_fields_digest(msg.encoding, msg.height, msg.width, msg.step, msg.header.frame_id,
+                                           msg.is_bigendian, bytes(msg.data)))
+        elif topic == "/diagnostics":
+            held.update(("printer", status.integer("layer")) for status in _signed_statuses(msg, key)
+                        if status.name == "printer/layer")
     return [f"scan {n}" for n in range(layers + 1) if (scan_topic, n) not in held] \
         + [f"image {n}" for n in range(layers + 1) if n not in scans or scan_image_digest(scans[n]) not in images] \
         + [f"map {n}" for n in range(1, layers + 1) if (map_topic, n) not in held] \
@@ -230,23 +237,9 @@ def bag_missing(bag: Path, layers: int, namespace: str = "") -> list[str]:
 
 def error_statuses(bag: Path) -> list[str]:
     """Every ERROR status the cell itself published in the job's bag (all parts), as ``name: message``."""
-    from ros_cell_helpers import read_with_rosbags
-    from silc_ros.cell.messages import ERROR, Status
-    from silc_ros.cli.cell import bag_parts
-    from silc_ros.ros.bag_record import part_key
-    out = []
-    for part in bag_parts(bag):
-        if not (part / "metadata.yaml").exists():
-            continue
-        key = part_key(bag, part)
-        for topic, _type, msg in read_with_rosbags(part):
-            if topic != "/diagnostics":
-                continue
-            for s in msg.status:
-                status = Status(int(s.level), s.name, s.message, s.hardware_id, {kv.key: kv.value for kv in s.values})
-                if status.level >= ERROR and (key is None or key.status_ok(status)):
-                    out.append(f"{status.name}: {status.message}")
-    return out
+    from silc_ros.cell.messages import ERROR
+    return [f"{status.name}: {status.message}" for key, topic, msg in _cell_messages(bag) if topic == "/diagnostics"
+            for status in _signed_statuses(msg, key) if status.level >= ERROR]
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float, what: str) -> None:
