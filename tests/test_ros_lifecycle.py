@@ -72,3 +72,49 @@ def test_controller_failing_configure_is_reported_by_name(ros_env, tmp_path):
     assert run.wait(120) == 2
     assert "--resume" not in run.stdout + run.stderr
     assert "controller_node failed the lifecycle transition 'configure'" in run.stderr, run.stderr
+
+
+def change_state(p, node: str, *, transition_id: int = 0, label: str = "") -> bool:
+    """One request on ``<node>/change_state`` as ``ros2 service call`` sends it (no client-side check)."""
+    from lifecycle_msgs.srv import ChangeState
+    client = p.node.create_client(ChangeState, f"/{node}/change_state")
+    p.spin_until(client.service_is_ready, 30, f"{node}/change_state")
+    request = ChangeState.Request()
+    request.transition.id, request.transition.label = transition_id, label
+    future = client.call_async(request)
+    p.spin_until(future.done, 30, f"an answer from {node}/change_state")
+    return future.result().success
+
+
+def get_state(p, node: str) -> str:
+    from lifecycle_msgs.srv import GetState
+    client = p.node.create_client(GetState, f"/{node}/get_state")
+    p.spin_until(client.service_is_ready, 30, f"{node}/get_state")
+    future = client.call_async(GetState.Request())
+    p.spin_until(future.done, 30, f"an answer from {node}/get_state")
+    return future.result().current_state.label
+
+
+def test_a_transition_invalid_in_the_state_is_answered_false_at_once(procs, ros_domain, ros_env):  # noqa: F811
+    """Printer and controller, active: configure (by id 1 and by label) is not a transition of ``active``;
+    the service answers ``success: false`` with a WARN (rclpy alone raises in the callback and never
+    answers); a valid one (deactivate, by label) still goes through rclpy's own handler."""
+    nodes = {name: procs.start(node_cmd(name, "-p", "rows:=16", "-p", "cols:=16") if name == "printer_node"
+                               else node_cmd(name, "-p", "preset:=test2"), ros_env)
+             for name in ("printer_node", "controller_node")}
+    with probe() as p:
+        for name in nodes:
+            p.spin_until(lambda name=name: get_state(p, name) == "active", 60, f"{name} active")
+            assert change_state(p, name, transition_id=1) is False
+            assert change_state(p, name, label="configure") is False
+            assert change_state(p, name, transition_id=99) is False
+            assert change_state(p, name, label="deactivate") is True
+            assert get_state(p, name) == "inactive"
+            assert change_state(p, name, transition_id=4) is False       # deactivate again: not from inactive
+    for name, proc in nodes.items():
+        assert proc.poll() is None
+        _code, out, err = procs.stop(proc)
+        assert "transition id 1 is not valid in state active (valid: deactivate [4], shutdown [7]); refused" \
+            in out + err, name
+        assert "transition 'configure' is not valid in state active" in out + err
+        assert "internal error" not in out + err

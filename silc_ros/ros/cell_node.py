@@ -11,7 +11,11 @@ Lifecycle (``rclpy.lifecycle``, services ``~/change_state``, ``~/get_state``, ..
 * **deactivate** unsubscribes and stops the timers: the layer in progress is
   finished (printing is atomic within one callback), nothing new is accepted;
 * **cleanup** / **shutdown** release the protocol and the publishers;
-  **on_error** logs the reason and releases everything.
+  **on_error** logs the reason and releases everything;
+* a request on ``~/change_state`` for a transition that is not valid in the
+  current state (by id or by label) is answered at once with ``success: false``
+  and one WARN line naming the valid ones (rclpy's own handler raises inside the
+  service callback, so a caller such as ``ros2 service call`` never gets an answer).
 
 The adapter decodes messages, calls the protocol, and publishes / logs /
 diagnoses what it returns (:meth:`CellNode.emit`). Every subscription callback is
@@ -76,6 +80,8 @@ class CellNode(LifecycleNode):
         self._timers_io: list[Any] = []
         self.add_on_set_parameters_callback(live_parameter_callback(self, self.specs, self._apply_live,
                                                                     self._fixed_now))
+        self._change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._on_change_state
 
     @staticmethod
     def _types() -> dict[str, type]:
@@ -143,6 +149,20 @@ class CellNode(LifecycleNode):
         return time.monotonic()
 
     # -- lifecycle ---------------------------------------------------------------------------
+    def _on_change_state(self, request: Any, response: Any) -> Any:
+        """``~/change_state``: rclpy's handler for a transition valid in the current state, else an answer now."""
+        valid = {label: tid for tid, label, *_ in self._state_machine.available_transitions}
+        wanted = request.transition.label
+        if (wanted not in valid) if wanted else (request.transition.id not in valid.values()):
+            state = self._state_machine.current_state[1]
+            asked = f"'{wanted}'" if wanted else f"id {request.transition.id}"
+            offered = ", ".join(f"{label} [{tid}]" for label, tid in valid.items()) or "none"
+            self.get_logger().warning(f"change_state: transition {asked} is not valid in state {state} "
+                                      f"(valid: {offered}); refused")
+            response.success = False
+            return response
+        return self._change_state(request, response)
+
     def _failed(self, transition: str, reason: str) -> TransitionCallbackReturn:
         self.transition_error = reason
         self.get_logger().error(f"{transition} failed: {reason}")
