@@ -45,9 +45,18 @@ def main() -> int:
         bag = HERE / name
         cmd = [sys.executable, "-m", "silc_ros.cli.cell", "--test", test, "--layers", str(LAYERS), "--seed", str(SEED),
                "--grid", GRID, "--bag", str(bag), "--force", "--no-report", "--job-id", job_id]
-        print("+", " ".join(cmd), flush=True)
-        subprocess.run(cmd, cwd=REPO, env=env, check=True)
-        shutil.rmtree(bag / "cell")
+        for attempt in range(1, 4):
+            print("+", " ".join(cmd), flush=True)
+            subprocess.run(cmd, cwd=REPO, env=env, check=True)
+            shutil.rmtree(bag / "cell")
+            copies = copies_per_layer(bag)
+            if copies == {1}:
+                break
+            # a loaded machine made the supervisor ask for a layer again: a correct bag, not a reference one
+            print(f"{name}: a layer was published {max(copies)} times (attempt {attempt}); recording again",
+                  flush=True)
+        else:
+            raise SystemExit(f"{name}: no bag with every layer once in 3 attempts (is the machine overloaded?)")
         record = read_cell_bag(bag)
         rows, cols = (int(v) for v in GRID.split("x"))
         sim = simulate(preset(f"test{test}"), PrinterConfig(rows=rows, cols=cols, seed=SEED), LAYERS)
@@ -57,6 +66,22 @@ def main() -> int:
         print(f"{bag.relative_to(REPO)}: {len(record.scans)} scans, {len(record.maps)} maps, "
               f"{size / 1e6:.2f} MB, metrics equal simulate", flush=True)
     return 0
+
+
+def copies_per_layer(bag: Path) -> set[int]:
+    """How many copies of each scan and map the bag holds (``{1}`` for a reference bag)."""
+    from collections import Counter
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    counts: Counter = Counter()
+    for path in sorted(bag.glob("*.mcap")):
+        with path.open("rb") as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for _schema, channel, _message, msg in reader.iter_decoded_messages(
+                    topics=["/topography_scan", "/pulse_width_map"]):
+                counts[channel.topic, msg.layout.dim[0].label.split("layer=")[1].split(";")[0]] += 1
+    return set(counts.values())
 
 
 if __name__ == "__main__":

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 5800702655
+    nanoseconds: 9656460109
   starting_time:
-    nanoseconds_since_epoch: 1797313925077087231
-  message_count: 233
+    nanoseconds_since_epoch: 1797906375679129110
+  message_count: 248
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -28,51 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 128
-  - topic_metadata:
-      name: /topography_image
-      type: sensor_msgs/msg/Image
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-    message_count: 26
-  - topic_metadata:
-      name: /topography_scan
-      type: std_msgs/msg/Float32MultiArray
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-    message_count: 26
+    message_count: 143
   - topic_metadata:
       name: /job_command
       type: std_msgs/msg/String
@@ -139,6 +95,50 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
     message_count: 1
+  - topic_metadata:
+      name: /topography_image
+      type: sensor_msgs/msg/Image
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
+    message_count: 26
+  - topic_metadata:
+      name: /topography_scan
+      type: std_msgs/msg/Float32MultiArray
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
+    message_count: 26
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -146,10 +146,10 @@ rosbag2_bagfile_information:
   files:
   - path: test4_seed0_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797313925077087231
+      nanoseconds_since_epoch: 1797906375679129110
     duration:
-      nanoseconds: 5800702655
-    message_count: 233
+      nanoseconds: 9656460109
+    message_count: 248
   custom_data:
     job_id: ref-test4-seed0
     layers: '25'

@@ -17,16 +17,27 @@ is the schedule:
   stack: at 1024 × 1024 the stack and its temporaries peaked at 620 MB), on
   a grid padded once with its periodic images, so no index wraps in the
   inner loops;
-- ``tanh`` and ``exp`` stay numpy's own (vectorised) ufuncs on each block,
-  which is what makes the results identical; everything else — rises, the
-  exponent, the normalisation (L2), the deviation (L4) and the gather (L3) —
-  runs in ``numba``-compiled loops without temporaries;
+- ``tanh`` and ``exp`` are the C library's, called element by element from
+  compiled loops (:func:`tanh_in_place`, :func:`exp_in_place`, which the array
+  formulation uses too): numpy's own ufuncs pick a SIMD implementation by CPU
+  (its ``tanh`` on AVX2 differs from its scalar one in the last bit for about
+  4 in 10 arguments, its ``exp`` on AVX-512 from the others), the C library
+  picks the same code on every x86-64 CPU with AVX2, with or without AVX-512;
+  everything else — rises, the exponent, the normalisation (L2), the
+  deviation (L4) and the gather (L3) — runs in ``numba``-compiled loops
+  without temporaries;
+- the two reductions of (L4) have a fixed order, so the uncertainty does not
+  depend on the CPU's SIMD width either: ``‖h0‖`` is :func:`kernel_norm`
+  (``math.fsum`` of the squares, correctly rounded) and the mean is
+  :func:`fixed_order_mean` (row by row, left to right, compiled without
+  reassociation) -- ``np.linalg.norm`` is a BLAS dot product whose kernel,
+  and so its summation order, depends on the CPU;
 - the row blocks are split into contiguous bands, one per thread (2 where
   the process may use 2 CPUs): the compiled loops and numpy's ufuncs release
   the GIL, and every pixel is computed the same way in any band;
 - opposite taps share one ``tanh``: the rise of tap ``-o`` at ``y`` is exactly
   minus the rise of tap ``o`` at ``y - o`` (IEEE subtraction and division are
-  sign-symmetric), ``tanh`` is odd in numpy's implementation (it works on
+  sign-symmetric), ``tanh`` is odd in the C library's implementation (it works on
   ``|x|`` and restores the sign), and the clip bounds are symmetric, so tap
   ``-o`` uses ``exp(-A_o(y - o))`` for the exponent ``A_o`` of tap ``o``;
   the centre tap has rise 0, exponent ``-0`` and weight ``h0`` exactly.
@@ -40,6 +51,7 @@ installed package and the test session for the repository's modules.
 """
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 
@@ -50,6 +62,41 @@ from numba import njit
 BLOCK_BYTES = 1 << 20
 MIN_BLOCK_ROWS = 8
 _CLIP = 50.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def tanh_in_place(values):
+    """``values[i] = tanh(values[i])`` with the C library's ``tanh`` (odd: it works on ``|x|``), 1-D."""
+    for i in range(values.size):
+        values[i] = math.tanh(values[i])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def exp_in_place(values):
+    """``values[i] = exp(values[i])`` with the C library's ``exp``, 1-D."""
+    for i in range(values.size):
+        values[i] = math.exp(values[i])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def fixed_order_mean(grid):
+    """Mean of a 2-D array summed row by row, each row left to right, then the row sums in order.
+
+    The order is fixed (compiled without reassociation, so never vectorised into SIMD-width partial
+    sums): the result is the same bit for bit on every CPU.
+    """
+    total = 0.0
+    for i in range(grid.shape[0]):
+        row = 0.0
+        for j in range(grid.shape[1]):
+            row += grid[i, j]
+        total += row
+    return total / grid.size
+
+
+def kernel_norm(taps: np.ndarray) -> float:
+    """``‖h0‖_F``: the square root of ``math.fsum`` of the squared taps (correctly rounded, order-free)."""
+    return math.sqrt(math.fsum(float(t) * float(t) for t in np.ravel(taps)))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -304,7 +351,7 @@ class LpvDeposition:
         self.kappa, self.saturation = float(spreading_per_nm), float(saturation_nm)
         self.flat = self.kappa == 0
         self.taps_sum = self.taps.sum()
-        self.taps_norm = np.linalg.norm(self.taps)
+        self.taps_norm = kernel_norm(self.taps)
         self.block = int(rows_per_block or block_rows(m, n, self.centre))
         blocks = -(-m // self.block)
         bands = max(1, min(int(threads or default_threads()), blocks))
@@ -358,7 +405,7 @@ class LpvDeposition:
         self._band(*self.bands[0], self._work[0], layer)
         for future in others:
             future.result()
-        uncertainty = 0.0 if self.flat else float(np.mean(self._deviation) / self.taps_norm)
+        uncertainty = 0.0 if self.flat else float(fixed_order_mean(self._deviation) / self.taps_norm)
         return layer[-1], uncertainty
 
     def _band(self, begin: int, end: int, work: tuple, layer: tuple) -> None:
@@ -385,11 +432,10 @@ class LpvDeposition:
                 _exponents(self._padded, first_t, last_t, r0, self.positive_rows, self.positive_cols,
                            self.saturation, -self.kappa, plus, minus)
                 if self.saturation > 0:
-                    fresh = plus[first_t:last_t]
-                    np.tanh(fresh, out=fresh)
+                    tanh_in_place(plus[first_t:last_t].reshape(-1))
                     _exponent(plus, first_t, last_t, -self.kappa, self.saturation, minus)
-                np.exp(plus[first_t:last_t], out=plus[first_t:last_t])
-                np.exp(minus[first_t:last_t], out=minus[first_t:last_t])
+                exp_in_place(plus[first_t:last_t].reshape(-1))
+                exp_in_place(minus[first_t:last_t].reshape(-1))
                 _scale_rows(plus, minus, first_q, rows + 2 * hr, self.taps, self.rows_of, self.cols_of,
                             self.centre, self.taps_sum, hr, hc, scale, acc)
             _core_rows(plus, minus, self.taps, self.rows_of, self.cols_of, self.centre, self.flat, noise,

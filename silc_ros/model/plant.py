@@ -189,12 +189,12 @@ class EjetPrinter:
         self.kernel = np.asarray(self.config.kernel, dtype=float)
         self._offsets = kernel_offsets(self.kernel)
         self._taps = self.kernel.ravel()
-        self._kernel_norm = float(np.linalg.norm(self._taps))
         self._repetitive = self.config.repetitive_error * self._taps
         self._offset = None if self.config.kernel_offset is None else self.config.kernel_offset.ravel()
         # numba (about 0.4 s and 65 MB per process) only where a printer is built, not in every importer
-        from .deposition import LpvDeposition, warm_up
+        from .deposition import LpvDeposition, kernel_norm, warm_up
         warm_up()
+        self._kernel_norm = kernel_norm(self._taps)
         self._deposition = LpvDeposition(self.kernel, self.config.shape, self.config.spreading_per_nm,
                                          self.config.spreading_saturation_nm)
         self.layer = 0
@@ -232,8 +232,10 @@ class EjetPrinter:
         """Per-droplet kernels ``h(g)``, shape ``(K, M, N)``: tap ``k`` of the droplet at ``(m, n)``.
 
         ``h0 · exp(-κ ρ tanh((g(m+a, n+b) - g(m, n)) / ρ))`` normalised to the tap sum of ``h0``
-        (computed in place in one ``K x M x N`` array).
+        (computed in place in one ``K x M x N`` array; ``tanh`` and ``exp`` are the C library's, as in
+        :class:`~silc_ros.model.deposition.LpvDeposition`, not numpy's CPU-dependent SIMD ufuncs).
         """
+        from .deposition import exp_in_place, tanh_in_place
         kappa = self.config.spreading_per_nm
         taps = self._taps[:, None, None]
         if kappa == 0:
@@ -243,19 +245,23 @@ class EjetPrinter:
         rise -= topography_nm
         if saturation > 0:
             rise /= saturation
-            np.tanh(rise, out=rise)
+            tanh_in_place(rise.reshape(-1))
             rise *= saturation
         rise *= -kappa
         np.clip(rise, -50.0, 50.0, out=rise)
-        weights = np.exp(rise, out=rise)
+        exp_in_place(rise.reshape(-1))
+        weights = rise
         weights *= taps
         weights *= self._taps.sum() / weights.sum(axis=0)
         return weights
 
     def model_uncertainty(self, kernels: np.ndarray) -> float:
-        """Mean over droplets of ``‖h(g) - h0‖_F / ‖h0‖_F`` (seed A Fig. 4d)."""
+        """Mean over droplets of ``‖h(g) - h0‖_F / ‖h0‖_F`` (Afkhami et al. 2022, Fig. 4d), both reductions in a
+        fixed order (:func:`~silc_ros.model.deposition.fixed_order_mean`, ``kernel_norm``): the same bit for bit
+        on every CPU."""
+        from .deposition import fixed_order_mean
         deviation = kernels - self._taps[:, None, None]
-        return float(np.mean(np.sqrt(np.sum(deviation ** 2, axis=0))) / self._kernel_norm)
+        return float(fixed_order_mean(np.sqrt(np.sum(deviation ** 2, axis=0))) / self._kernel_norm)
 
     def _kernel_noise(self, layer: int) -> np.ndarray:
         cfg = self.config
