@@ -13,6 +13,11 @@ The rules of ``rosidl_runtime_py/set_message.py`` (Jazzy), which
 * ``'auto'`` for a ``std_msgs/Header`` field and ``'now'`` for a
   ``builtin_interfaces/Time`` field (with the ``expand_*`` flags, as ``pub``
   passes them) return setters that stamp the current time at each publish.
+* One departure, for ``byte`` fields: an integer 0-255 is that byte
+  (``level: 2`` is ``b'\\x02'``; Jazzy calls ``bytes(2)``, two zero bytes, which
+  its own setter then refuses or, unchecked, publishes as ``\\0``), in a
+  sequence or array of bytes too; YAML binary (``!!binary Ag==``) works as before;
+  an integer outside 0-255 is a ``ValueError``.
 * The rclpy setters validate ranges and types (``AssertionError``) when the
   message checks its fields (``check_fields=True`` or ``ROS_PYTHON_CHECK_FIELDS=1``;
   Jazzy's default is off). Nested messages built here inherit the parent's setting.
@@ -26,7 +31,7 @@ from functools import partial
 from typing import Any, Callable
 
 import numpy
-from rosidl_parser.definition import AbstractNestedType, NamespacedType
+from rosidl_parser.definition import AbstractNestedType, BasicType, NamespacedType
 
 HEADER_CLASS = "std_msgs.msg._header.Header"
 TIME_CLASS = "builtin_interfaces.msg._time.Time"
@@ -44,6 +49,19 @@ def new_like(cls: type, parent: Any) -> Any:
     return cls(check_fields=check)
 
 
+def _is_byte(slot: Any) -> bool:
+    return isinstance(slot, BasicType) and slot.typename == "octet"
+
+
+def _byte(name: str, given: Any) -> Any:
+    """An integer 0-255 as the one byte it names; anything else unchanged (bytes, or left to the setter)."""
+    if isinstance(given, bool) or not isinstance(given, int):
+        return given
+    if not 0 <= given <= 255:
+        raise ValueError(f"The '{name}' field is a byte: an integer in [0, 255] or !!binary, got {given}")
+    return bytes([given])
+
+
 def _element_class(value_type: NamespacedType) -> type:
     *module, name = value_type.namespaced_name()
     return getattr(importlib.import_module(".".join(module)), name)
@@ -59,6 +77,11 @@ def _fill(msg: Any, values: Any, stamp_setters: list[Callable[[Any], None]],
                         f"{type(values).__name__}") from None
     for name, given in items:
         current = getattr(msg, name)
+        slot = _slot_types(msg)[name]
+        if _is_byte(slot):
+            given = _byte(name, given)
+        elif isinstance(slot, AbstractNestedType) and _is_byte(slot.value_type) and isinstance(given, list):
+            given = [_byte(name, item) for item in given]
         field_type = type(current)
         qualified = f"{field_type.__module__}.{field_type.__name__}"
         if field_type is array.array:
@@ -79,7 +102,6 @@ def _fill(msg: Any, values: Any, stamp_setters: list[Callable[[Any], None]],
             except TypeError:
                 value = new_like(field_type, msg)
                 _fill(value, given, stamp_setters, expand_header_auto, expand_time_now)
-        slot = _slot_types(msg)[name]
         if isinstance(slot, AbstractNestedType) and isinstance(slot.value_type, NamespacedType):
             element_class = _element_class(slot.value_type)
             for i, item in enumerate(list(value)):

@@ -7,6 +7,7 @@ test_msg_tools_echo_format.py).
 """
 from __future__ import annotations
 
+import os
 import signal
 
 import pytest
@@ -70,6 +71,8 @@ def test_echo_adapts_to_a_transient_local_publisher(procs, ros_env):
     (("std_msgs/msg/UInt8", "data: 300"),
      "Failed to populate field: The 'data' field must be an unsigned integer in [0, 255]"),
     (("std_msgs/msg/Float32MultiArray", "{data: [1, x]}"), "Failed to populate field"),
+    (("diagnostic_msgs/msg/DiagnosticArray", "{status: [{level: 256, name: n}]}"),
+     "Failed to populate field: The 'level' field is a byte: an integer in [0, 255] or !!binary, got 256"),
 ])
 def test_pub_bad_input_is_one_line_and_exit_2(ros_env, args, wording):
     res = run_cli(ros_env, "pub", "/x", *args, "--once", timeout=30)
@@ -91,6 +94,21 @@ def test_set_message_fields_rules():
     assert (stamped.message.stamp.sec, stamped.message.stamp.nanosec) == (3, 4)
     auto = build_message("diagnostic_msgs/msg/DiagnosticArray", "header: auto")
     assert len(auto.stamp_setters) == 1
+    # a byte: an integer 0-255 is that byte (Jazzy's bytes(2) would be two zero bytes), !!binary as before,
+    # in sequences of bytes too; checked fields or not
+    for check in ("0", "1"):
+        os.environ["ROS_PYTHON_CHECK_FIELDS"] = check
+        try:
+            typed = build_message("diagnostic_msgs/msg/DiagnosticArray", "{status: [{level: 2, name: n}]}").message
+            assert typed.status[0].level == b"\x02" and typed.status[0].name == "n"
+            binary = build_message("diagnostic_msgs/msg/DiagnosticStatus", "{level: !!binary Ag==}").message
+            assert binary.level == b"\x02"
+            several = build_message("std_msgs/msg/ByteMultiArray", "{data: [0, 255, !!binary AQ==]}").message
+            assert list(several.data) == [b"\x00", b"\xff", b"\x01"]
+        finally:
+            del os.environ["ROS_PYTHON_CHECK_FIELDS"]
+    with pytest.raises(PubUsageError, match="got -1"):
+        build_message("std_msgs/msg/ByteMultiArray", "{data: [-1]}")
     # a byte given as the string echo prints is not a byte (as in rosidl_runtime_py)
     with pytest.raises(PubUsageError, match="expected to be a dictionary"):
         build_message("diagnostic_msgs/msg/DiagnosticStatus", 'level: "\\x02"')
