@@ -57,14 +57,24 @@ def is_service_event_topic(topic: TopicSummary) -> bool:
     return topic.name.endswith(SERVICE_EVENT_SUFFIX)
 
 
-def format_info(summary: BagSummary, *, sort: str = "name", verbose: bool = False) -> str:
+def ordered_topics(summary: BagSummary, sort: str | None = None) -> list[TopicSummary]:
+    """The topics in Jazzy's order, the metadata's (``topics_with_message_count``; topics only the files name
+    follow, in file order), or sorted by ``sort`` (a key of :data:`SORT_KEYS`, our own extra)."""
+    if sort:
+        return sorted(summary.topics, key=SORT_KEYS[sort])
+    rank = {info.name: i for i, info in enumerate(summary.metadata.topics if summary.metadata else [])}
+    return sorted(summary.topics, key=lambda t: rank.get(t.name, len(rank)))
+
+
+def format_info(summary: BagSummary, *, sort: str | None = None, verbose: bool = False) -> str:
     """The report of ``ros2 bag info`` (Jazzy layout), then our own lines.
 
     rosbag2's part (``format_bag_meta_data``): an empty first line, ``Files:``
     (one per line), ``Bag size:``, ``Storage id:``, ``ROS Distro:``,
     ``Duration:``, ``Start:``, ``End:``, ``Messages:``, ``Topic information:``
-    (``Topic: | Type: | Count: | Serialization Format:``, sorted by ``sort``),
-    ``Service:`` and ``Service information:`` for service-event topics. Ours
+    (``Topic: | Type: | Count: | Serialization Format:``, in the metadata's order or sorted
+    by ``sort``), ``Service:`` and ``Service information:`` for service-event topics;
+    ``Messages:`` counts the topics' messages, not the service events (as Jazzy). Ours
     after it: ``Custom data:`` (the bag's ``custom_data``), ``Chunks:``,
     ``Status:`` and, with ``verbose``, one ``File:`` line per MCAP file.
     """
@@ -72,7 +82,7 @@ def format_info(summary: BagSummary, *, sort: str = "name", verbose: bool = Fals
     files = metadata.relative_file_paths if metadata and metadata.relative_file_paths else \
         [f.path.name for f in summary.files]
     distro = (metadata.ros_distro if metadata else "") or "unknown"
-    ordered = sorted(summary.topics, key=SORT_KEYS[sort])
+    ordered = ordered_topics(summary, sort)
     topics = [t for t in ordered if not is_service_event_topic(t)]
     services = [t for t in ordered if is_service_event_topic(t)]
     lines = [""]
@@ -83,7 +93,7 @@ def format_info(summary: BagSummary, *, sort: str = "name", verbose: bool = Fals
     lines += _labelled("Duration:", [format_seconds(summary.duration_ns) + "s"])
     lines += _labelled("Start:", [format_time_point(summary.start_ns)])
     lines += _labelled("End:", [format_time_point(summary.end_ns)])
-    lines += _labelled("Messages:", [str(summary.message_count)])
+    lines += _labelled("Messages:", [str(summary.message_count - sum(t.message_count for t in services))])
     lines += _labelled("Topic information:", [
         f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
         f"Serialization Format: {t.serialization_format}" for t in topics])
@@ -115,7 +125,7 @@ def format_info(summary: BagSummary, *, sort: str = "name", verbose: bool = Fals
     return "\n".join(lines)
 
 
-def run_info(bag: str, sort: str = "name", verbose: bool = False,
+def run_info(bag: str, sort: str | None = None, verbose: bool = False,
              topic_names_only: bool = False) -> int:
     """Print the report of ``bag``; exit code 1 if it cannot be read."""
     try:
@@ -124,7 +134,7 @@ def run_info(bag: str, sort: str = "name", verbose: bool = False,
         print(f"info: {exc}", file=sys.stderr)
         return 1
     if topic_names_only:
-        for topic in sorted(summary.topics, key=SORT_KEYS[sort]):
+        for topic in ordered_topics(summary, sort):
             print(topic.name)
         return 0
     print(format_info(summary, sort=sort, verbose=verbose))
@@ -161,8 +171,9 @@ def add_parsers(subparsers: Any) -> None:
                "  msg-tools info bags/run1 --verbose --sort count\n"
                "  msg-tools info bags/run1 -t")
     p.add_argument("bag", metavar="DIR", help="bag directory (or .mcap file)")
-    p.add_argument("-s", "--sort", choices=sorted(SORT_KEYS), default="name",
-                   help="order of the topic lines (default name)")
+    p.add_argument("-s", "--sort", choices=sorted(SORT_KEYS), default=None,
+                   help="order of the topic lines (default: the metadata's, as Jazzy's `ros2 bag info`, "
+                        "which has no --sort)")
     p.add_argument("-t", "--topic-name", action="store_true",
                    help="print only the topic names, one per line")
     p.add_argument("-v", "--verbose", action="store_true",

@@ -5,9 +5,10 @@ line; labels padded to column 20 (``"Topic information: "`` is the longest label
 plus one space) and continuation lines indented by 19 spaces; ``Bag size`` in
 1024 steps with one decimal (whole bytes for B); ``Duration: <s>.<9 digits>s``;
 ``Start``/``End`` as ``%b %e %Y %H:%M:%S.<ns>`` in local time then ``(<s>.<ns>)``;
-one ``Topic: | Type: | Count: | Serialization Format:`` line per topic (sorted by
-name, the default of Jazzy's ``--sort``); ``Service:`` count and ``Service
-information:``. Our own lines follow.
+one ``Topic: | Type: | Count: | Serialization Format:`` line per topic in the
+metadata's order (Jazzy has no ``--sort``; ours sorts on request); ``Messages:``
+without the service events; ``Service:`` count and ``Service information:``. Our
+own lines follow.
 """
 from __future__ import annotations
 
@@ -56,11 +57,11 @@ def test_info_golden(tmp_path, ros_env):
         "Start:             May 29 2024 16:26:40.000000007 (1717000000.000000007)\n"
         "End:               May 29 2024 16:26:41.250000007 (1717000001.250000007)\n"
         "Messages:          4\n"
-        "Topic information: Topic: /alpha | Type: diagnostic_msgs/msg/DiagnosticArray | Count: 1 | "
+        "Topic information: Topic: /zeta | Type: std_msgs/msg/String | Count: 3 | "
+        "Serialization Format: cdr\n"
+        "                   Topic: /alpha | Type: diagnostic_msgs/msg/DiagnosticArray | Count: 1 | "
         "Serialization Format: cdr\n"
         "                   Topic: /empty | Type: std_msgs/msg/String | Count: 0 | "
-        "Serialization Format: cdr\n"
-        "                   Topic: /zeta | Type: std_msgs/msg/String | Count: 3 | "
         "Serialization Format: cdr\n"
         "Service:           0\n"
         "Service information: \n"
@@ -75,8 +76,46 @@ def test_info_golden(tmp_path, ros_env):
     assert lines[-1].startswith("File:              golden_0.mcap | Size: ")
     assert lines[-1].endswith("| Start: 1717000000.000000007 | Duration: 1.250000000s | "
                               "Messages: 4 | Chunks: 1 | complete")
-    names = run_cli(ros_env, "info", str(bag), "-t").stdout
-    assert names == "/alpha\n/empty\n/zeta\n"
+    assert run_cli(ros_env, "info", str(bag), "-t").stdout == "/zeta\n/alpha\n/empty\n"    # the metadata's order
+    assert run_cli(ros_env, "info", str(bag), "-t", "--sort", "name").stdout == "/alpha\n/empty\n/zeta\n"
+
+
+def test_messages_leave_out_service_events_and_topics_keep_the_metadata_order(tmp_path):
+    """A rosbag2 bag (written by the independent rosbags writer) with two services of 4 events each and
+    2 topic messages: ``Messages: 2``, as Jazzy prints (msg-tools printed 10); the services apart with
+    their event counts; the topics in the metadata's order (rosbags writes them as they were added)."""
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as RosbagsWriter
+    from rosbags.typesys import Stores, get_typestore
+    from std_srvs.srv import Trigger
+
+    from msg_tools.info import format_info
+    store = get_typestore(Stores.ROS2_JAZZY)
+    string = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
+    event = serialize_message(Trigger.Event())
+    bag = tmp_path / "services"
+    with RosbagsWriter(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        b = writer.add_connection("/b_topic", "std_msgs/msg/String", typestore=store)
+        services = [writer.add_connection(f"/{name}/_service_event", "std_srvs/srv/Trigger_Event",
+                                          msgdef="service_msgs/ServiceEventInfo info\n", rihs01="RIHS01_" + "0" * 64)
+                    for name in ("get", "set")]
+        a = writer.add_connection("/a_topic", "std_msgs/msg/String", typestore=store)
+        for i in range(4):
+            for k, service in enumerate(services):
+                writer.write(service, T0 + 10 * k + i, event)
+        writer.write(b, T0 + 20, string)
+        writer.write(a, T0 + 21, string)
+    summary = open_bag_summary(bag)
+    assert summary.message_count == 10
+    text = format_info(summary).splitlines()
+    assert "Messages:          2" in text
+    assert [line.split(" | ")[0].split("Topic: ")[1] for line in text if "Topic: /" in line] == ["/b_topic", "/a_topic"]
+    assert "Service:           2" in text
+    listed = [line for line in text if "Service: /" in line]
+    assert [line.split(" | ")[0].split("Service: ")[1] for line in listed] == ["/get", "/set"]
+    assert all("Event Count: 4" in line for line in listed)
+    assert [line for line in format_info(summary, sort="name").splitlines() if "Topic: /" in line][0] \
+        .endswith("Topic: /a_topic | Type: std_msgs/msg/String | Count: 1 | Serialization Format: cdr")
 
 
 def test_local_time_follows_tz(tmp_path, ros_env):
