@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from ros_cell_helpers import REPO, cell_cmd, descendants
+from cell_processes import REPO, cell_cmd, descendants
 
 GRID = (24, 24)
 STARTED = re.compile(r"^silc-cell: started (\w+)_node \(pid (\d+)\)")
@@ -126,7 +126,7 @@ def print_log(bag: Path) -> np.ndarray:
 def _cell_messages(bag: Path):
     """``(key, topic, msg)`` of every message of the job's bag (all parts), read with rosbags; ``key`` is the
     part's run key (``None`` for an unsigned run)."""
-    from ros_cell_helpers import read_with_rosbags
+    from cell_bags import read_with_rosbags
     from silc_ros.cli.cell import bag_parts
     from silc_ros.ros.bag_record import part_key
     for part in bag_parts(bag):
@@ -139,7 +139,7 @@ def _cell_messages(bag: Path):
 
 def _signed_grid(msg, key) -> tuple[int, np.ndarray] | None:
     """``(layer, array)`` of a map or scan signed with the run's key (``None``: malformed or foreign)."""
-    from ros_cell_helpers import rosbags_grid
+    from cell_bags import rosbags_grid
     from silc_ros.cell.messages import GridMessage, parse_label
     try:
         job, layer, auth = parse_label(msg.layout.dim[0].label)

@@ -9,7 +9,11 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ros_cell_helpers import REPO
+import pytest
+
+from cell_processes import REPO
+
+pytestmark = pytest.mark.process
 
 DEPENDENCIES = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "python3-numpy", "python3-scipy"}
 SCRIPTS = ("printer_node", "controller_node", "supervisor_node", "silc-cell")

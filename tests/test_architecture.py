@@ -30,13 +30,14 @@ DEPENDENCY_KEYS = {
     "google": "python3-protobuf",
 }
 LOCAL_TEST_MODULES = {"conftest", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
-                      "ros_cell_helpers", "timing"}
+                      "cell_processes", "cell_probe", "cell_bags", "memory_cell", "timing"}
 
 
 def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.process
 def test_ruff_is_clean():
     out = _run([sys.executable, "-m", "ruff", "check", "--no-cache", "."], REPO)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -46,12 +47,14 @@ def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
     return _run([str(BIN / "lint-imports"), "--no-cache"], cwd)
 
 
+@pytest.mark.process
 def test_import_contracts_are_kept():
     out = _lint_imports(REPO)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "3 kept, 0 broken" in out.stdout
 
 
+@pytest.mark.process
 def test_import_contract_breaks_when_the_core_imports_rclpy(tmp_path):
     for name in ("silc_ros", "msg_tools"):
         shutil.copytree(REPO / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))

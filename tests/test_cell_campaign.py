@@ -1,7 +1,7 @@
 """Print campaigns in the job protocol, without DDS: identities, the printer's builds, the controller's memory,
 the supervisor's sequencing of builds (``silc_ros.cell.campaign``).
 
-The in-memory cell (:class:`ros_cell_helpers.MemoryCell` with ``builds``) runs the three
+The in-memory cell (:class:`memory_cell.MemoryCell` with ``builds``) runs the three
 protocols; its maps and scans are compared with the headless ``run_campaign`` bit for bit.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ import heapq
 import numpy as np
 import pytest
 
-from ros_cell_helpers import MemoryCell
+from memory_cell import MemoryCell
 from silc_ros.cell.auth import CellKey, new_token
 from silc_ros.cell.campaign import build_job_id, check_campaign
 from silc_ros.cell.events import Diag, Finished, ScanOut

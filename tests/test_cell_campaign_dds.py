@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cell_bags import read_with_rosbags
+from cell_processes import REPO, cell_cmd
 from fault_helpers import GRID, LAYER_TIMEOUT_S, CellRun, error_statuses
 from msg_tools_helpers import cli_cmd
-from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
 from silc_ros.cell.campaign import build_job_id
 from silc_ros.cell.messages import parse_command
 

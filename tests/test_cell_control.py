@@ -5,8 +5,8 @@ import json
 import subprocess
 import time
 
+from cell_processes import REPO, cell_cmd
 from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, wait_until
-from ros_cell_helpers import REPO, cell_cmd
 
 LAYERS = 8
 

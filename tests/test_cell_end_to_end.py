@@ -7,7 +7,8 @@ import threading
 
 import numpy as np
 
-from ros_cell_helpers import REPO, cell_cmd, descendants, read_with_rosbags, rosbags_grid, sample_sockets
+from cell_bags import read_with_rosbags, rosbags_grid
+from cell_processes import REPO, cell_cmd, descendants, sample_sockets
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig

@@ -34,12 +34,14 @@ import numpy as np
 import pytest
 from conftest import claimed_domain, graph_env
 
+from cell_processes import descendants, ipv4_hex, sample_sockets
 from fault_helpers import GRID, CellRun, bag_missing, cell_args, print_log
-from ros_cell_helpers import descendants, ipv4_hex, sample_sockets
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig
 from silc_ros.ros.bag_record import merged_record
+
+pytestmark = pytest.mark.dds
 
 LAYERS = 25
 KILL_AT = 8

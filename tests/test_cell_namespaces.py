@@ -10,7 +10,8 @@ import subprocess
 
 import numpy as np
 
-from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
+from cell_bags import read_with_rosbags
+from cell_processes import REPO, cell_cmd
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig

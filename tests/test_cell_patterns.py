@@ -12,8 +12,10 @@ import signal
 import subprocess
 
 import numpy as np
+import pytest
 
-from ros_cell_helpers import REPO, assert_same_reference, cell_cmd
+from cell_bags import assert_same_reference
+from cell_processes import REPO, cell_cmd
 from silc_ros.laws.design import DesignOptions, build_design
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.patterns import job_reference, read_error_weights
@@ -118,6 +120,7 @@ def test_resume_carries_pattern_keep_out_and_constrained_weights(ros_env, tmp_pa
     assert stored["pattern"] == "pad" and stored["roughness_weight"] == 2.0 and stored["keep_out"]
 
 
+@pytest.mark.process
 def test_bad_pattern_options_are_one_line_before_anything_starts(tmp_path):
     """Refused by silc-cell itself (the same builders as silc-sim): exit 2, one line, no bag directory."""
     mask = tmp_path / "mask.npy"

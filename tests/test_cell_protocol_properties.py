@@ -29,7 +29,7 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from ros_cell_helpers import MemoryCell
+from memory_cell import MemoryCell
 
 LAYERS, TIMEOUT, RETRIES, DISCOVERY = 4, 2.0, 2, 6.0
 BUILDS, BUILD_LAYERS = 3, 3

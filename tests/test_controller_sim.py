@@ -106,6 +106,7 @@ def run_cli(*args, cwd):
                           cwd=cwd, env=env, timeout=120)
 
 
+@pytest.mark.process
 def test_silc_sim_writes_json_and_plot(tmp_path):
     out = run_cli("--test", "5", "--layers", "4", "--grid", "24x20", "--seed", "2", "--json", str(tmp_path / "r.json"),
                   "--plot", str(tmp_path / "r.png"), cwd=tmp_path.parent)
@@ -119,6 +120,7 @@ def test_silc_sim_writes_json_and_plot(tmp_path):
     assert (tmp_path / "r.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.process
 def test_silc_sim_compare_prints_a_table(tmp_path):
     out = run_cli("--compare", "2,4", "--layers", "3", "--grid", "16x16", "--quiet", "--seeds", "0-1",
                   "--json", str(tmp_path / "c.json"), cwd=tmp_path)
@@ -127,6 +129,7 @@ def test_silc_sim_compare_prints_a_table(tmp_path):
     assert len(json.loads((tmp_path / "c.json").read_text())["runs"]["test 4: SILC-MPC N=2 P_N=1"]) == 2
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("args", [["--grid", "10by10"], ["--controller", "ho_silc", "--q", "1", "1"],
                                   ["--controller", "silc_mpc", "--q", "1", "1", "--s", "0.1", "0.1", "--r", "0.1"],
                                   ["--layers", "0"]])
@@ -135,6 +138,7 @@ def test_silc_sim_bad_arguments_give_a_clear_error(args, tmp_path):
     assert out.returncode == 2 and "error:" in out.stderr
 
 
+@pytest.mark.process
 def test_silc_sim_pattern_with_keep_out_runs_the_constrained_law(tmp_path):
     mask = np.zeros((24, 24))
     mask[10:14, 10:14] = 1
@@ -164,6 +168,7 @@ def test_keep_out_pixels_get_no_droplets():
             assert all(np.all(p[keep_out] == 0) for p in result.pulse_widths_us[1:])
 
 
+@pytest.mark.process
 def test_silc_sim_margin_weight_runs_the_weighted_constrained_law(tmp_path):
     law = ["--controller", "silc_mpc_constrained", "--q", "0.6", "0.6", "0.6", "--s", "0.02", "0.02",
            "--r", "0.007", "0.007", "--terminal", "1", "--pattern", "pad", "--grid", "24x24", "--layers", "3"]
@@ -181,6 +186,7 @@ def test_silc_sim_margin_weight_runs_the_weighted_constrained_law(tmp_path):
     assert out.returncode == 2 and "silc_mpc_constrained" in out.stderr
 
 
+@pytest.mark.process
 def test_silc_sim_roughness_weight_runs_the_weighted_constrained_law(tmp_path):
     law = ["--controller", "silc_mpc_constrained", "--q", "0.6", "0.6", "0.6", "--s", "0.02", "0.02",
            "--r", "0.007", "0.007", "--terminal", "1", "--pattern", "pad", "--grid", "24x24", "--layers", "4"]

@@ -99,6 +99,7 @@ def test_a_process_refuses_an_address_that_is_not_this_hosts():
     assert dds.apply_dds_profile(dict(env), check_address=False)            # dds-profile prints it all the same
 
 
+@pytest.mark.process
 def test_a_bad_switch_is_one_line_and_exit_2_for_every_entry_point():
     bad = {"ROS_DISCOVERY_SERVER": "no-such-host.invalid:11811"}
     for cmd in ([sys.executable, "-m", "msg_tools.cli", "list"],

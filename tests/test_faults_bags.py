@@ -11,10 +11,11 @@ import subprocess
 
 import pytest
 
+from cell_bags import read_with_rosbags
+from cell_processes import REPO, cell_cmd
 from fault_helpers import LAYER_TIMEOUT_S, CellRun, assert_job_equals_simulation, cell_args, print_log
 from msg_tools.bag_reader import find_mcap_file, has_footer
 from msg_tools_helpers import cli_cmd
-from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags
 
 LAYERS = 10
 

@@ -18,8 +18,8 @@ import numpy as np
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
+from cell_probe import probe
 from fault_helpers import GRID, CellRun, assert_job_equals_simulation, cell_args
-from ros_cell_helpers import probe
 from silc_ros.cli.cell import merged_record
 
 LAYERS = 8

@@ -12,10 +12,10 @@ import time
 
 import pytest
 
+from cell_processes import REPO, cell_cmd, descendants
 from fault_helpers import LAYER_TIMEOUT_S, CellRun, assert_job_equals_simulation, cell_args, wait_until
 from msg_tools.bag_reader import find_mcap_file, has_footer
 from msg_tools_helpers import cli_cmd
-from ros_cell_helpers import REPO, cell_cmd, descendants
 
 LAYERS = 8
 FAULT_INJECT = REPO / "tests" / "fault_inject"

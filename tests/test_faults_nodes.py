@@ -9,7 +9,8 @@ import signal
 
 import numpy as np
 
-from ros_cell_helpers import SMALL, node_cmd, probe, procs  # noqa: F401
+from cell_probe import probe
+from cell_processes import SMALL, node_cmd, procs  # noqa: F401
 from silc_ros.laws.constrained_mpc import ConstrainedDesign
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate

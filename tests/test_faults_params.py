@@ -5,7 +5,7 @@ import subprocess
 
 import pytest
 
-from ros_cell_helpers import node_cmd
+from cell_processes import node_cmd
 
 CASES = [   # (node, parameters, words the message must contain)
     ("controller_node", ["algorithm:=silc_mpc", "preset:=''", "q:=[1.0,-0.5,1.0]", "s:=[0.1,0.1]", "r:=[0.1,0.1]"],
@@ -91,7 +91,7 @@ def test_params_file_typo_or_malformed_is_one_line_exit_2(text, words, ros_env, 
     (["--printer-param", "kernel_sigma_x_px:=-0.5"], "kernel_sigma_x_px must be positive"),
 ])
 def test_silc_cell_configuration_error_is_one_line_without_resume(args, words, ros_env, tmp_path):
-    from ros_cell_helpers import REPO, cell_cmd
+    from cell_processes import REPO, cell_cmd
     res = subprocess.run(cell_cmd("--layers", "3", "--grid", "24x24", "--bag", str(tmp_path / "bag"), "--no-report",
                                   *args), cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2, res.stdout + res.stderr

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 from picture_helpers import decode_grid
 
+from cell_processes import REPO, cell_cmd, descendants
 from msg_tools_helpers import procs  # noqa: F401  (fixture)
-from ros_cell_helpers import REPO, cell_cmd, descendants
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 URL = re.compile(r"ws://127\.0\.0\.1:(\d+)")

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ros_cell_helpers import assert_same_reference
+from cell_bags import assert_same_reference
 from silc_ros.cli.sim import build_parser, reference_from_args
 from silc_ros.laws.design import DesignOptions, build_design
 from silc_ros.model.calibration import PulseCalibration

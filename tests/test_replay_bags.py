@@ -12,7 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-from ros_cell_helpers import REPO, cell_cmd, read_with_rosbags, rosbags_grid
+from cell_bags import read_with_rosbags, rosbags_grid
+from cell_processes import REPO, cell_cmd
 from silc_ros.laws.presets import preset
 from silc_ros.loop.simulator import simulate
 from silc_ros.model.plant import PrinterConfig
@@ -73,6 +74,7 @@ def test_bags_of_the_previous_version_replay(ros_domain):
     assert_bag_replays(OLD_BAGS["test2"], "controller", law=["preset:=test2"])
 
 
+@pytest.mark.process
 def test_a_bag_that_does_not_record_its_law_is_refused_with_one_line():
     with pytest.raises(ReplayError, match="records no controller configuration .* give the law as silc-cell "
                                           "takes it, e.g. --test 4"):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ros_cell_helpers import REPO
+from cell_processes import REPO
 from silc_ros.ros import interface as ri
 from silc_ros.ros.bag_record import read_cell_bag
 

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
+from cell_processes import REPO
 from msg_tools.arrays import multiarray_to_numpy
-from ros_cell_helpers import REPO
 from silc_ros.cell.durable_state import load_state, save_state, state_path
 from silc_ros.ros import interface as ri
 from silc_ros.ros.params import ParameterError, ParamSpec, coerce, split_argv
@@ -115,6 +115,7 @@ def test_split_argv_translates_params_file():
         split_argv(["--bogus"])
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("module,expect", [("printer_node", "max_pulse_us (float, µs, default 4000.0)"),
                                            ("controller_node", "preset (str, default 'test4')"),
                                            ("supervisor_node", "layer_timeout_s (float, s, default 10.0)")])

@@ -4,8 +4,9 @@ from __future__ import annotations
 import subprocess
 import sys
 
+from cell_probe import probe
+from cell_processes import REPO, node_cmd, procs  # noqa: F401
 from fault_helpers import CellRun, cell_args
-from ros_cell_helpers import REPO, node_cmd, probe, procs  # noqa: F401
 
 
 def lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:

@@ -19,7 +19,9 @@ import sys
 import numpy as np
 import pytest
 
-from ros_cell_helpers import REPO
+from cell_processes import REPO
+
+pytestmark = pytest.mark.process
 
 PRINT = """
 import hashlib, json, sys

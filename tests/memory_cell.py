@@ -1,32 +1,21 @@
-"""Helpers of the ROS cell tests: node subprocesses, an in-process probe node, cell bags, the in-memory cell.
+"""The in-memory cell: printer, controller and supervisor protocols and a recorder, no DDS, no clock.
 
 :class:`MemoryCell` wires the three job protocols of ``silc_ros.cell`` in memory through a
-channel a test controls (no DDS, no clock): maps to the printer, scans to the controller and
-the supervisor, diagnostics to the supervisor, job commands to printer and controller
-(transient-local: a restarted role gets the latest one). Every message goes through
-:meth:`MemoryCell.post`, where a test (or a hypothesis rule) can drop, duplicate, delay or
-reorder it; :meth:`MemoryCell.kill` rebuilds a role from its durable state, as a restarted
-process would.
-
-Every DDS graph runs in its own ROS_DOMAIN_ID (``ros_env`` / ``ros_domain``
-fixtures); every process started here is killed at teardown (``procs``).
+channel a test controls: maps to the printer, scans to the controller and the supervisor,
+diagnostics to the supervisor, job commands to printer and controller (transient-local: a
+restarted role gets the latest one). Every message goes through :meth:`MemoryCell.post`, where a
+test (or a hypothesis rule) can drop, duplicate, delay or reorder it; :meth:`MemoryCell.kill`
+rebuilds a role from its durable state, as a restarted process would.
 """
 from __future__ import annotations
 
-import contextlib
 import heapq
 import itertools
-import os
-import sys
-import threading
-import time
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 
-from msg_tools_helpers import Processes, procs  # noqa: F401  (fixture re-exported)
 from silc_ros.cell.campaign import BuildMemory, CampaignSupervisor, build_job_id
 from silc_ros.cell.controller_job import ControllerJob
 from silc_ros.cell.durable_state import MemoryStore
@@ -39,213 +28,6 @@ from silc_ros.loop.campaign import CampaignLaw, run_campaign
 from silc_ros.loop.simulator import design_law, preprint_pulse_width_us, simulate
 from silc_ros.model.plant import PrinterConfig
 from silc_ros.model.references import flat_film
-
-REPO = Path(__file__).resolve().parents[1]
-SMALL = ("-p", "rows:=24", "-p", "cols:=24")
-
-
-def descendants(root: int) -> set[int]:
-    """``root`` and every process below it (from ``/proc``)."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            children.setdefault(int(stat.rsplit(")", 1)[1].split()[1]), []).append(int(entry))
-    out, todo = set(), [root]
-    while todo:
-        pid = todo.pop()
-        out.add(pid)
-        todo.extend(children.get(pid, []))
-    return out
-
-
-def inet_sockets(pid: int) -> dict[str, tuple[str, str]]:
-    """inode -> (protocol, local address hex) of every IPv4/IPv6 UDP/TCP socket of ``pid``'s network namespace."""
-    table = {}
-    for proto in ("udp", "udp6", "tcp", "tcp6"):
-        try:
-            lines = Path(f"/proc/{pid}/net/{proto}").read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            fields = line.split()
-            table[fields[9]] = (proto, fields[1].rsplit(":", 1)[0])
-    return table
-
-
-def ipv4_hex(address: str) -> str:
-    """``a.b.c.d`` as /proc/net/udp spells a local IPv4 address (little-endian hex)."""
-    return "".join(f"{int(part):02X}" for part in reversed(address.split(".")))
-
-
-def sample_sockets(pids: Callable[[], set[int]], seen: dict[int, set], stop: threading.Event) -> None:
-    """Until ``stop``: add the (protocol, local address hex) of every inet socket of every process of ``pids()``
-    to ``seen[pid]`` (each process's sockets looked up in its own network namespace)."""
-    while not stop.is_set():
-        tables: dict[str, dict[str, tuple[str, str]]] = {}
-        for pid in pids():
-            try:
-                netns = os.readlink(f"/proc/{pid}/ns/net")
-                table = tables.get(netns)
-                if table is None:
-                    table = tables[netns] = inet_sockets(pid)
-                for fd in os.listdir(f"/proc/{pid}/fd"):
-                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                    if target.startswith("socket:[") and target[8:-1] in table:
-                        seen.setdefault(pid, set()).add(table[target[8:-1]])
-            except OSError:
-                continue
-        time.sleep(0.05)
-
-
-def node_cmd(module: str, *ros_args: str, namespace: str = "") -> list[str]:
-    """Command line of ``python -m silc_ros.<module> --ros-args ...``."""
-    args = ["--ros-args", "--log-level", "info"]
-    if namespace:
-        args += ["-r", f"__ns:=/{namespace}"]
-    return [sys.executable, "-m", f"silc_ros.ros.{module}", *args, *ros_args]
-
-
-def cell_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "silc_ros.cli.cell", *args]
-
-
-class Probe:
-    """An in-process rclpy node that talks to a cell: publishes maps/scans/commands, collects everything."""
-
-    def __init__(self, namespace: str = "") -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from std_msgs.msg import Float32MultiArray, String
-
-        from msg_tools.dds import apply_loopback_profile
-        from silc_ros.ros import interface as ri
-
-        apply_loopback_profile()
-        self.ri = ri
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("probe", namespace=namespace or None, context=self.context)
-        qos = ri.data_qos()
-        self.map_pub = self.node.create_publisher(Float32MultiArray, ri.PULSE_WIDTH_MAP, qos)
-        self.scan_pub = self.node.create_publisher(Float32MultiArray, ri.TOPOGRAPHY_SCAN, qos)
-        self.command_pub = self.node.create_publisher(String, ri.JOB_COMMAND, ri.command_qos())
-        self.scans: list[Any] = []
-        self.maps: list[Any] = []
-        self.statuses: list[Any] = []
-        self.node.create_subscription(Float32MultiArray, ri.TOPOGRAPHY_SCAN,
-                                      lambda m: self._collect(self.scans, m), qos)
-        self.node.create_subscription(Float32MultiArray, ri.PULSE_WIDTH_MAP,
-                                      lambda m: self._collect(self.maps, m), qos)
-        self.node.create_subscription(DiagnosticArray, ri.DIAGNOSTICS,
-                                      lambda m: self.statuses.extend(ri.statuses(m)), qos)
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def _collect(self, store: list, msg: Any) -> None:
-        try:
-            store.append(self.ri.msg_to_grid(msg))
-        except ValueError:
-            pass   # the malformed messages a test sends itself
-
-    def spin_until(self, done: Callable[[], bool], timeout: float = 30.0, what: str = "") -> None:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what or done}")
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def retry_until(self, send: Callable[[], None], done: Callable[[], bool], what: str,
-                    period: float = 0.5, attempts: int = 100) -> None:
-        """``send()`` every ``period`` until ``done()`` (for the first exchange, while endpoints match)."""
-        for _ in range(attempts):
-            send()
-            try:
-                self.spin_until(done, period)
-                return
-            except AssertionError:
-                continue
-        raise AssertionError(f"no {what} after {attempts} attempts")
-
-    def spin_for(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def wait_matched(self, publisher: Any, count: int = 1, timeout: float = 30.0) -> None:
-        self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout, "subscriber match")
-
-    def wait_ready(self, role: str, timeout: float = 30.0) -> None:
-        """Wait for a ``<role>/ready`` status whose writers all matched this probe."""
-        name = f"{role}/ready"
-        self.spin_until(lambda: any(s.name == name and all(int(v) >= 1 for k, v in s.values.items()
-                                                          if k != "topography_image")
-                                    for s in self.statuses), timeout, name)
-
-    def command(self, command: str, job_id: str, layers: int, grant: int = 0, seq: int = 0) -> None:
-        self.command_pub.publish(self.ri.command_to_msg(self.ri.JobCommand(command, job_id, layers, grant, seq)))
-
-    def publish_map(self, array: np.ndarray, job_id: str, layer: int) -> None:
-        self.map_pub.publish(self.ri.grid_to_msg(array, job_id, layer))
-
-    def errors(self, name: str) -> list[Any]:
-        return [s for s in self.statuses if s.name == name and s.level >= self.ri.ERROR]
-
-    def close(self) -> None:
-        import rclpy
-        self.executor.shutdown(timeout_sec=0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-
-
-@contextlib.contextmanager
-def probe(namespace: str = "") -> Iterator[Probe]:
-    p = Probe(namespace)
-    try:
-        yield p
-    finally:
-        p.close()
-
-
-def assert_same_reference(a, b, layers: int = 30) -> None:
-    """Same film, keep-out, input bounds and desired heights/increments at every layer."""
-    assert a.shape == b.shape
-    np.testing.assert_array_equal(a.film_mask, b.film_mask)
-    ko_a, ko_b = getattr(a, "keep_out_mask", None), getattr(b, "keep_out_mask", None)
-    np.testing.assert_array_equal(np.zeros(a.shape, bool) if ko_a is None else ko_a,
-                                  np.zeros(b.shape, bool) if ko_b is None else ko_b)
-    assert a.layer_dependent == b.layer_dependent
-    for layer in range(1, layers + 1):
-        np.testing.assert_array_equal(a.increment_at(layer), b.increment_at(layer))
-        np.testing.assert_array_equal(a.total_nm(layer), b.total_nm(layer))
-
-
-def read_with_rosbags(bag: Path) -> list[tuple[str, str, Any]]:
-    """Every message of a bag as ``(topic, msgtype, decoded)`` with the independent rosbags reader."""
-    from rosbags.highlevel import AnyReader
-    out = []
-    with AnyReader([Path(bag)]) as reader:
-        for connection, _timestamp, raw in reader.messages():
-            out.append((connection.topic, connection.msgtype, reader.deserialize(raw, connection.msgtype)))
-    return out
-
-
-def rosbags_grid(msg: Any) -> tuple[str, int, np.ndarray]:
-    """``(job, layer, array)`` of a rosbags-decoded Float32MultiArray, decoded generically from its layout."""
-    dims = msg.layout.dim
-    shape = [int(d.size) for d in dims]
-    assert [int(d.stride) for d in dims] == [int(np.prod(shape[i:])) for i in range(len(shape))]
-    data = np.asarray(msg.data, dtype=np.float32)[msg.layout.data_offset:].reshape(shape)
-    fields = dict(item.split("=", 1) for item in dims[0].label.split(";"))   # job, layer (and auth when signed)
-    return fields["job"], int(fields["layer"]), data[0]
-
-
-
-
 
 READY_COUNTS = {"topography_scan": 9, "topography_image": 9, "diagnostics": 9, "pulse_width_map": 9}
 
