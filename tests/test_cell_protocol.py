@@ -14,7 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from ros_cell_helpers import REPO, MemoryCell
+from cell_processes import REPO
+from memory_cell import MemoryCell
 from silc_ros.cell.controller_job import ControllerJob
 from silc_ros.cell.durable_state import FileStore, MemoryStore
 from silc_ros.cell.events import CommandOut, Diag, Finished, Log, MapOut, Say, ScanOut, SummaryOut
@@ -339,3 +340,36 @@ def test_a_flood_of_refusals_is_throttled():
     later = throttle.filter(job.on_map(GridMessage("job-other", 1, GOOD), 1.5), 1.5)
     assert "(95 more refusals held back)" in only(later, Log)[0].text
     assert throttle.filter([ScanOut(JOB, 1, GOOD)], 1.6)          # anything else passes unchanged
+
+
+class SlowPrinter(MemoryCell):
+    """A printer that takes ``print_s[layer]`` seconds per layer (each map reaches it that much later)."""
+
+    def __init__(self, print_s: dict[int, float], **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.print_s, self.held = print_s, set()
+
+    def deliver(self, envelope) -> None:
+        kind, content = envelope.payload if isinstance(envelope.payload, tuple) else ("command", envelope.payload)
+        if envelope.dest == "printer" and kind == "map" and id(envelope.payload) not in self.held:
+            self.held.add(id(envelope.payload))
+            self.post("printer", envelope.payload, self.print_s.get(content.layer, 0.0), envelope.key)
+            return
+        super().deliver(envelope)
+
+
+def test_the_wait_before_a_republication_request_follows_the_jobs_own_layer_period():
+    """Layers of 0.6 s, then one of 1.6 s: longer than the 1 s ``layer_timeout_s`` but within 3 x the longest
+    layer so far, so no request (a loaded machine slows every layer down); one of 4 s is past that: a request
+    every 3 x 0.6 s until it is in."""
+    slow = SlowPrinter({1: 0.6, 2: 0.6, 3: 1.6, 4: 0.6}, layers=5, layer_timeout_s=1.0, max_retries=2)
+    slow.run(120)
+    assert slow.finished.exit_code == 0 and slow.print_log() == [1, 2, 3, 4, 5]
+    assert slow.supervisor.total_retries == 0, [s.text for s in slow.said if "still missing" in s.text]
+    assert 3 * 0.6 <= slow.supervisor.layer_wait_s() < 3 * 1.6 + 0.5
+    stalled = SlowPrinter({1: 0.6, 2: 0.6, 3: 4.0, 4: 0.6}, layers=5, layer_timeout_s=1.0, max_retries=2)
+    stalled.run(120)
+    assert stalled.finished.exit_code == 0 and stalled.print_log() == [1, 2, 3, 4, 5]
+    asked = [s.text for s in stalled.said if "still missing" in s.text]
+    assert len(asked) == 2 and all(text.startswith("layer 3: still missing") and "after 1.8 s" in text
+                                   for text in asked), asked

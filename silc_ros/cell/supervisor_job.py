@@ -14,8 +14,10 @@
 3. ``start``; then for each layer ``n``: wait for its scan, the printer's
    diagnostic (``model_uncertainty``) and the controller's (``update_ms``);
    compute the metrics; grant ``n + 1`` no sooner than ``pace_s`` after the
-   previous grant. A missing piece after ``layer_timeout_s`` gets a
-   ``republish`` request (printing is idempotent), at most ``max_retries`` per
+   previous grant. A missing piece after the layer wait (``layer_timeout_s``, or
+   :data:`LAYER_PERIOD_FACTOR` times the longest layer so far when that is longer:
+   the job's own pace, so a loaded machine's slow layers extend the wait instead of
+   drawing requests) gets a ``republish`` request (printing is idempotent), at most ``max_retries`` per
    layer, then the job aborts naming what is missing and which node vanished.
    With ``require_recorded`` (a recorder reports what it wrote, :meth:`on_recorded`)
    layer ``n`` completes only once the bag holds all of :meth:`bag_needs`: its
@@ -72,6 +74,9 @@ EXIT_OK, EXIT_FAILED = 0, 1
 EXIT_CONFIGURATION = 2
 #: A node heard of less recently than ``IDLE_READY_S`` plus this (s) counts as vanished in timeout reports.
 SILENCE_MARGIN_S = 1.0
+#: A re-publication request waits at least this many times the longest layer so far (grant to complete,
+#: layers completed without a request), the job's own period: on a machine that slows down, the waits follow.
+LAYER_PERIOD_FACTOR = 3.0
 #: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
 PRINTER_READERS = {"topography_scan": 2, "topography_image": 1, "diagnostics": 1}
 CONTROLLER_READERS = {"pulse_width_map": 2, "diagnostics": 1, "job_reference": 0}
@@ -202,6 +207,7 @@ class SupervisorJob:
         self.paused = False
         self.resumed_from: int | None = None
         self.last_heard: dict[str, float] = {}
+        self.longest_layer_s = 0.0
         self.nodes = {name: _Managed() for name in options.managed}
         # what the recorder holds: samples (role, key) -> identities (kind, layer); keys it reported
         self.sample_ids: dict[tuple[str, Any], list[tuple[str, int]]] = {}
@@ -439,7 +445,7 @@ class SupervisorJob:
         text = f"job {self.job_id}: resumed at layer {self.layer}"
         out: list[Output] = [Say(text), self._diag(OK, DIAG_SUPERVISOR_PROGRESS, text, layer=self.layer,
                                                    layers=self.layers, state="running")]
-        self.deadline = now + self.o.layer_timeout_s
+        self.deadline = now + self.layer_wait_s()
         if self.phase == "running":
             out += self.advance(now)
         return True, text, out
@@ -483,11 +489,11 @@ class SupervisorJob:
         gone = self._vanished(now, graph)
         if self.retries >= self.o.max_retries:
             return self.fail(f"no {', '.join(missing)} of layer {self.layer} after {self.retries} re-publication "
-                             f"requests of {self.o.layer_timeout_s:g} s each{gone}", now)
+                             f"requests of {self.layer_wait_s():.3g} s each{gone}", now)
         self.retries += 1
         self.total_retries += 1
-        self.deadline = now + self.o.layer_timeout_s
-        return [Say(f"layer {self.layer}: still missing {', '.join(missing)} after {self.o.layer_timeout_s:g} s"
+        self.deadline = now + self.layer_wait_s()
+        return [Say(f"layer {self.layer}: still missing {', '.join(missing)} after {self.layer_wait_s():.3g} s"
                     f"{gone}; asking for re-publication (retry {self.retries}/{self.o.max_retries})", stderr=True),
                 self.send("republish")]
 
@@ -498,7 +504,7 @@ class SupervisorJob:
         if self.settle_until is not None and now >= self.settle_until:
             resumed = self.resumed_from is not None
             self.phase, self.retries = "running", 0
-            self.deadline = now + self.o.layer_timeout_s
+            self.deadline = now + self.layer_wait_s()
             self.started_at = self.last_grant = now
             return [Say(f"job {self.job_id}: printer and controller found; "
                         + (f"resuming at layer {self.layer}" if resumed else "starting")),
@@ -526,10 +532,15 @@ class SupervisorJob:
                 gone.append(f"{role}_node vanished (silent for {now - self.last_heard[role]:.1f} s)")
         return "; " + ", ".join(gone) if gone else ""
 
+    def layer_wait_s(self) -> float:
+        """How long a layer may take before a re-publication request: ``layer_timeout_s``, or
+        :data:`LAYER_PERIOD_FACTOR` times the longest layer so far when that is longer."""
+        return max(self.o.layer_timeout_s, LAYER_PERIOD_FACTOR * self.longest_layer_s)
+
     def _grant(self, now: float) -> list[Output]:
         self.grant_pending = False
         self.last_grant = now
-        self.deadline = now + self.o.layer_timeout_s
+        self.deadline = now + self.layer_wait_s()
         return [self.send("grant")]
 
     def bag_needs(self, n: int) -> list[tuple[str, int]]:
@@ -558,6 +569,8 @@ class SupervisorJob:
         out: list[Output] = []
         while self.phase == "running" and not self.grant_pending and not self._missing(self.layer):
             n = self.layer
+            if self.retries == 0:
+                self.longest_layer_s = max(self.longest_layer_s, now - self.last_grant)
             scan = self.scans.pop(n)
             if n == 0:
                 self.reference = self.o.job_reference(scan.shape)
