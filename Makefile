@@ -7,7 +7,7 @@ STAMP := $(VENV)/.silc_ros-installed
 SOURCES := $(shell find silc_ros msg_tools -name '*.py' -o -name '*.xml' 2>/dev/null) setup.py setup.cfg package.xml requirements.txt
 OUT ?= out
 
-.PHONY: setup run sim test bench soak soak-kills clean
+.PHONY: setup run sim test test-fast bench soak soak-kills clean
 
 setup: $(STAMP)
 
@@ -34,7 +34,11 @@ sim: setup
 # one pytest worker per CPU, a test file per worker (its module fixtures stay together); every DDS graph
 # takes a ROS_DOMAIN_ID of its own (tests/conftest.py locks them), so workers never see each other
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile tests
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile --durations=15 tests
+
+## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
+test-fast: setup
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m "not dds and not process" tests
 
 ## speed and memory benchmarks (tables + ratios; not tests)
 bench: setup

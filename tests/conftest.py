@@ -6,6 +6,7 @@ import fcntl
 import itertools
 import os
 import random
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -90,3 +91,50 @@ def compiled_kernels():
     from silc_ros.model import deposition
     deposition.warm_up()
     admm_kernels.warm_up()
+
+
+# -- markers and order ---------------------------------------------------------------------------------
+GRAPH_FIXTURES = {"ros_env", "ros_domain"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test of a DDS graph is marked ``dds`` (by its fixtures); the suite starts with the long ones.
+
+    ``make test`` hands the files to the workers in this order (``--dist loadfile``): the DDS files
+    (tens of seconds each) first and the fast ones last, to fill the gaps, so no worker starts a long file
+    when the others are done. The sort is stable: files and tests keep their order within each class.
+    """
+    for item in items:
+        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.dds)
+    items.sort(key=lambda item: 0 if item.get_closest_marker("dds") else 1 if item.get_closest_marker("process") else 2)
+
+
+def _refuse_processes(item):
+    """Unless ``item`` is marked ``dds`` or ``process``: make ``subprocess.Popen`` fail, naming the marker to add
+    (``make test-fast`` runs exactly the unmarked tests and promises they start none). Set around setup
+    (module fixtures included), call and teardown; returns the undo."""
+    if item.get_closest_marker("dds") or item.get_closest_marker("process"):
+        return lambda: None
+    original = subprocess.Popen.__init__
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError(f"{item.nodeid} starts a process: mark it @pytest.mark.process "
+                             "(or dds if it starts a DDS graph); `make test-fast` leaves those out")
+    subprocess.Popen.__init__ = refuse
+    return lambda: setattr(subprocess.Popen, "__init__", original)
+
+
+def _guard_hook():
+    """A wrapper of one runtest phase (setup, call, teardown) that refuses processes to unmarked tests."""
+    @pytest.hookimpl(wrapper=True)
+    def hook(item):
+        undo = _refuse_processes(item)
+        try:
+            return (yield)
+        finally:
+            undo()
+    return hook
+
+
+pytest_runtest_setup, pytest_runtest_call, pytest_runtest_teardown = _guard_hook(), _guard_hook(), _guard_hook()
