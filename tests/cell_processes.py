@@ -6,6 +6,7 @@ every process a test starts through ``procs`` (re-exported here) is killed at te
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import threading
 import time
@@ -85,3 +86,19 @@ def node_cmd(module: str, *ros_args: str, namespace: str = "") -> list[str]:
 
 def cell_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "silc_ros.cli.cell", *args]
+
+
+def ctl_while_running(env: dict, running: Callable[[], bool], *args: str,
+                      timeout_s: float = 10.0) -> subprocess.CompletedProcess:
+    """``silc-cell ctl ARGS --timeout timeout_s``, tried again while ``running()`` says the cell is alive.
+
+    A fresh ``ctl`` process must start and discover the supervisor's services, which on a loaded machine
+    takes an unbounded number of seconds; as long as the cell runs its supervisor is there, so an
+    unanswered try ("no supervisor answered") is repeated, as an operator would. Any other answer, or one
+    given when the cell has ended, is returned.
+    """
+    while True:
+        done = subprocess.run(cell_cmd("ctl", *args, "--timeout", f"{timeout_s:g}"), cwd=REPO, env=env,
+                              capture_output=True, text=True, timeout=timeout_s + 600)
+        if done.returncode != 2 or "no supervisor answered" not in done.stderr or not running():
+            return done

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from cell_bags import read_with_rosbags
-from cell_processes import REPO, cell_cmd
+from cell_processes import REPO, cell_cmd, ctl_while_running
 from fault_helpers import GRID, LAYER_TIMEOUT_S, CellRun, error_statuses
 from msg_tools_helpers import cli_cmd
 from silc_ros.cell.campaign import build_job_id
@@ -142,11 +142,10 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tm
     run = CellRun(ros_env, *campaign_args(bag, 3, 4, 8, "--pace", "1.0"), on_line=progress.on_line)
     try:
         progress.wait_for((0, 4))          # pause after build 0: it lands in build 1 (or later under load)
-        paused = subprocess.run(cell_cmd("ctl", "pause"), cwd=REPO, env=ros_env, capture_output=True, text=True,
-                                timeout=90)
+        alive = lambda: run.proc.poll() is None
+        paused = ctl_while_running(ros_env, alive, "pause")
         assert paused.returncode == 0 and "pausing" in paused.stdout, paused
-        status = subprocess.run(cell_cmd("ctl", "status"), cwd=REPO, env=ros_env, capture_output=True, text=True,
-                                timeout=90)
+        status = ctl_while_running(ros_env, alive, "status")
         assert status.returncode == 0, status
         campaign = json.loads((bag / "cell" / "job.json").read_text())["job_id"]
         lines = dict(line.split(": ", 1) for line in status.stdout.splitlines())

@@ -5,22 +5,17 @@ import json
 import subprocess
 import time
 
-from cell_processes import REPO, cell_cmd
+from cell_processes import REPO, cell_cmd, ctl_while_running
 from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, wait_until
 
 LAYERS = 8
-
-
-def ctl(env: dict, *args: str) -> subprocess.CompletedProcess:
-    if "--timeout" not in args:
-        args = (*args, "--timeout", "30")      # a loaded box: start-up and discovery of a fresh process take seconds
-    return subprocess.run(cell_cmd("ctl", *args), cwd=REPO, env=env, capture_output=True, text=True, timeout=90)
 
 
 def test_status_pause_pace_resume_leave_one_bag_and_the_same_part(ros_env, tmp_path):
     bag, seed = tmp_path / "bag", 11
     run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "1.5"))   # ~12 s of printing
     wait_until(lambda: len(run.layers_seen) >= 1, 120, "layer 1")
+    ctl = lambda env, *args: ctl_while_running(env, lambda: run.proc.poll() is None, *args)
     paused = ctl(ros_env, "pause")
     assert paused.returncode == 0 and "pausing " in paused.stdout, paused
     status = ctl(ros_env, "status")
@@ -39,7 +34,8 @@ def test_status_pause_pace_resume_leave_one_bag_and_the_same_part(ros_env, tmp_p
     assert run.wait(120) == 0, run.stderr
     assert not (bag / "resume_1").exists()            # one continuous bag
     assert_job_equals_simulation(bag, LAYERS, seed)
-    refused = ctl(ros_env, "resume", "--timeout", "3")
+    refused = subprocess.run(cell_cmd("ctl", "resume", "--timeout", "3"), cwd=REPO, env=ros_env, capture_output=True,
+                             text=True, timeout=600)
     assert refused.returncode == 2 and "no supervisor answered" in refused.stderr   # the cell is gone
 
 
@@ -47,6 +43,7 @@ def test_abort_ends_cleanly_and_the_job_resumes(ros_env, tmp_path):
     bag, seed = tmp_path / "bag", 12
     run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "4"))   # the abort comes long before the end
     wait_until(lambda: len(run.layers_seen) >= 1, 120, "layer 1")
+    ctl = lambda env, *args: ctl_while_running(env, lambda: run.proc.poll() is None, *args)
     status = ctl(ros_env, "status")
     assert status.returncode == 0 and "state: running" in status.stdout, status
     aborted = ctl(ros_env, "abort")
