@@ -33,12 +33,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import ExitCode
 from ..model.plant import PrinterConfig
 from ..model.references import Reference
 from .auth import CellKey
 from .events import Finished, Output, Say, StateStore, SummaryOut
 from .messages import GridMessage, Status, check_job_id
-from .supervisor_job import EXIT_OK, GraphView, SupervisorJob, SupervisorOptions
+from .supervisor_job import GraphView, SupervisorJob, SupervisorOptions
 
 #: Build ``b`` of campaign ``c`` is the job ``c`` + this + ``b``.
 BUILD_SUFFIX = "-b"
@@ -196,7 +197,7 @@ class CampaignSupervisor:
                 last = self.build + 1 == self.builds
                 outcome = "running" if item.outcome == "done" and not last else item.outcome
                 out.append(SummaryOut(outcome, self.summary(outcome, now)))
-            elif isinstance(item, Finished) and item.exit_code == EXIT_OK and self.build + 1 < self.builds:
+            elif isinstance(item, Finished) and item.exit_code == ExitCode.OK and self.build + 1 < self.builds:
                 out += self._next_build(now)
             else:
                 out.append(item)

@@ -40,6 +40,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import ExitCode
 from ..model.metrics import LayerMetrics, compute_layer_metrics
 from ..model.references import DEFAULT_INCREMENT_NM, Reference, flat_film
 from .auth import UNSIGNED, CellKey
@@ -67,9 +68,6 @@ from .messages import (
 from .printer_job import IDLE_READY_S
 from .scans import MAX_SCAN_ABS_NM, check_scan
 
-EXIT_OK, EXIT_FAILED = 0, 1
-#: A managed node refused its parameters (configure failed): a configuration error, like a bad parameter.
-EXIT_CONFIGURATION = 2
 #: A node heard of less recently than ``IDLE_READY_S`` plus this (s) counts as vanished in timeout reports.
 SILENCE_MARGIN_S = 1.0
 #: Topics the printer / controller must have matched readers on (beyond ``extra_subscribers``).
@@ -251,7 +249,7 @@ class SupervisorJob:
         if self.already_done:
             self.phase = "done"
             out += [Say(f"job {self.job_id} was already done: {len(self.metrics)}/{self.layers} layers"),
-                    SummaryOut("done", self.summary("done", now)), Finished(EXIT_OK)]
+                    SummaryOut("done", self.summary("done", now)), Finished(ExitCode.OK)]
         return out
 
     def _of_campaign(self) -> str:
@@ -409,7 +407,7 @@ class SupervisorJob:
             return [Say(f"{node}: {transition} done")] if self.phase == "discovery" else []
         return self.fail(f"{node} failed the lifecycle transition '{transition}'"
                          + (f": {detail}" if detail else " (see its log)"), now,
-                         exit_code=EXIT_CONFIGURATION if transition == "configure" else EXIT_FAILED)
+                         exit_code=ExitCode.BAD_INPUT if transition == "configure" else ExitCode.FAILED)
 
     # -- job control -------------------------------------------------------------------------
     def status(self, now: float) -> dict[str, Any]:
@@ -603,9 +601,9 @@ class SupervisorJob:
         return [self.send("stop"),
                 self._diag(OK, DIAG_SUPERVISOR_SUMMARY, text, layer=len(self.metrics), layers=self.layers,
                            state="done", wall_s=wall, retries=self.total_retries),
-                Say(text), SummaryOut("done", self.summary("done", now)), Finished(EXIT_OK)]
+                Say(text), SummaryOut("done", self.summary("done", now)), Finished(ExitCode.OK)]
 
-    def fail(self, reason: str, now: float, outcome: str = "failed", exit_code: int = EXIT_FAILED) -> list[Output]:
+    def fail(self, reason: str, now: float, outcome: str = "failed", exit_code: int = ExitCode.FAILED) -> list[Output]:
         self.phase = outcome
         self.failure = reason
         verb = "ABORT" if outcome == "failed" else "ABORTED (operator)"

@@ -47,11 +47,11 @@ from typing import Sequence
 from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
 from ..cell.auth import TOKEN_ENV
-from ..cell.jobdir import JobLock, JobLocked, holder_pid
+from ..cell.jobdir import RESUME_PREFIX, JobLock, JobLocked, holder_pid
 from ..laws.presets import ALGORITHMS, preset_key
 from ..model.plant import NOISE_MODES
 from ..ros import interface as ri
-from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_key
+from ..ros.bag_record import bag_parts, merged_record, save_part_key
 from ..ros.replay_config import law_params, param
 from . import campaign as camp
 from .deploy import add_deployment_options, deployment_environment, run_token

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from ..cell.auth import CellKey
+from ..cell.jobdir import JobDir
 from ..cell.record import CellRecord
 from . import interface as ri
 
@@ -112,44 +113,19 @@ def _custom_data(bag: str | os.PathLike[str], read_custom_data) -> dict[str, str
         return {}      # a bare .mcap file or a bag without metadata.yaml (killed recorder)
 
 
-RESUME_PREFIX = "resume_"
-
-
 def bag_parts(bag: str | os.PathLike[str]) -> list[Path]:
     """The bag directories of a job in recording order: ``bag`` and its ``resume_<k>`` continuations."""
-    bag = Path(bag)
-    resumes = sorted((p for p in bag.glob(f"{RESUME_PREFIX}*") if p.is_dir() and p.name[len(RESUME_PREFIX):].isdigit()),
-                     key=lambda p: int(p.name[len(RESUME_PREFIX):]))
-    return [bag, *resumes]
-
-
-KEYS_FILE = "cell/keys.json"
+    return JobDir(bag).parts()
 
 
 def save_part_key(bag: str | os.PathLike[str], part: str | os.PathLike[str], token: str) -> None:
-    """Keep the run key of the part ``part`` of job directory ``bag`` (``bag/cell/keys.json``, mode 0600).
-
-    Readers of the job directory need it to tell the cell's messages from foreign ones in the bag.
-    """
-    path = Path(bag) / KEYS_FILE
-    path.parent.mkdir(parents=True, exist_ok=True)
-    keys = json.loads(path.read_text()) if path.exists() else {}
-    keys[os.path.relpath(Path(part), Path(bag))] = token
-    tmp = path.with_suffix(".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        json.dump(keys, f)
-    os.replace(tmp, path)
+    """Keep the run key of the part ``part`` of job directory ``bag`` (:meth:`JobDir.save_part_key`)."""
+    JobDir(bag).save_part_key(part, token)
 
 
 def part_key(bag: str | os.PathLike[str], part: str | os.PathLike[str]) -> CellKey | None:
     """The run key of a part of job directory ``bag`` (``None`` when the job directory keeps none)."""
-    path = Path(bag) / KEYS_FILE
-    try:
-        token = json.loads(path.read_text()).get(os.path.relpath(Path(part), Path(bag)))
-    except (OSError, ValueError, AttributeError):
-        return None
-    return CellKey.from_hex(token) if token else None
+    return JobDir(bag).part_key(part)
 
 
 def merged_record(bag: str | os.PathLike[str], namespace: str | None, job_id: str | None = None) -> CellRecord:

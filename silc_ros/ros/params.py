@@ -25,18 +25,16 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..errors import ExitCode, InputError
 from ..model.calibration import PulseCalibration
 from ..model.kernels import DEFAULT_KERNEL_SUM_NM_PER_UM, gaussian_kernel
 from ..model.plant import NOISE_MODES, PrinterConfig
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 0, 1, 2, 130
-#: A node that ends on an unexpected exception (a bug, not bad input) exits with this code (EX_SOFTWARE).
-EXIT_INTERNAL = 70
 #: More than this many unexpected callback exceptions within the window end the node (exit code 70).
 INTERNAL_ERRORS_TOLERATED, INTERNAL_ERROR_WINDOW_S = 5, 10.0
 
 
-class ParameterError(ValueError):
+class ParameterError(InputError):
     """A parameter value is invalid (the node exits with code 2)."""
 
 
@@ -455,10 +453,10 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
             check_params_files(ros_args)
     except ParameterError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
-        return EXIT_BAD_PARAMETERS
+        return ExitCode.BAD_INPUT
     if wants_help:
         print(help_text(prog, description, specs, examples))
-        return EXIT_OK
+        return ExitCode.OK
 
     from msg_tools.dds import apply_loopback_profile
     from msg_tools.runtime import StopFlag, spin_until
@@ -467,7 +465,7 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
         apply_loopback_profile()
     except ValueError as exc:            # a bad DDS switch (ROS_DISCOVERY_SERVER, SILC_DDS_*): one line
         print(f"{prog}: {exc}", file=sys.stderr)
-        return EXIT_BAD_PARAMETERS
+        return ExitCode.BAD_INPUT
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -476,20 +474,20 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
     node = None
-    code = EXIT_OK
+    code = ExitCode.OK
     try:
         try:
             rclpy.init(args=[prog, *ros_args], context=context, signal_handler_options=SignalHandlerOptions.NO)
         except Exception as exc:  # noqa: BLE001 - rcl's argument errors (RCLError) are usage errors
             print(f"{prog}: bad ROS arguments: {_rcl_error_line(exc)}", file=sys.stderr, flush=True)
-            return EXIT_BAD_PARAMETERS
+            return ExitCode.BAD_INPUT
         try:
             node = factory(context=context)
             if hasattr(node, "autostart_transitions"):
                 node.autostart_transitions()
         except ParameterError as exc:
             print(f"{prog}: parameter error: {exc}", file=sys.stderr, flush=True)
-            return EXIT_BAD_PARAMETERS
+            return ExitCode.BAD_INPUT
         recent: list[float] = []
         while True:
             try:
@@ -500,14 +498,14 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
                 recent = [t for t in recent if now - t < INTERNAL_ERROR_WINDOW_S] + [now]
                 if len(recent) > INTERNAL_ERRORS_TOLERATED:   # a crash is a bug: its traceback, a code to restart on
                     traceback.print_exc()
-                    print(f"{prog}: internal error; exiting with code {EXIT_INTERNAL}", file=sys.stderr, flush=True)
-                    return EXIT_INTERNAL
+                    print(f"{prog}: internal error; exiting with code {ExitCode.INTERNAL}", file=sys.stderr, flush=True)
+                    return ExitCode.INTERNAL
                 print(f"{prog}: ERROR: internal error in a callback, ignored: {exc!r}", file=sys.stderr, flush=True)
-        code = int(getattr(node, "exit_code", EXIT_OK))
+        code = int(getattr(node, "exit_code", ExitCode.OK))
         if flag.stopped and not getattr(node, "done", False):
             if hasattr(node, "on_interrupt"):
                 node.on_interrupt(flag.signal_name)
-            code = EXIT_INTERRUPTED if hasattr(node, "on_interrupt") else EXIT_OK
+            code = ExitCode.INTERRUPTED if hasattr(node, "on_interrupt") else ExitCode.OK
     finally:
         if node is not None:
             node.destroy_node()

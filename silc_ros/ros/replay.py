@@ -30,6 +30,7 @@ import numpy as np
 
 from ..cell.record import CellRecord
 from ..cell.replay import ReplayComparison, compare_layers
+from ..errors import InputError
 from ..model.patterns import save_reference
 from . import interface as ri
 from .bag_record import merged_record
@@ -41,7 +42,7 @@ STARTUP_TIMEOUT_S = 60.0
 _RUNS = itertools.count(1)
 
 
-class ReplayError(ValueError):
+class ReplayError(InputError):
     """A replay that cannot start (bag unreadable, configuration missing, node refused it): one line."""
 
 

@@ -22,14 +22,16 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from ..cell.jobdir import JobDir
 from ..cell.record import CellRecord
+from ..errors import InputError
 from ..laws.presets import preset_key
 from ..model.plant import PrinterConfig
 from ..model.references import DEFAULT_INCREMENT_NM
 from .params import ParameterError, coerce, printer_config_from_values
 
 
-class ReplayConfigError(ValueError):
+class ReplayConfigError(InputError):
     """The bag does not say enough to restart the node (one line: what is missing, what to give)."""
 
 
@@ -122,13 +124,13 @@ def law_params(options: Mapping[str, Any]) -> list[str]:
 
 
 def _job_file_params(bag: Path) -> list[str] | None:
-    path = bag / "cell" / "job.json"
-    if not path.is_file():
+    job_dir = JobDir(bag)
+    if not job_dir.job_file.is_file():
         return None
     try:
-        options = json.loads(path.read_text())["options"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ReplayConfigError(f"{path} is unreadable ({exc})") from None
+        options = job_dir.read_job()["options"]
+    except InputError as exc:
+        raise ReplayConfigError(str(exc)) from None
     if options.get("pattern", "flat") != "flat" or options.get("keep_out"):
         return None          # a patterned job of this version records its law in the bag itself
     return law_params(options)
@@ -153,7 +155,7 @@ def controller_parameters(record: CellRecord, bag: str | Path, law: Sequence[str
                 f"{bag} records no controller configuration (a bag of an older silc-cell: no controller_params "
                 "in its custom_data, no cell/job.json beside it); give the law as silc-cell takes it, "
                 "e.g. --test 4, or --algorithm ho_silc --q 1,1 --s 0.03 --r 0.01")
-        params, source = from_job, f"{Path(bag) / 'cell' / 'job.json'}"
+        params, source = from_job, str(JobDir(bag).job_file)
     given = {item.partition(":=")[0] for item in params}
     grid = [param(name, record.printer_config[name]) for name in ("rows", "cols", "run_to_run")
             if name not in given and name in record.printer_config]

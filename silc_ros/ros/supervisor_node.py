@@ -32,11 +32,11 @@ from ..cell.durable_state import FileStore
 from ..cell.events import CommandOut, Diag, Finished, Say, SummaryOut, Throttle, Transition
 from ..cell.jobdir import better_summary
 from ..cell.supervisor_job import GraphView, SupervisorJob, SupervisorOptions
+from ..errors import ExitCode
 from ..model.references import DEFAULT_INCREMENT_NM
 from . import interface as ri
 from .cell_node import guarded
 from .params import (
-    EXIT_OK,
     LOG_LEVEL_SPEC,
     REFERENCE_SPECS,
     ParameterError,
@@ -126,7 +126,7 @@ class SupervisorNode(Node):
         self.job_id = job_id
         self.throttle = Throttle()
         self.done = False
-        self.exit_code = EXIT_OK
+        self.exit_code = ExitCode.OK
         self.add_on_set_parameters_callback(live_parameter_callback(self, SPECS, self._apply_live,
                                                                     lambda: "while a job runs"))
         from diagnostic_msgs.msg import DiagnosticArray
