@@ -10,7 +10,7 @@ import sys
 from typing import Sequence
 
 from . import discovery, echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
-from .runtime import RosArgsError, split_ros_args
+from .runtime import OneLineErrorParser, RosArgsError, split_ros_args
 
 DESCRIPTION = """\
 Echo, record, play and inspect ROS 2 topics and rosbag2 MCAP bags without ros2cli.
@@ -24,7 +24,7 @@ See docs/msg_tools.md."""
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (one sub-command per verb)."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="msg-tools", description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Run `msg-tools VERB --help` for the options of one verb.")

@@ -8,6 +8,7 @@ cleanly (files finalised, exit code 0).
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import signal
 import sys
@@ -20,6 +21,19 @@ from .dds import apply_loopback_profile
 
 class RosArgsError(ValueError):
     """``--ros-args`` that rcl rejects (a usage error)."""
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` of every msg-tools and silc_ros front end: no abbreviations of long options
+    (``--controller`` is never taken for ``--controller-param``), and a usage error is one line and a pointer
+    to ``--help`` (exit code 2), as ros2cli says its own errors, instead of the whole usage. Sub-parsers
+    made with ``add_subparsers`` are of the same class."""
+
+    def __init__(self, *args: Any, allow_abbrev: bool = False, **kwargs: Any) -> None:
+        super().__init__(*args, allow_abbrev=allow_abbrev, **kwargs)
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see: {self.prog} --help)\n")
 
 
 @dataclass

@@ -256,7 +256,5 @@ def test_silc_sim_builds(tmp_path, capsys):
                           (["--builds", "2", "--b2b-iterations", "0"], "iterations must be an integer >= 1"),
                           (["--builds", "2", "--b2b-model", "h0", "--b2b-roughness-weight", "3"],
                            "--b2b-roughness-weight needs --b2b-model lpv")):
-        with pytest.raises(SystemExit) as exit_info:
-            sim.main(argv)
-        assert exit_info.value.code == 2
+        assert sim.main(argv) == 2
         assert message in capsys.readouterr().err

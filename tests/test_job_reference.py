@@ -89,8 +89,9 @@ def test_job_reference_is_what_silc_sim_builds(pattern, tmp_path):
         argv = ["--pattern", pattern, "--grid", "20x24"] + (["--keep-out", keep_out] if keep_out else [])
         args = build_parser().parse_args(argv)
         assert_same_reference(reference_from_args(args, (20, 24)), job_reference(pattern, (20, 24), 150.0, keep_out))
-    with pytest.raises(ValueError, match="keep-out mask"):
-        job_reference(pattern, (20, 20), 150.0, str(tmp_path / "mask.npy"))
+    # a mask of another size than the grid is resampled to it, as a heightmap is (nearest neighbour)
+    resampled = job_reference(pattern, (10, 12), 150.0, str(tmp_path / "mask.npy")).keep_out_mask
+    np.testing.assert_array_equal(resampled, mask[::2, ::2] > 0)
 
 
 def test_a_flat_pattern_designs_and_measures_like_the_flat_film():

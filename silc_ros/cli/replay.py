@@ -14,15 +14,20 @@ import argparse
 import sys
 from typing import Sequence
 
-from ..laws.presets import ALGORITHMS
-from .options import parse_float_list, parse_node_param, parse_test
-
-EXIT_DIFFERS, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
+from ..errors import ExitCode, InputError
+from .options import (
+    add_law_options,
+    add_namespace_option,
+    design_options,
+    law_option_names,
+    make_parser,
+    parse_node_param,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="silc-cell replay", formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = make_parser(
+        "silc-cell replay",
         description="Replay a recorded cell job into a fresh node and compare its outputs with the bag's.\n\n"
                     "controller: the recorded scans go in, the maps (µs) are compared; printer: the recorded\n"
                     "maps go in, the scans (nm) are compared. The node is started with the recorded\n"
@@ -40,18 +45,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=0.0, metavar="T",
                    help="largest absolute difference that agrees, in the outputs' unit: µs for the controller's "
                         "maps, nm for the printer's scans (default 0: bit for bit)")
-    p.add_argument("--namespace", help="the cell's namespace in the bag, e.g. cell1 (default: the only one)")
+    add_namespace_option(p, default=None, help="the cell's ROS namespace in the bag, e.g. cell1 (default: the only "
+                                               "one); --ros-args -r __ns:=/cell1 means the same")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="wait for each answer of the node, s (default 30)")
     law = p.add_argument_group("law (controller only; replaces the recorded one, needed for bags that do not "
-                               "record it)")
-    law.add_argument("--test", type=parse_test, help="seed A Table 1 preset 1..6")
-    law.add_argument("--algorithm", choices=ALGORITHMS, help="law (with --q/--s/--r, or a preset's variant)")
-    law.add_argument("--q", type=parse_float_list, help="error weights q_Δe,q_1,...,q_N")
-    law.add_argument("--s", type=parse_float_list, help="input weights s_1..s_N")
-    law.add_argument("--r", type=parse_float_list, help="input-change weights r_1..r_N")
-    law.add_argument("--terminal", type=float, help="terminal weight P_N")
-    law.add_argument("--n-mpc", type=int, help="SILC-MPC horizon")
+                               "record it; the same options as silc-cell's)")
+    add_law_options(law)
     law.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE", type=parse_node_param,
                      help="further controller_node parameter, repeatable")
     return p
@@ -60,9 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
 def law_override(args: argparse.Namespace) -> list[str]:
     """The controller parameters of the law options given (none: the recorded law)."""
     from ..ros.replay_config import law_params
-    names = ("test", "algorithm", "q", "s", "r", "terminal", "n_mpc")
+    names = law_option_names()
     if all(getattr(args, name) is None for name in names) and not args.controller_param:
         return []
+    design_options(args)          # the law options mean what they mean in silc-cell (InputError otherwise)
     return law_params({name: getattr(args, name) for name in names} | {"controller_param": args.controller_param})
 
 
@@ -71,20 +72,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..ros.replay import ReplayError, ReplayInterrupted, replay_bag
     if not (args.tol >= 0 and args.timeout > 0):
         print("silc-cell replay: --tol must be >= 0 and --timeout positive", file=sys.stderr)
-        return EXIT_BAD_ARGS
-    law = law_override(args)
+        return ExitCode.BAD_INPUT
+    try:
+        law = law_override(args)
+    except InputError as exc:
+        print(f"silc-cell replay: {exc}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
     if law and args.node != "controller":
         print("silc-cell replay: the law options apply to --node controller only", file=sys.stderr)
-        return EXIT_BAD_ARGS
+        return ExitCode.BAD_INPUT
     try:
         comparison = replay_bag(args.bag, args.node, tol=args.tol, namespace=args.namespace, law=law,
                                 timeout_s=args.timeout, say=lambda text: print(text, flush=True))
     except ReplayInterrupted as exc:
         print(f"silc-cell replay: {exc}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
     except ReplayError as exc:
         print(f"silc-cell replay: {exc}", file=sys.stderr)
-        return EXIT_BAD_ARGS
+        return ExitCode.BAD_INPUT
     print(comparison.table(), flush=True)
     return comparison.exit_code
 

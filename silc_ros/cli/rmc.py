@@ -34,8 +34,10 @@ from ..analysis.rmc import (
     rmc_map,
 )
 from ..analysis.worst_vertex import worst_vertex
+from ..errors import ExitCode, InputError
 from ..laws.presets import preset, preset_key
 from ..model.kernels import gaussian_kernel, kernel_transfer
+from .options import TESTS, add_grid_option, add_seed_options, make_parser, parse_tests, seed_list, user_input
 
 EPILOG = """\
 units: kernels and bounds in nm of height per µm of input f; r_int, r_max in nm/µm and, in
@@ -54,8 +56,7 @@ examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="silc-rmc", description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = make_parser("silc-rmc", description=__doc__, epilog=EPILOG)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--map", action="store_true", help="sweep r and s on a log grid (seed B Fig. 4a)")
     mode.add_argument("--run-to-run", action="store_true",
@@ -63,45 +64,48 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--layer-stability", action="store_true",
                       help="layer-to-layer spectral radius of HO-SILC / SILC-MPC presets")
     design = parser.add_argument_group("design (NO-SILC weights, seed B Sec. VII-B)")
-    design.add_argument("--q", type=float, default=1.0, help="error weight (default 1; the map keeps it fixed)")
-    design.add_argument("--s", type=float, default=1e-2, help="input weight (default 1e-2)")
-    design.add_argument("--r", type=float, default=1e-3, help="input-change weight (default 1e-3)")
+    design.add_argument("--q", type=float, default=1.0, help="error weight, dimensionless (default 1; the map keeps "
+                                                             "it fixed)")
+    design.add_argument("--s", type=float, default=1e-2, help="input weight, dimensionless (default 1e-2)")
+    design.add_argument("--r", type=float, default=1e-3, help="input-change weight, dimensionless (default 1e-3)")
     bounds = parser.add_argument_group("interval plant (seed B Sec. III-A, VII-A)")
     bounds.add_argument("--sigma", type=float, default=DEFAULT_TAP_SIGMA_NM_PER_UM,
                         help=f"per-tap standard deviation σ, nm/µm (default {DEFAULT_TAP_SIGMA_NM_PER_UM:g})")
-    bounds.add_argument("--sigma-level", type=float,
-                        help="bounds h0 ∓ aσ with a = this (default 1, and 3 for --plant vertex; the map draws "
+    bounds.add_argument("--sigma-level", type=float, metavar="A",
+                        help="bounds h0 ∓ aσ with a = A, in σ (default 1, and 3 for --plant vertex; the map draws "
                              "1, 2, 3)")
-    bounds.add_argument("--bounds-file", type=Path,
-                        help="explicit bounds: .json {\"lower\": [[..]], \"upper\": [[..]]} or .npz; overrides σ")
+    bounds.add_argument("--bounds-file", type=Path, metavar="FILE",
+                        help="explicit bounds, nm/µm: .json {\"lower\": [[..]], \"upper\": [[..]]} or .npz; "
+                             "overrides σ")
     grid = parser.add_argument_group("grid and kernel")
-    grid.add_argument("--rows", type=int, default=100, help="grid rows M (default 100)")
-    grid.add_argument("--cols", type=int, default=100, help="grid columns N (default 100)")
-    grid.add_argument("--kernel-size", type=int, default=5, help="side of the default Gaussian kernel h0 (default 5)")
+    add_grid_option(grid, sides=True)
+    grid.add_argument("--kernel-size", type=int, default=5, metavar="PX",
+                      help="side of the default Gaussian kernel h0, pixels (default 5)")
     sweep = parser.add_argument_group("--map")
-    sweep.add_argument("--points", type=int, default=201, help="grid points per weight (default 201)")
+    sweep.add_argument("--points", type=int, default=201, metavar="N", help="grid points per weight (default 201)")
     sweep.add_argument("--weight-range", type=float, nargs=2, default=(1e-10, 1e10), metavar=("LOW", "HIGH"),
-                       help="range of r and s (default 1e-10 1e10)")
+                       help="range of r and s, dimensionless (default 1e-10 1e10)")
     sweep.add_argument("--designs", default="run-to-run",
                        help="designs to overlay, 's,r;s,r;...', 'run-to-run' (the --run-to-run set), 'vertex' "
                             "(the --plant vertex set) or 'none'")
     r2r = parser.add_argument_group("--run-to-run")
-    r2r.add_argument("--iterations", type=int, default=30, help="iterations per run (default 30)")
-    r2r.add_argument("--seeds", default="0,1,2", help="comma-separated printer seeds (default 0,1,2)")
+    r2r.add_argument("--iterations", type=int, default=30, metavar="N", help="iterations per run (default 30)")
+    add_seed_options(r2r, several="printer seeds, e.g. 0-2 or 0,1,2 (default 0,1,2)")
     r2r.add_argument("--plant", choices=("iid", "vertex"), default="iid",
                      help="iid: every droplet's taps i.i.d. in h0 ± aσ each iteration; vertex: the worst vertex of "
                           "h0 ± (a - b)σ for --target, the same every iteration, plus i.i.d. ± bσ (default iid)")
-    r2r.add_argument("--iid-level", type=float, default=0.25,
+    r2r.add_argument("--iid-level", type=float, default=0.25, metavar="B",
                      help="b, the i.i.d. part of --plant vertex, in σ (default 0.25)")
     r2r.add_argument("--target", default="1e-4,1e-2", metavar="S,R",
                      help="NO-SILC design the vertex is the worst for (default seed B's far design 1e-4,1e-2)")
     layer = parser.add_argument_group("--layer-stability")
-    layer.add_argument("--tests", default="1,2,3,4,5,6", help="seed A Table 1 presets (default 1-6)")
-    layer.add_argument("--circle-points", type=int, default=64,
+    layer.add_argument("--tests", type=parse_tests, default=list(TESTS), metavar="TESTS",
+                       help="Table 1 tests of Afkhami et al. 2022, e.g. 1-3 or 1,4 (default 1-6)")
+    layer.add_argument("--circle-points", type=int, default=64, metavar="N",
                        help="points on the plant-error circle |ΔH| = r_int per bin (default 64)")
     out = parser.add_argument_group("output")
-    out.add_argument("--json", type=Path, help="write every figure to this JSON file")
-    out.add_argument("--plot", type=Path, help="write the figure of the mode to this PNG")
+    out.add_argument("--json", type=Path, metavar="FILE", help="write every figure to this JSON file")
+    out.add_argument("--plot", type=Path, metavar="PNG", help="write the figure of the mode to this PNG")
     return parser
 
 
@@ -119,9 +123,7 @@ def _interval(args, level: float | None = None) -> IntervalKernel:
 
 
 def _shape(args) -> tuple[int, int]:
-    if args.rows < 1 or args.cols < 1:
-        raise ValueError("--rows and --cols must be positive")
-    return (args.rows, args.cols)
+    return tuple(args.grid)
 
 
 def _write_json(path: Path | None, payload: dict) -> None:
@@ -222,9 +224,9 @@ def run_map(args) -> int:
 def run_run_to_run(args) -> int:
     from ..analysis.run_to_run import format_table, plot_run_to_run, run_experiment
 
-    seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
+    seeds = tuple(seed_list(args, [0, 1, 2]))
     if args.iterations < 2 or not seeds:
-        raise ValueError("need --iterations >= 2 and at least one seed")
+        raise InputError("need --iterations >= 2 and at least one seed")
     from ..model.plant import PrinterConfig
 
     try:
@@ -232,9 +234,9 @@ def run_run_to_run(args) -> int:
     except ValueError:
         target = ()
     if len(target) != 2:
-        raise ValueError(f"--target must be S,R (two numbers), got {args.target!r}")
+        raise InputError(f"--target must be S,R (two numbers), got {args.target!r}")
     level = _sigma_level(args)
-    base = PrinterConfig(rows=args.rows, cols=args.cols, kernel=gaussian_kernel(args.kernel_size))
+    base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], kernel=gaussian_kernel(args.kernel_size))
     begin = time.perf_counter()
     result = run_experiment(q=args.q, sigma=args.sigma, level=level, iterations=args.iterations,
                             seeds=seeds, base=base, plant=args.plant, iid_level=args.iid_level, target=target)
@@ -259,7 +261,7 @@ def run_layer_stability(args) -> int:
     shape = _shape(args)
     kernel = gaussian_kernel(args.kernel_size)
     radii = tuple(IntervalKernel.from_sigma(kernel, args.sigma, a).r_int for a in SIGMA_LEVELS)
-    names = [preset_key(t) for t in args.tests.split(",") if t.strip()]
+    names = [preset_key(t) for t in args.tests]
     reports, maps = [], {}
     print(f"layer-to-layer loop on ({shape[0]}x{shape[1]}), plant-error discs |ΔH| ≤ r_int(aσ) = "
           + ", ".join(f"{r:g}" for r in radii) + " nm/µm")
@@ -286,17 +288,17 @@ def run_layer_stability(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    run = run_map if args.map else run_run_to_run if args.run_to_run else \
+        run_layer_stability if args.layer_stability else run_single
     try:
-        if args.map:
-            return run_map(args)
-        if args.run_to_run:
-            return run_run_to_run(args)
-        if args.layer_stability:
-            return run_layer_stability(args)
-        return run_single(args)
-    except (ValueError, OSError, KeyError) as error:
+        with user_input():
+            return run(args)
+    except InputError as error:
         print(f"silc-rmc: error: {error}", file=sys.stderr)
-        return 2
+        return ExitCode.BAD_INPUT
+    except OSError as error:                 # a --bounds-file that cannot be read
+        print(f"silc-rmc: error: cannot read {error.filename}: {error.strerror}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
 
 
 if __name__ == "__main__":

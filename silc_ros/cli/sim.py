@@ -2,12 +2,11 @@
 
 Examples
 --------
-    silc-sim --test 4                          # SILC-MPC, seed A Table 1 test 4, 25 layers
-    silc-sim --controller ho_silc --q 0.2 0.98 --s 0.03 --r 0.01 --layers 40
-    silc-sim --compare 1,2,3,4,5,6 --seeds 0-9 --plot out/compare.png --json out/compare.json
-    silc-sim --controller silc_mpc_constrained --q 0.58 0.58 0.58 --s 0.021 0.021 --r 0.007 0.007 \
-             --terminal 1 --pattern pad --margin-weight 0.5     # weight margin errors half as much as film
-    silc-sim --controller silc_mpc_constrained ... --pattern pad --roughness-weight 2   # film variance in the cost
+    silc-sim --test 4                          # SILC-MPC, Table 1 test 4 of Afkhami et al. 2022, 25 layers
+    silc-sim --law ho_silc --q 0.2 0.98 --s 0.03 --r 0.01 --layers 40   # or --q 0.2,0.98 ...
+    silc-sim --compare 1-6 --seeds 0-9 --plot out/compare.png --json out/compare.json
+    silc-sim --test 4 --law silc_mpc_constrained --pattern pad --margin-weight 0.5   # margin errors weigh half
+    silc-sim --test 4 --law silc_mpc_constrained --pattern pad --roughness-weight 2  # film variance in the cost
     silc-sim --test 4 --builds 5 --seeds 0-4 --quiet     # a campaign: 5 builds, learning from build to build
     silc-sim --test 4 --builds 5 --pattern pad --b2b-roughness-weight 20   # smoother film, more total error
     silc-sim --test 4 --builds 3 --b2b-model h0 --b2b-input-weight 0.1 --json out/campaign.json
@@ -21,100 +20,77 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ExitCode, InputError
 from ..laws.build_to_build import BuildToBuildOptions
 from ..laws.build_to_build_lpv import LpvBuildToBuildOptions
 from ..laws.design import DesignOptions, build_design
-from ..laws.presets import ALGORITHMS
 from ..loop.campaign import CampaignResult, learner_options, run_campaign
 from ..loop.controller import UpdateInfo
 from ..loop.simulator import SimulationResult, simulate
 from ..model.metrics import LayerMetrics
-from ..model.patterns import PATTERNS, job_reference, read_error_weights
-from ..model.plant import NOISE_MODES, PrinterConfig
+from ..model.patterns import job_reference, read_error_weights
+from ..model.plant import PrinterConfig
 from ..model.references import DEFAULT_INCREMENT_NM, Reference
-from .options import add_campaign_arguments, parse_grid, parse_int_list
+from .options import (
+    add_campaign_arguments,
+    add_grid_option,
+    add_law_options,
+    add_pattern_options,
+    add_printer_options,
+    add_seed_options,
+    make_parser,
+    parse_tests,
+    seed_list,
+    user_input,
+)
+from .options import design_options as law_design_options
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="silc-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    law = parser.add_argument_group("update law (choose a preset or give weights)")
-    law.add_argument("--test", type=int, choices=range(1, 7), metavar="N",
-                     help="seed A Table 1 preset: 1-3 HO-SILC, 4-6 SILC-MPC (default 4)")
-    law.add_argument("--controller", choices=ALGORITHMS, help="law for explicit weights --q --s --r")
-    law.add_argument("--q", type=float, nargs="+", help="[q_Δe, q_1, ..., q_N] (no_silc: one value q)")
-    law.add_argument("--s", type=float, nargs="+", help="input weights [s_1..s_N]")
-    law.add_argument("--r", type=float, nargs="+", help="input-change weights [r_1..r_N]")
-    law.add_argument("--terminal", type=float,
-                     help="terminal cost P_N (silc_mpc and silc_mpc_constrained; default: the preset's, 0 with "
-                          "explicit weights)")
-    law.add_argument("--compare", type=parse_int_list, metavar="1,2,...",
-                     help="run several presets on the same seeds, plot them together, print a table")
+    parser = make_parser("silc-sim", description=__doc__)
+    law = parser.add_argument_group("update law (one rule in every tool: --test N, or --law with --q --s --r)")
+    add_law_options(law)
+    law.add_argument("--compare", type=parse_tests, metavar="TESTS",
+                     help="run several Table 1 tests (e.g. 1-6 or 2,4) on the same seeds, plot them together, "
+                          "print a table")
     job = parser.add_argument_group("job")
-    job.add_argument("--layers", type=int, default=25, help="layers to print (default 25)")
-    job.add_argument("--grid", type=parse_grid, default=(100, 100), help="pixels MxN at 1 µm pitch (default 100x100)")
-    job.add_argument("--seed", type=int, default=0, help="random seed of the printer (default 0)")
-    job.add_argument("--seeds", type=parse_int_list, help="several seeds, e.g. 0-9 (table shows means)")
-    job.add_argument("--pattern", default="flat",
-                     help=f"desired topography: one of {', '.join(PATTERNS)} ('-' or '_'), or a .npy / grayscale "
-                          ".png heightmap (full scale = --increment per layer, black = no film), or a .npz "
-                          "reference (silc-cell's DIR/cell/reference.npz); default flat")
-    job.add_argument("--keep-out", type=Path, metavar="FILE",
-                     help=".npy/.png mask (nonzero = nothing may be printed); needs silc_mpc or silc_mpc_constrained")
-    job.add_argument("--increment", type=float, default=DEFAULT_INCREMENT_NM,
+    job.add_argument("--layers", type=int, default=25, metavar="L", help="layers to print (default 25)")
+    add_grid_option(job)
+    add_seed_options(job, several="several seeds, e.g. 0-9 or 0,3,5 (the table shows their means)")
+    add_pattern_options(job, reference_file=True)
+    job.add_argument("--increment", type=float, default=DEFAULT_INCREMENT_NM, metavar="NM",
                      help="desired increment per layer at full scale, nm (default 150)")
-    weight = job.add_mutually_exclusive_group()
-    weight.add_argument("--margin-weight", type=float, metavar="M",
-                        help="silc_mpc_constrained only: weight in [0, 1] of the predicted height errors OFF the "
-                             "film (the pattern's zero-target margin and keep-out pixels) relative to the film (1) "
-                             "in the cost (8). 1 = every pixel alike (today's cost, the default); smaller lets the "
-                             "optimiser over-print into the margin to keep the film edge full: lower film roughness, "
-                             "more material outside the film (higher total error). No effect on a flat film")
-    weight.add_argument("--error-weights", type=Path, metavar="FILE",
-                        help="silc_mpc_constrained only: explicit spatial error weight W(x, y) >= 0, dimensionless, "
-                             "one value per pixel (.npy; or grayscale .png, white = 1); multiplies every predicted "
-                             "error of the cost (8) pixel by pixel")
-    job.add_argument("--roughness-weight", type=float, metavar="L", default=0.0,
-                     help="silc_mpc_constrained only: weight L >= 0 (dimensionless) of the film variance of every "
-                          "predicted error, added to the cost (8): L * n_film * (film roughness)^2 (eq. R1 of "
-                          "docs/constrained.md). 0 = none (default); larger gives a flatter film and more "
-                          "material outside it (higher total error). Combines with --margin-weight/--error-weights")
     add_campaign_arguments(parser, "print the same part K times on fresh substrates; from build 2 on every layer "
                                    "gets what the learner learned from the previous builds")
     plant = parser.add_argument_group("printer model")
     defaults = PrinterConfig()
-    plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance,
-                       help="variance of the iteration-varying kernel noise, relative to each tap (default 0.2)")
-    plant.add_argument("--noise-mode", choices=NOISE_MODES, default=defaults.noise_mode,
-                       help="one noisy kernel per layer, per droplet, or uniform within interval bounds")
-    plant.add_argument("--repetitive-error", type=float, default=defaults.repetitive_error,
-                       help="repetitive model error Δh_rep = value·h0 (default 0.1)")
-    plant.add_argument("--spreading", type=float, default=defaults.spreading_per_nm,
+    add_printer_options(plant)
+    plant.add_argument("--noise-variance", type=float, default=defaults.noise_variance, metavar="V",
+                       help="variance of the iteration-varying kernel noise, relative to each tap, dimensionless "
+                            "(default %(default)s)")
+    plant.add_argument("--repetitive-error", type=float, default=defaults.repetitive_error, metavar="A",
+                       help="repetitive model error Δh_rep = A·h0, dimensionless (default %(default)s)")
+    plant.add_argument("--spreading", type=float, default=defaults.spreading_per_nm, metavar="K",
                        help="LPV spreading toward lower neighbours, 1/nm (default %(default)s)")
-    plant.add_argument("--scan-noise", type=float, default=defaults.scan_noise_nm,
+    plant.add_argument("--scan-noise", type=float, default=defaults.scan_noise_nm, metavar="NM",
                        help="AFM measurement noise std, nm (default %(default)s)")
     out = parser.add_argument_group("output")
-    out.add_argument("--json", type=Path, help="write {config, layers: [...]} (compare: one entry per run)")
-    out.add_argument("--plot", type=Path,
-                     help="PNG report: seed A Fig. 4 panels (a)-(d) of every run, and pictures of the (first) run's "
-                          "part: heightmaps of the first, a middle and the last layer (nm), the total-error map, a "
-                          "cross-section against the reference, the reference of a pattern, a 3-D view")
+    out.add_argument("--json", type=Path, metavar="FILE",
+                     help="write {config, layers: [...]} (compare: one entry per run)")
+    out.add_argument("--plot", type=Path, metavar="PNG",
+                     help="PNG report: the panels (a)-(d) of Fig. 4 of Afkhami et al. 2022 of every run, and "
+                          "pictures of the (first) run's part: heightmaps of the first, a middle and the last "
+                          "layer (nm), the total-error map, a cross-section against the reference, the reference "
+                          "of a pattern, a 3-D view")
     out.add_argument("--quiet", action="store_true", help="no progress line per layer")
     return parser
 
 
 def design_options(args: argparse.Namespace, test: int | None = None) -> DesignOptions:
-    """The law of the command line (``test`` overrides ``--test``, for ``--compare``)."""
+    """The law of the command line (``test`` overrides ``--test``, for ``--compare``); :class:`InputError`."""
     weight_map = None if args.error_weights is None else read_error_weights(args.error_weights)
-    explicit = args.controller is not None
-    if test is None and explicit and args.test is not None:
-        raise ValueError("give either --test or --controller with weights, not both")
-    if explicit and not (args.q and args.s and args.r):
-        raise ValueError("--controller needs --q, --s and --r")
-    return DesignOptions(preset=test if test is not None else (None if explicit else (args.test or 4)),
-                         algorithm=args.controller, q=args.q, s=args.s, r=args.r, terminal=args.terminal,
-                         margin_weight=args.margin_weight, error_weight_map=weight_map,
-                         roughness_weight=args.roughness_weight)
+    return law_design_options(args, test, margin_weight=args.margin_weight, error_weight_map=weight_map,
+                              roughness_weight=args.roughness_weight or 0.0)
 
 
 def reference_from_args(args: argparse.Namespace, shape: tuple[int, int]) -> Reference:
@@ -228,28 +204,40 @@ def build_to_build_options(args: argparse.Namespace) -> LpvBuildToBuildOptions |
                            roughness_weight=args.b2b_roughness_weight, iterations=args.b2b_iterations)
 
 
+def _prepare(args: argparse.Namespace):
+    """``(designs, seeds, printer, reference, learner)`` of the command line, every option checked."""
+    if args.layers < 1:
+        raise InputError("--layers must be at least 1")
+    options = [design_options(args, n) for n in args.compare] if args.compare else [design_options(args)]
+    seeds = seed_list(args)
+    base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
+                         noise_mode=args.noise_mode or PrinterConfig.noise_mode,
+                         repetitive_error=args.repetitive_error, spreading_per_nm=args.spreading,
+                         scan_noise_nm=args.scan_noise)
+    reference = reference_from_args(args, args.grid)
+    designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
+    b2b = None
+    if args.builds is not None:
+        if args.builds < 1:
+            raise InputError("--builds must be at least 1")
+        if args.plot and (len(designs) > 1 or len(seeds) > 1):
+            raise InputError("--plot with --builds draws one campaign (one law, one seed); use "
+                             "benchmarks/compare_builds.py for several")
+        b2b = build_to_build_options(args)
+    return designs, seeds, base, reference, b2b
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
-        if args.layers < 1:
-            raise ValueError("--layers must be at least 1")
-        options = [design_options(args, n) for n in args.compare] if args.compare else [design_options(args)]
-        seeds = args.seeds or [args.seed]
-        base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
-                             noise_mode=args.noise_mode, repetitive_error=args.repetitive_error,
-                             spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
-        reference = reference_from_args(args, args.grid)
-        designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
-        if args.builds is not None:
-            if args.builds < 1:
-                raise ValueError("--builds must be at least 1")
-            if args.plot and (len(designs) > 1 or len(seeds) > 1):
-                raise ValueError("--plot with --builds draws one campaign (one law, one seed); use "
-                                 "benchmarks/compare_builds.py for several")
-            b2b = build_to_build_options(args)
-    except (ValueError, OSError) as error:
-        parser.error(str(error))
+        with user_input():
+            designs, seeds, base, reference, b2b = _prepare(args)
+    except InputError as error:
+        print(f"silc-sim: error: {error}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    except OSError as error:                  # a pattern, mask or weights file that cannot be read
+        print(f"silc-sim: error: cannot read {error.filename}: {error.strerror}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
     if args.builds is not None:
         return run_builds(args, designs, seeds, base, reference, b2b)
     runs: dict[str, list[SimulationResult]] = {}

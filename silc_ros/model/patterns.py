@@ -415,7 +415,8 @@ def job_reference(pattern: str, shape: tuple[int, int], increment_nm: float = DE
     increment_nm : float
         Desired increment per layer at full scale (nm).
     keep_out : path, optional
-        ``.npy`` / ``.png`` mask of the grid's shape, nonzero = nothing may be printed.
+        ``.npy`` / ``.png`` mask, nonzero = nothing may be printed; like a heightmap, a mask of
+        another size than the grid is resampled to it (nearest neighbour).
     """
     name = pattern_name(pattern)
     if name.lower().endswith(REFERENCE_SUFFIX):
@@ -428,10 +429,10 @@ def job_reference(pattern: str, shape: tuple[int, int], increment_nm: float = DE
     else:
         reference = pattern_reference(name, shape, increment_nm)
     if keep_out:
-        mask, _ = read_gray_image(keep_out)
-        if mask.shape != tuple(shape):
-            raise ValueError(f"keep-out mask {mask.shape} does not match the grid {tuple(shape)}")
-        reference = with_keep_out(reference, mask > 0)
+        mask = read_gray_image(keep_out)[0] > 0
+        if mask.shape != tuple(shape):      # as a heightmap of another size: nearest neighbour
+            mask = _resample_nearest(mask, _check_shape(shape))
+        reference = with_keep_out(reference, mask)
     return reference
 
 

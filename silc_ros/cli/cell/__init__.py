@@ -46,18 +46,27 @@ from msg_tools.bag_writer import BagExistsError, prepare_bag_dir
 
 from ...cell.jobdir import JobDir, JobLock, JobLocked, holder_pid
 from ...errors import ExitCode, InputError
-from ...laws.presets import ALGORITHMS
-from ...model.plant import NOISE_MODES
 from ...ros import interface as ri
 from ...ros.bag_record import bag_parts, merged_record  # noqa: F401 - the readers of a job directory, re-exported
 from .. import campaign as camp
 from ..deploy import add_deployment_options, deployment_environment, run_token
-from ..options import add_campaign_arguments, parse_float_list, parse_grid, parse_node_param, parse_test
+from ..options import (
+    add_campaign_arguments,
+    add_grid_option,
+    add_law_options,
+    add_namespace_option,
+    add_pattern_options,
+    add_printer_options,
+    add_seed_options,
+    make_parser,
+    parse_node_param,
+)
 from .job import Job, apply_run_defaults, complete_parts, load_resume, save_reference, validate_job, write_job_file
 from .launch import (
     NODES,
     bag_compression,
     cell_commands,
+    check_foxglove_port,
     foxglove_command,
     foxglove_layout_json,
     namespace_path,
@@ -71,14 +80,15 @@ _part_pictures, _write_report = part_pictures, write_job_report
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="silc-cell", formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = make_parser(
+        "silc-cell",
         description="Run one e-jet printer cell job (printer, controller, supervisor, recorder as separate "
-                    "ROS 2 processes),\nrecord it to an MCAP bag and write the seed A Fig. 4 report.",
+                    "ROS 2 processes),\nrecord it to an MCAP bag and write its report (the panels of Fig. 4 of "
+                    "Afkhami et al. 2022).",
         epilog="examples:\n  silc-cell --test 4 --layers 25 --seed 0 --bag out/cell_test4 --force\n"
                "  silc-cell --test 2 --grid 48x48 --namespace cell1 --bag out/c1 --report out/c1.png\n"
-               "  silc-cell --algorithm no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n"
-               "  silc-cell --algorithm silc_mpc_constrained --pattern pad --margin-weight 0.2 --bag out/pad --force\n"
+               "  silc-cell --law no_silc --q 1 --s 0.03 --r 0.01 --bag out/nosilc\n"
+               "  silc-cell --test 4 --law silc_mpc_constrained --pattern pad --margin-weight 0.2 --bag out/pad\n"
                "  silc-cell --pattern stopping-staircase --grid 48x48 --bag out/stairs --force\n"
                "  silc-cell --builds 3 --pattern pad --layers 25 --bag out/pad_campaign --force   # a print campaign\n"
                "  silc-cell replay out/pad --node controller      # regression: recompute the maps from the bag\n"
@@ -90,60 +100,45 @@ def build_parser() -> argparse.ArgumentParser:
                "  silc-cell --nodes supervisor,recorder --discovery-server 10.0.0.3:11811 --bag out/j   # host C\n\n"
                "DDS runs on loopback unless --discovery-server / --peers (or ROS_DISCOVERY_SERVER, SILC_DDS_PEERS) "
                "select a cell across hosts; SILC_DDS_LOOPBACK=0 leaves DDS to you. ROS_DOMAIN_ID is honoured.")
-    p.add_argument("--test", default="4", type=parse_test,
-                   help="seed A Table 1 preset 1..6 (default 4: SILC-MPC N=2 P_N=1)")
-    p.add_argument("--layers", type=int, default=25, help="layers of the job (default 25)")
-    p.add_argument("--seed", type=int, default=0, help="printer random seed (default 0)")
-    p.add_argument("--bag", help="bag directory to write (default out/cell-<job id>)")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty bag directory")
-    p.add_argument("--namespace", default="", help="ROS namespace of the cell, e.g. cell1 (default: root)")
-    p.add_argument("--report", help="PNG report path (default <bag>/report.png)")
-    p.add_argument("--no-report", action="store_true", help="do not write the PNG report")
-    p.add_argument("--grid", type=parse_grid, default=(100, 100), metavar="ROWSxCOLS", help="grid (default 100x100)")
-    p.add_argument("--algorithm", choices=ALGORITHMS,
-                   help="law: with --q/--s/--r any of these; with a preset its own law or silc_mpc_constrained")
-    p.add_argument("--q", type=parse_float_list, help="error weights q_Δe,q_1,...,q_N (with --s and --r)")
-    p.add_argument("--s", type=parse_float_list, help="input weights s_1..s_N")
-    p.add_argument("--r", type=parse_float_list, help="input-change weights r_1..r_N")
-    p.add_argument("--terminal", type=float, help="terminal weight P_N")
-    p.add_argument("--n-mpc", type=int, help="SILC-MPC horizon (checked against the weights)")
-    p.add_argument("--pattern", default="flat", metavar="PATTERN",
-                   help="desired topography, as silc-sim --pattern: flat, pad, ring, staircase, stopping-staircase, "
-                        "or a .npy / grayscale .png heightmap (full scale = 150 nm per layer, black = no film); "
-                        "recorded in the bag (job_reference) and kept with the job for --resume (default flat)")
-    p.add_argument("--keep-out", metavar="MASK",
-                   help=".npy/.png mask of the grid, nonzero = nothing may be printed there (needs silc_mpc, "
-                        "i.e. --test 4..6, or silc_mpc_constrained)")
-    weights = p.add_mutually_exclusive_group()
-    weights.add_argument("--margin-weight", type=float, metavar="M",
-                         help="silc_mpc_constrained: weight in [0, 1] of the predicted errors off the film (eq. W1)")
-    weights.add_argument("--error-weights", metavar="FILE",
-                         help="silc_mpc_constrained: explicit error weight W(x, y) >= 0, .npy or grayscale .png "
-                              "(white = 1), one value per pixel")
-    p.add_argument("--roughness-weight", type=float, metavar="L",
-                   help="silc_mpc_constrained: weight L >= 0 of the film variance of every predicted error (eq. R1)")
-    p.add_argument("--noise-mode", choices=NOISE_MODES, help="printer kernel noise mode")
-    p.add_argument("--run-to-run", action="store_true", help="seed B run-to-run mode")
+    law = p.add_argument_group("update law (one rule in every tool: --test N, or --law with --q --s --r)")
+    add_law_options(law)
+    job = p.add_argument_group("job")
+    job.add_argument("--layers", type=int, default=25, metavar="L", help="layers of the job (default 25)")
+    add_grid_option(job)
+    add_seed_options(job)
+    add_namespace_option(job)
+    add_pattern_options(job)
+    job.add_argument("--run-to-run", action="store_true",
+                     help="the run-to-run experiment of Altın et al. (Sec. VII): every layer is one iteration "
+                          "printed on a fresh substrate")
+    add_printer_options(job)
+    out = p.add_argument_group("bag and report")
+    out.add_argument("--bag", metavar="DIR", help="job directory to write, a rosbag2 bag (default out/cell-<job id>)")
+    out.add_argument("--force", action="store_true", help="overwrite a non-empty bag directory")
+    out.add_argument("--report", metavar="PNG", help="PNG report path (default DIR/report.png)")
+    out.add_argument("--no-report", action="store_true", help="do not write the PNG report")
     p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=parse_node_param,
                    help="extra printer_node parameter, repeatable, checked by the node (printer_node --help), "
                         "e.g. interval_halfwidth:=0.25 or kernel_offset:=[...] (25 taps, nm/µm)")
     p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE", type=parse_node_param,
                    help="extra controller_node parameter, repeatable (controller_node --help), "
                         "e.g. first_pulse_width_us:=700.0")
-    p.add_argument("--job-id", help="job id (default generated)")
-    p.add_argument("--layer-timeout", type=float, help="supervisor wait per layer, s (default 10; kept by --resume)")
-    p.add_argument("--max-retries", type=int, help="re-publication requests per layer (default 3; kept by --resume)")
-    p.add_argument("--state-dir", help="durable node state directory (default <bag>/cell/state)")
+    p.add_argument("--job-id", metavar="ID", help="job id (default generated)")
+    p.add_argument("--layer-timeout", type=float, metavar="S",
+                   help="supervisor wait per layer, s (default 10; kept by --resume)")
+    p.add_argument("--max-retries", type=int, metavar="N",
+                   help="re-publication requests per layer (default 3; kept by --resume)")
+    p.add_argument("--state-dir", metavar="DIR", help="durable node state directory (default <bag>/cell/state)")
     p.add_argument("--resume", metavar="DIR",
                    help="continue the interrupted job recorded in DIR (its options come from DIR/cell/job.json; "
                         "the continuation is recorded to DIR/resume_<k>)")
-    p.add_argument("--max-restarts", type=int,
+    p.add_argument("--max-restarts", type=int, metavar="N",
                    help="restarts per node (printer, controller, supervisor) that dies or fails mid-job "
                         "(default 3; kept by --resume)")
-    p.add_argument("--pace", type=float,
+    p.add_argument("--pace", type=float, metavar="S",
                    help="shortest time between two layers, s (emulated print time; default 0; kept by --resume; "
                         "change it live with: silc-cell ctl pace S)")
-    p.add_argument("--summary-json", help="write the supervisor's JSON summary here")
+    p.add_argument("--summary-json", metavar="FILE", help="write the supervisor's JSON summary here")
     p.add_argument("--bag-compression", choices=("auto", "zstd", "none"), default="auto",
                    help="MCAP chunk compression of the bag (default auto: zstd up to 512x512, none above, where "
                         "zstd costs the recorder ~50 ms per layer and saves ~40 %% of the bytes: 208 instead of "
@@ -162,7 +157,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-
 def _new_or_resumed(args: argparse.Namespace) -> Job:
     """The job of the command line: a new one (its id drawn unless given) or ``--resume DIR``'s next part."""
     if args.resume:
@@ -171,6 +165,18 @@ def _new_or_resumed(args: argparse.Namespace) -> Job:
         camp.new_campaign_id() if camp.is_campaign(args) else ri.new_job_id()
     bag = Path(args.bag or f"out/cell-{args.job_id}")
     return Job(JobDir(bag), bag)
+
+
+def _finished(job: Job, args: argparse.Namespace) -> str:
+    """What says a resumed job is already done (its summary in the job directory), else ``""``."""
+    summary = job.dir.summary()
+    if not summary or summary.get("job_id") != args.job_id or summary.get("outcome") != "done":
+        return ""
+    if summary.get("campaign"):
+        what = f"campaign {args.job_id} ({summary.get('completed_builds')}/{summary.get('builds')} builds)"
+    else:
+        what = f"job {args.job_id} ({summary.get('completed_layers')}/{summary.get('layers')} layers)"
+    return f"{what} in {job.dir.path} is done"
 
 
 def _claim(job: Job, force: bool) -> JobLock:
@@ -220,12 +226,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         job = _new_or_resumed(args)
+        done = job.resumed and _finished(job, args)
+        if done:
+            print(f"silc-cell: {done}; nothing to resume, nothing started", flush=True)
+            return ExitCode.OK
         apply_run_defaults(args)
         design, reference, error_weights = validate_job(args, job.dir, job.resumed)
         env = dict(os.environ)
         deployment_environment(args, env)     # loopback, or the multi-host switch (msg_tools.dds)
         # this run's key: the cell's processes sign what they publish and refuse what is unsigned
         token = run_token(args, env)         # kept in the job directory (0600) once the recorder runs
+        if args.foxglove is not None:
+            check_foxglove_port(args.foxglove)
         lock = _claim(job, args.force)
     except ValueError as exc:                # InputError, and the DDS switches' ValueError (msg_tools.dds)
         print(f"silc-cell: {exc}", file=sys.stderr)

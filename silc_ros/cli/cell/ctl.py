@@ -8,13 +8,14 @@ from typing import Sequence
 
 from ...errors import ExitCode
 from ...ros import interface as ri
+from ..options import add_namespace_option, make_parser
 
 CTL_VERBS = ("status", "pause", "resume", "abort", "pace")
 
 
 def build_ctl_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="silc-cell ctl", formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = make_parser(
+        "silc-cell ctl",
         description="Control the job of a running cell through its supervisor's services "
                     "(std_srvs/srv/Trigger ~/status, ~/pause, ~/resume, ~/abort; pace sets the live "
                     "parameter pace_s).",
@@ -22,9 +23,9 @@ def build_ctl_parser() -> argparse.ArgumentParser:
                "  silc-cell ctl resume --namespace cell1\n  silc-cell ctl pace 0.5\n  silc-cell ctl abort\n\n"
                "exit code: 0 done, 1 refused by the supervisor, 2 no supervisor answered.")
     p.add_argument("verb", choices=CTL_VERBS, help="what to do")
-    p.add_argument("value", nargs="?", type=float, help="for pace: seconds between two layers")
-    p.add_argument("--namespace", default="", help="ROS namespace of the cell, e.g. cell1 (default: root)")
-    p.add_argument("--timeout", type=float, default=10.0, help="wait for the supervisor, s (default 10)")
+    p.add_argument("value", nargs="?", type=float, metavar="S", help="for pace: seconds between two layers")
+    add_namespace_option(p)
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S", help="wait for the supervisor, s (default 10)")
     return p
 
 

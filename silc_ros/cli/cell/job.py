@@ -11,10 +11,11 @@ from ...cell.jobdir import JobDir, JobLocked
 from ...errors import InputError
 from ...ros import interface as ri
 from .. import campaign as camp
+from ..options import design_options, law_option_names, printer_option_names, user_input
 
 #: Job options stored in ``DIR/cell/job.json`` and reused by ``--resume`` (they define the job).
-JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
-               "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir",
+JOB_OPTIONS = (*law_option_names(), *printer_option_names(), "layers", "seed", "namespace", "grid", "run_to_run",
+               "printer_param", "controller_param", "job_id", "state_dir",
                "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight", *camp.CAMPAIGN_OPTIONS)
 #: Run options (not part of the job's definition) that ``--resume`` carries over unless given again.
 RUN_OPTIONS = {"pace": 0.0, "layer_timeout": 10.0, "max_retries": 3, "max_restarts": 3, "log_level": "warn"}
@@ -107,7 +108,7 @@ def validate_job(args: argparse.Namespace, job_dir: JobDir | None = None, resume
     node failing its ``configure``. A resumed job reads the reference and weights saved in ``job_dir``.
     :class:`InputError` names the option.
     """
-    from ...laws.design import DesignOptions, build_design
+    from ...laws.design import build_design
     from ...loop.simulator import design_law
     from ...model.patterns import job_reference, read_error_weights
     from ...model.plant import PrinterConfig
@@ -115,38 +116,28 @@ def validate_job(args: argparse.Namespace, job_dir: JobDir | None = None, resume
         raise InputError("--layers must be at least 1")
     if args.max_restarts < 0 or args.pace < 0 or args.max_retries < 0 or args.layer_timeout <= 0:
         raise InputError("--max-restarts, --max-retries and --pace must be nonnegative, --layer-timeout positive")
-    try:
+    with user_input():
         camp.validate_campaign(args)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    explicit = any(v is not None for v in (args.q, args.s, args.r))
     rows, cols = args.grid
-    try:
+    with user_input(f"--grid {rows}x{cols}: "):
         config = PrinterConfig(rows=rows, cols=cols, seed=args.seed, run_to_run=args.run_to_run,
                                **({"noise_mode": args.noise_mode} if args.noise_mode else {}))
-    except ValueError as exc:
-        raise InputError(f"--grid {rows}x{cols}: {exc}") from None
     saved = resumed and job_dir is not None and job_dir.reference_file.exists()
     saved_weights = resumed and job_dir is not None and job_dir.weights_file.exists()
     try:
-        reference = job_reference(str(job_dir.reference_file) if saved else args.pattern, config.shape,
-                                  keep_out=None if saved else args.keep_out)
-        weights = None if args.error_weights is None else \
-            read_error_weights(job_dir.weights_file if saved_weights else args.error_weights)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"--pattern/--keep-out/--error-weights: {exc}") from None
-    options = DesignOptions(preset=None if explicit else args.test, algorithm=args.algorithm,
-                            q=args.q, s=args.s, r=args.r, terminal=args.terminal, n_mpc=args.n_mpc,
-                            margin_weight=args.margin_weight, error_weight_map=weights,
-                            roughness_weight=args.roughness_weight or 0.0)
-    try:
+        with user_input("--pattern/--keep-out/--error-weights: "):
+            reference = job_reference(str(job_dir.reference_file) if saved else args.pattern, config.shape,
+                                      keep_out=None if saved else args.keep_out)
+            weights = None if args.error_weights is None else \
+                read_error_weights(job_dir.weights_file if saved_weights else args.error_weights)
+    except OSError as exc:
+        raise InputError(f"cannot read {exc.filename}: {exc.strerror}") from None
+    options = design_options(args, margin_weight=args.margin_weight, error_weight_map=weights,
+                             roughness_weight=args.roughness_weight or 0.0)
+    with user_input():
         design = build_design(options, calibration=config.calibration, reference=reference)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    try:
+    with user_input(f"the law cannot be designed on a {rows}x{cols} grid: "):
         design_law(design, config)
-    except ValueError as exc:
-        raise InputError(f"the law cannot be designed on a {rows}x{cols} grid: {exc}") from None
     return design, reference, weights
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from ...cell.auth import TOKEN_ENV
 from ...cell.jobdir import JobDir
+from ...errors import InputError
+from ...laws.design import DEFAULT_PRESET
 from ...laws.presets import preset_key
 from ...ros import interface as ri
 from ...ros.replay_config import law_params, param
@@ -134,7 +136,8 @@ def job_custom_data(args: argparse.Namespace, design, commands: CellCommands) ->
         package_version = "unknown"
     pattern = args.pattern + (f" + keep-out {Path(args.keep_out).name}" if args.keep_out else "")
     data = {"job_id": args.job_id, "layers": args.layers, "seed": args.seed, "grid": f"{args.grid[0]}x{args.grid[1]}",
-            "test": "" if args.q is not None else preset_key(args.test), "law": design.label or design.algorithm,
+            "test": "" if args.q is not None else preset_key(args.test or DEFAULT_PRESET),
+            "law": design.label or design.algorithm,
             "pattern": pattern, "namespace": namespace_path(args.namespace),
             "printer_params": _node_params_text(commands.printer),
             "controller_params": _node_params_text(commands.controller),
@@ -152,6 +155,23 @@ def recorder_command(args: argparse.Namespace, part: Path, design, commands: Cel
             "--compression", bag_compression(args.bag_compression, args.grid),
             "--status-topic", ri.topic_path(args.namespace, ri.RECORDER_STATUS), "--status-key-env", TOKEN_ENV,
             *job_custom_data(args, design, commands)]
+
+
+def check_foxglove_port(port: int) -> None:
+    """:class:`InputError` (one line) when the bridge could not serve on ``port`` of loopback: checked before
+    anything starts, so a port in use stops nothing half-started."""
+    import socket
+
+    from msg_tools.foxglove import DEFAULT_HOST
+    if not 0 < port < 65536:
+        raise InputError(f"--foxglove {port}: a port is 1..65535")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as a server binds: TIME_WAIT is free
+        try:
+            probe.bind((DEFAULT_HOST, port))
+        except OSError as exc:
+            raise InputError(f"--foxglove {port}: cannot serve on {DEFAULT_HOST}:{port}: {exc.strerror}; "
+                             "stop what serves there or choose another port (--foxglove PORT)") from None
 
 
 def foxglove_command(port: int, namespace: str) -> list[str]:
@@ -175,5 +195,5 @@ def foxglove_layout_json(namespace: str) -> str:
         grid_field=field_name(FOXGLOVE_UNITS[ri.TOPOGRAPHY_SCAN]), hardware_id="/" + namespace.strip("/")))
 
 
-__all__ = ["NODES", "CellCommands", "bag_compression", "cell_commands", "foxglove_command", "foxglove_layout_json",
-           "job_custom_data", "namespace_path", "recorder_command", "reference_params"]
+__all__ = ["NODES", "CellCommands", "bag_compression", "cell_commands", "check_foxglove_port", "foxglove_command",
+           "foxglove_layout_json", "job_custom_data", "namespace_path", "recorder_command", "reference_params"]
