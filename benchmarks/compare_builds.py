@@ -68,13 +68,6 @@ def final_figures(reference, layers, scan):
     return {k: m[k] for k in FIGURES}
 
 
-def measured_cost(reference, layers, scan, roughness_weight):
-    """(L4) without the input term, on a printed scan (µm²)."""
-    error = (np.asarray(reference.total_nm(layers), float) - np.asarray(scan, float)) / 1000.0
-    film = error[np.asarray(reference.film_mask, bool)]
-    return 0.5 * float(np.sum(error ** 2)) + 0.5 * roughness_weight * float(np.sum((film - film.mean()) ** 2))
-
-
 def true_kernels_um(config, topography_nm):
     """The printer's own frozen kernels at a topography: LPV plus the repetitive error and offset (µm/µm)."""
     taps = np.asarray(config.kernel, dtype=float).ravel()[:, None, None]

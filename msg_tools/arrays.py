@@ -132,12 +132,3 @@ def numpy_to_image(array: Any, encoding: str = "32FC1", frame_id: str = "") -> A
     msg.step = int(arr.shape[1] * channels * arr.itemsize)
     msg.data = arr.tobytes()
     return msg
-
-
-def message_to_numpy(msg: Any) -> np.ndarray:
-    """Array of a MultiArray or Image message (see :func:`multiarray_to_numpy`, :func:`image_to_numpy`)."""
-    if is_multiarray(msg):
-        return multiarray_to_numpy(msg)
-    if is_image(msg):
-        return image_to_numpy(msg)
-    raise TypeError(f"{type(msg).__name__} is not a numeric MultiArray or sensor_msgs/Image")

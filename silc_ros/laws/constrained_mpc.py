@@ -469,7 +469,7 @@ class WeightedHorizonSolver:
         omega, self._gain_d, self._gain_e, self._gain_r = horizon_error_terms(weights)
         self.active = np.flatnonzero(omega > 0)
         self.omega = omega[self.active]
-        self._transfer, self._conj = transfer, np.conj(transfer)
+        self._transfer = transfer
         self._effort_diagonal = np.diag(effort).copy()
         self._effort_off = np.diag(effort, 1).copy()                      # E is tridiagonal (r couples j, j+1)
         self._r_first = float(weights.r[0])
@@ -763,11 +763,6 @@ class ConstrainedSilcMpcLaw:
         first = self.plan(grid, input_spectrum, total_error_spectrum, layer_error_spectrum,
                           reference_spectrum).horizon_um[0]
         return first.copy() if self.bound_horizon else np.clip(first, *self._bounds)
-
-
-def constrained_silc_mpc_law(transfer: np.ndarray, weights: MpcWeights, **options) -> ConstrainedSilcMpcLaw:
-    """Constrained SILC-MPC law on ``transfer`` as given; ``options`` go to :class:`ConstrainedSilcMpcLaw`."""
-    return ConstrainedSilcMpcLaw(transfer, weights, **options)
 
 
 @dataclass(frozen=True, eq=False)

@@ -108,11 +108,6 @@ class ErrorNorm:
         """``1_film`` as floats (``None`` when ``λ_ρ = 0``)."""
         return self._film
 
-    @property
-    def film_pixels(self) -> int:
-        """``n_film`` (0 when ``λ_ρ = 0``)."""
-        return self._film_pixels
-
     def shrink_operator(self, shift: float) -> tuple[np.ndarray, np.ndarray, float, float]:
         """The parts of ``(Q + κI)^{-1}`` (eq. R2) for ``κ = shift > 0``, computed once per shift.
 

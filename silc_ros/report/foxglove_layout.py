@@ -42,10 +42,6 @@ class CellTopics:
             if not getattr(self, name).startswith("/"):
                 raise ValueError(f"{name} topic {getattr(self, name)!r} must be absolute")
 
-    def referenced(self) -> set[str]:
-        """Every channel a panel of the layout shows."""
-        return {self.grid, self.image, self.values, self.diagnostics, self.job_command}
-
     def status_path(self, key: str) -> str:
         """The message path of one of the supervisor's statuses in ``values``, this cell's only."""
         where = f'{{hardware_id=="{self.hardware_id}"}}' if self.hardware_id else ""
