@@ -21,3 +21,18 @@ seed B = Altin, Wang, Hoelzle, Barton, RMC SILC via the DFT):
 """
 
 __version__ = "0.1.0"
+
+
+def lazy_exports(package: str, where: dict[str, str]):
+    """``(__getattr__, __dir__)`` of a package whose ``__all__`` names live in its modules (``where``: name →
+    module), imported on first use, so ``import silc_ros.model.calibration`` does not import the whole package."""
+    import importlib
+
+    def __getattr__(name: str):
+        if name not in where:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        return getattr(importlib.import_module(f"{package}.{where[name]}"), name)
+
+    def __dir__() -> list[str]:
+        return sorted(where)
+    return __getattr__, __dir__
