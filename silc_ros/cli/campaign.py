@@ -53,7 +53,7 @@ def validate_campaign(args: argparse.Namespace) -> None:
     if args.builds < 1:
         raise ValueError("--builds must be at least 1")
     if args.run_to_run:
-        raise ValueError("--builds prints whole builds; --run-to-run is seed B's one-layer mode")
+        raise ValueError("--builds prints whole builds; --run-to-run is the one-layer experiment of Altın et al.")
     check_campaign(args.job_id, args.builds)
     learner(args)
 
@@ -122,7 +122,7 @@ def write_campaign_report(bag: Path, report: Path, namespace: str, campaign: str
                          + ("" if pattern == "flat" else f", pattern {pattern}")
                          + f"; parts of build 0 and build {len(records) - 1} as recorded in the bag")
         print(f"silc-cell: campaign report ({len(metrics)} builds, from the {source}): {png}", flush=True)
-    except (ValueError, OSError, KeyError, TypeError) as exc:
+    except (ValueError, OSError) as exc:     # an unreadable or empty bag (a bug in the reader is a traceback)
         print(f"silc-cell: no report: {exc}", file=sys.stderr)
 
 

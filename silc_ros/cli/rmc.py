@@ -1,15 +1,15 @@
-"""``silc-rmc``: robust monotonic convergence analysis of SILC designs (seed B) and layer-to-layer stability.
+"""``silc-rmc``: robust monotonic convergence analysis of SILC designs (Altın et al.) and layer-to-layer stability.
 
 Four modes (one per run):
 
 - default: the RMC figures of one NO-SILC design ``--q --s --r`` on the
-  interval plant (seed B Theorem 1, eq. 10-11, Sec. V-VI);
-- ``--map``: the design-space map of seed B Fig. 4a (``q`` fixed, ``r`` and
+  interval plant (Altın et al. Theorem 1, eq. 10-11, Sec. V-VI);
+- ``--map``: the design-space map of Altın et al. Fig. 4a (``q`` fixed, ``r`` and
   ``s`` swept over [1e-10, 1e10]) with the boundaries for 1σ, 2σ, 3σ;
-- ``--run-to-run``: seed B's experiment (Sec. VII-C, Fig. 4b) on the emulated
+- ``--run-to-run``: Altın et al.'s experiment (Sec. VII-C, Fig. 4b) on the emulated
   printer, with i.i.d. interval kernels (``--plant iid``) or a persistent
   worst-case vertex plus i.i.d. variation (``--plant vertex``);
-- ``--layer-stability``: spectral radius of the layer-to-layer loop of seed A's
+- ``--layer-stability``: spectral radius of the layer-to-layer loop of Afkhami et al. 2022's
   tests 1-6 (or ``--tests``), nominal and over a plant-error disc.
 """
 from __future__ import annotations
@@ -45,10 +45,10 @@ brackets, relative to the DC gain H_o(0,0). The filters are the ones the control
 (ControllerDesign.build_law), so the weights mean what they mean in silc-sim.
 
 examples:
-  silc-rmc --q 1 --s 1e-4 --r 1e-2                      # seed B's far-outside design, 1σ bounds
+  silc-rmc --q 1 --s 1e-4 --r 1e-2                      # Altın et al.'s far-outside design, 1σ bounds
   silc-rmc --s 1e-2 --r 1e-3 --sigma-level 3 --json out/rmc.json
   silc-rmc --s 1e-3 --r 1e-2 --bounds-file bounds.json  # {"lower": [[...]], "upper": [[...]]}
-  silc-rmc --map --points 201 --plot out/fig4a.png      # seed B Fig. 4a, 201x201 designs
+  silc-rmc --map --points 201 --plot out/fig4a.png      # Altın et al. Fig. 4a, 201x201 designs
   silc-rmc --run-to-run --iterations 30 --seeds 0,1,2 --plot out/fig4b.png
   silc-rmc --run-to-run --plant vertex --sigma-level 3 --iterations 60 --plot out/fig4b_vertex.png
   silc-rmc --layer-stability --tests 1,2,3,4,5,6 --plot out/rho.png
@@ -58,17 +58,17 @@ examples:
 def build_parser() -> argparse.ArgumentParser:
     parser = make_parser("silc-rmc", description=__doc__, epilog=EPILOG)
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--map", action="store_true", help="sweep r and s on a log grid (seed B Fig. 4a)")
+    mode.add_argument("--map", action="store_true", help="sweep r and s on a log grid (Altın et al. Fig. 4a)")
     mode.add_argument("--run-to-run", action="store_true",
-                      help="run seed B's run-to-run experiment on the emulated printer (Fig. 4b)")
+                      help="run Altın et al.'s run-to-run experiment on the emulated printer (Fig. 4b)")
     mode.add_argument("--layer-stability", action="store_true",
                       help="layer-to-layer spectral radius of HO-SILC / SILC-MPC presets")
-    design = parser.add_argument_group("design (NO-SILC weights, seed B Sec. VII-B)")
+    design = parser.add_argument_group("design (NO-SILC weights, Altın et al. Sec. VII-B)")
     design.add_argument("--q", type=float, default=1.0, help="error weight, dimensionless (default 1; the map keeps "
                                                              "it fixed)")
     design.add_argument("--s", type=float, default=1e-2, help="input weight, dimensionless (default 1e-2)")
     design.add_argument("--r", type=float, default=1e-3, help="input-change weight, dimensionless (default 1e-3)")
-    bounds = parser.add_argument_group("interval plant (seed B Sec. III-A, VII-A)")
+    bounds = parser.add_argument_group("interval plant (Altın et al. Sec. III-A, VII-A)")
     bounds.add_argument("--sigma", type=float, default=DEFAULT_TAP_SIGMA_NM_PER_UM,
                         help=f"per-tap standard deviation σ, nm/µm (default {DEFAULT_TAP_SIGMA_NM_PER_UM:g})")
     bounds.add_argument("--sigma-level", type=float, metavar="A",
@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     r2r.add_argument("--iid-level", type=float, default=0.25, metavar="B",
                      help="b, the i.i.d. part of --plant vertex, in σ (default 0.25)")
     r2r.add_argument("--target", default="1e-4,1e-2", metavar="S,R",
-                     help="NO-SILC design the vertex is the worst for (default seed B's far design 1e-4,1e-2)")
+                     help="NO-SILC design the vertex is the worst for (default Altın et al.'s far design 1e-4,1e-2)")
     layer = parser.add_argument_group("--layer-stability")
     layer.add_argument("--tests", type=parse_tests, default=list(TESTS), metavar="TESTS",
                        help="Table 1 tests of Afkhami et al. 2022, e.g. 1-3 or 1,4 (default 1-6)")
@@ -159,7 +159,7 @@ def run_single(args) -> int:
         ("‖P‖∞ = 1/(1-‖T_o‖∞²) (eq. 10)", f"{analysis.lyapunov_norm:.6g}"),
         ("BCCB radius min (1-|T_o|)/|L_e|", f"{analysis.bccb_radius:.6g} nm/µm (exact, spatially invariant only)"),
         ("i.i.d. interval mean-square gain G", f"{gain:.4g} (< 1: bounded dither in the simulator)"),
-        ("worst BCCB member ρ(T) (V1-V2)", f"{vertex.spectral_radius:.6g} at bin {vertex.bin} "
+        ("worst BCCB member ρ(T) (docs/analysis.md eq. V1-V2)", f"{vertex.spectral_radius:.6g} at bin {vertex.bin} "
                                            f"({'diverges' if vertex.spectral_radius > 1 else 'converges'} "
                                            "on a persistent vertex kernel; exact)"),
     ]

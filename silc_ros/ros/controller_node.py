@@ -44,14 +44,16 @@ from .params import (
 )
 
 LAW_SPECS = (
-    ParamSpec("preset", "test4", "str", "", "seed A Table 1 design ('' = explicit weights only)",
+    ParamSpec("preset", "test4", "str", "", "Table 1 test of Afkhami et al. 2022 ('' = explicit weights only)",
               ("",) + tuple(PRESETS)),
     ParamSpec("algorithm", "", "str", "", "update law ('' = the preset's)", ("",) + ALGORITHMS),
-    ParamSpec("q", None, "floats", "", "error weights [q_Δe, q_1, ..., q_N] (no_silc: [q]); overrides the preset"),
-    ParamSpec("s", None, "floats", "", "input weights [s_1..s_N]"),
-    ParamSpec("r", None, "floats", "", "input-change weights [r_1..r_N]"),
+    ParamSpec("q", None, "floats", "",
+              "error weights [q_Δe, q_1, ..., q_N], dimensionless (no_silc: [q]); overrides the preset"),
+    ParamSpec("s", None, "floats", "", "input weights [s_1..s_N], dimensionless"),
+    ParamSpec("r", None, "floats", "", "input-change weights [r_1..r_N], dimensionless"),
     ParamSpec("n_mpc", 0, "int", "layers", "SILC-MPC horizon N_mpc, checked against len(s) (0 = from the weights)"),
-    ParamSpec("terminal", -1.0, "float", "", "terminal weight P_N (-1 = the preset's, 0 with explicit weights)"),
+    ParamSpec("terminal", -1.0, "float", "",
+              "terminal weight P_N >= 0, dimensionless (-1 = the preset's, 0 with explicit weights)"),
     ParamSpec("first_pulse_width_us", -1.0, "float", "µs",
               "uniform layer-1 pulse width (-1 = as silc-sim: preprint_pulse_width_us of this kernel and "
               "calibration with the default repetitive error for the reference's layer-1 increment, 620.8 µs on a "
@@ -59,9 +61,11 @@ LAW_SPECS = (
     ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm",
               "desired increment Δg_d per layer (of the pattern at full scale)"),
     ParamSpec("margin_weight", -1.0, "float", "",
-              "silc_mpc_constrained only: weight in [0, 1] of the predicted errors off the film (eq. W1; -1 = none)"),
+              "silc_mpc_constrained only: weight in [0, 1], dimensionless, of the predicted errors off the film "
+              "(docs/constrained.md eq. W1; -1 = none)"),
     ParamSpec("roughness_weight", 0.0, "float", "",
-              "silc_mpc_constrained only: weight >= 0 of the film variance of every predicted error (eq. R1)"),
+              "silc_mpc_constrained only: weight >= 0, dimensionless, of the film variance of every predicted error "
+              "(docs/constrained.md eq. R1)"),
     ParamSpec("error_weights", "", "str", "path",
               "silc_mpc_constrained only: explicit error weight W(x, y) >= 0, .npy or grayscale .png (white = 1) "
               "('' = none)"),
@@ -74,16 +78,22 @@ LAW_SPECS = (
 )
 CAMPAIGN_SPECS = (
     ParamSpec("b2b_model", "", "str", "",
-              "build-to-build learner of a print campaign (silc-cell --builds): lpv (eq. L1-L8) or h0 (eq. B1-B8); "
+              "build-to-build learner of a print campaign (silc-cell --builds): lpv (docs/build_to_build.md "
+              "eq. L1-L9) or h0 (eq. B1-B6); "
               "the controller then takes only the builds of a campaign and keeps the learner's memory in its "
               "checkpoints ('' = none: one job at a time)", ("",) + B2B_MODELS),
     ParamSpec("b2b_layers", 0, "int", "layers", "layers of every build of the campaign (with b2b_model)"),
     ParamSpec("b2b_input_weight", -1.0, "float", "",
-              "input weight > 0 of the build-domain cost (mu of L4, s_b of B4; -1 = the learner's default)"),
+              "input weight > 0 of the build-domain cost, dimensionless: mu of the lpv cost, s_b of the h0 cost "
+              "(docs/build_to_build.md eq. L4, B4; -1 = the learner's default)"),
     ParamSpec("b2b_roughness_weight", -1.0, "float", "",
-              "lpv only: roughness weight lambda >= 0 of (L4) (-1 = the default)"),
-    ParamSpec("b2b_iterations", 0, "int", "", "lpv only: solver iterations of (L5) after each build (0 = the default)"),
-    ParamSpec("b2b_gain", -1.0, "float", "", "constant estimator gain (L3, B5; -1 = 1/k, the mean over builds)"),
+              "lpv only: roughness weight lambda >= 0, dimensionless, of the lpv cost "
+              "(docs/build_to_build.md eq. L4; -1 = the default)"),
+    ParamSpec("b2b_iterations", 0, "int", "",
+              "lpv only: solver iterations after each build (docs/build_to_build.md eq. L5; 0 = the default)"),
+    ParamSpec("b2b_gain", -1.0, "float", "",
+              "constant estimator gain, dimensionless (docs/build_to_build.md eq. L3, B5; -1 = 1/k, the mean "
+              "over builds)"),
 )
 SPECS = LAW_SPECS + CAMPAIGN_SPECS + REFERENCE_SPECS + GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + JOB_SPECS \
     + (LOG_LEVEL_SPEC, AUTOSTART_SPEC)

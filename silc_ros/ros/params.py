@@ -229,7 +229,8 @@ CALIBRATION_SPECS = (
     ParamSpec("max_pulse_us", _CAL.max_pulse_us, "float", "µs", "largest pulse width the printer accepts"),
 )
 JOB_SPECS = (
-    ParamSpec("run_to_run", False, "bool", "", "seed B run-to-run mode (every iteration on a fresh substrate)"),
+    ParamSpec("run_to_run", False, "bool", "",
+              "the run-to-run experiment of Altın et al. (every iteration on a fresh substrate)"),
     ParamSpec("state_dir", "", "str", "path",
               "directory of the durable per-job state ('' = none: a restarted node starts over)"),
     ParamSpec("job_id", "", "str", "",

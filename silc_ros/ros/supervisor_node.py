@@ -62,7 +62,8 @@ SPECS = (
     ParamSpec("extra_subscribers", 0, "int", "", "further subscribers (recorders) every cell topic must have"),
     ParamSpec("increment_nm", DEFAULT_INCREMENT_NM, "float", "nm",
               "desired increment per layer (of the pattern at full scale)"),
-    ParamSpec("run_to_run", False, "bool", "", "seed B run-to-run mode (metrics against the substrate)"),
+    ParamSpec("run_to_run", False, "bool", "",
+              "the run-to-run experiment of Altın et al. (metrics against the substrate)"),
     ParamSpec("summary_json", "", "str", "path", "also write the summary and per-layer metrics here"),
     ParamSpec("state_dir", "", "str", "path",
               "durable job state: a supervisor restarted with the same job_id continues after the last "

@@ -179,11 +179,16 @@ def _finished(job: Job, args: argparse.Namespace) -> str:
     return f"{what} in {job.dir.path} is done"
 
 
-def _claim(job: Job, force: bool) -> JobLock:
-    """The job directory, made (a new job) and locked for this run; :class:`InputError` when it cannot be had."""
+def _check_free(job: Job) -> None:
+    """:class:`InputError` naming the running cell that holds the job directory (if one does)."""
     holder = holder_pid(job.dir.path)
     if holder:
         raise InputError(str(JobLocked(job.dir.path, max(holder, 0))))
+
+
+def _claim(job: Job, force: bool) -> JobLock:
+    """The job directory, made (a new job) and locked for this run; :class:`InputError` when it cannot be had."""
+    _check_free(job)
     if not job.resumed:
         try:
             prepare_bag_dir(job.dir.path, force=force)
@@ -226,6 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         job = _new_or_resumed(args)
+        _check_free(job)                      # a running cell on the directory first: its job is not done
         done = job.resumed and _finished(job, args)
         if done:
             print(f"silc-cell: {done}; nothing to resume, nothing started", flush=True)
