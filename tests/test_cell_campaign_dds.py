@@ -179,7 +179,7 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tm
 
 @pytest.mark.parametrize("args, message", [
     (["--builds", "0"], "--builds must be at least 1"),
-    (["--builds", "2", "--run-to-run"], "--run-to-run is seed B's one-layer mode"),
+    (["--builds", "2", "--run-to-run"], "--run-to-run is the one-layer experiment of Altın et al."),
     (["--b2b-iterations", "5"], "--b2b-iterations need a campaign (--builds K)"),
     (["--builds", "2", "--b2b-model", "h0", "--b2b-iterations", "3"], "--b2b-iterations needs --b2b-model lpv"),
     (["--builds", "100", "--job-id", "c" * 61], "is too long for the job id of its build 99"),
