@@ -104,3 +104,23 @@ def test_msg_tools_usage_errors_are_one_line(capsys):
             msg_tools_parser().parse_args(line)
         err = capsys.readouterr().err
         assert exit_info.value.code == 2 and err.count("\n") == 1 and "--help" in err, err
+
+
+def test_a_printer_option_is_in_every_tool_kept_by_resume_and_reaches_the_printer(tmp_path):
+    from pathlib import Path
+
+    from silc_ros.cell.jobdir import JobDir
+    from silc_ros.cli.cell.job import JOB_OPTIONS, apply_run_defaults
+    from silc_ros.cli.cell.launch import cell_commands
+    from silc_ros.cli.options import printer_option_names, printer_options
+    from silc_ros.model.plant import PrinterConfig
+    assert set(printer_option_names()) <= set(JOB_OPTIONS)
+    for build in (sim.build_parser, cell_parser):
+        assert printer_options(build().parse_args(["--noise-mode", "droplet"])) == {"noise_mode": "droplet"}
+        assert printer_options(build().parse_args([])) == {}
+    assert PrinterConfig(**printer_options(sim.build_parser().parse_args(["--noise-mode", "droplet"]))) \
+        .noise_mode == "droplet"
+    args = cell_parser().parse_args(["--noise-mode", "droplet", "--job-id", "job-x"])
+    apply_run_defaults(args)
+    printer = cell_commands(args, JobDir(tmp_path), str(tmp_path), Path(tmp_path / "s.json"), False).printer
+    assert "noise_mode:=droplet" in printer

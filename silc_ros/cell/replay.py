@@ -15,6 +15,8 @@ from typing import Mapping
 
 import numpy as np
 
+from ..errors import ExitCode
+
 #: What each node's outputs are, and their unit.
 OUTPUTS = {"controller": ("pulse-width maps", "µs"), "printer": ("scans", "nm")}
 
@@ -77,7 +79,7 @@ class ReplayComparison:
 
     @property
     def exit_code(self) -> int:
-        return 0 if self.ok else 1
+        return ExitCode.OK if self.ok else ExitCode.FAILED
 
     def table(self) -> str:
         """The per-layer table and a last line with the verdict (what ``silc-cell replay`` prints)."""

@@ -300,7 +300,11 @@ def add_pattern_options(parser: argparse.ArgumentParser | argparse._ArgumentGrou
 
 def add_printer_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """The options of the printer that every tool with a printer takes (``silc-sim``, ``silc-cell``): add an
-    option here and it is in all of them (and kept by ``silc-cell --resume``)."""
+    option here and it is in all of them, kept by ``silc-cell --resume``, and its value (unless ``None``) reaches
+    the printer (:func:`printer_options`): ``silc-sim`` and ``silc-cell``'s check pass it to
+    :class:`~silc_ros.model.plant.PrinterConfig` as the keyword of the option's ``dest``, ``silc-cell`` to
+    ``printer_node`` as the parameter ``-p DEST:=VALUE``. So name an option after the printer's field and
+    parameter (``--noise-mode`` → ``noise_mode``), with ``default=None``."""
     from ..model.plant import NOISE_MODES
     parser.add_argument("--noise-mode", choices=NOISE_MODES, metavar="MODE",
                         help=f"how the emulated printer's kernel varies, one of {', '.join(NOISE_MODES)}: one noisy "
@@ -310,6 +314,12 @@ def add_printer_options(parser: argparse.ArgumentParser | argparse._ArgumentGrou
 def printer_option_names() -> tuple[str, ...]:
     """The ``args`` names of :func:`add_printer_options`."""
     return _dests(add_printer_options)
+
+
+def printer_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The printer options given (``None`` = the printer's default): ``PrinterConfig`` keywords and
+    ``printer_node`` parameters alike."""
+    return {name: value for name in printer_option_names() if (value := getattr(args, name, None)) is not None}
 
 
 def _dests(add) -> tuple[str, ...]:
@@ -348,4 +358,5 @@ def add_campaign_arguments(parser: argparse.ArgumentParser, builds_help: str) ->
 __all__ = ["Parser", "add_campaign_arguments", "add_grid_option", "add_law_options", "add_namespace_option",
            "add_printer_options", "add_seed_options", "design_options", "law_option_names", "make_parser",
            "parse_float_list", "parse_grid", "parse_int_list", "parse_node_param", "parse_test", "parse_tests",
-           "printer_option_names", "seed_list", "user_input"]
+           "printer_option_names", "printer_options", "seed_list",
+           "user_input"]

@@ -40,6 +40,7 @@ from .options import (
     add_seed_options,
     make_parser,
     parse_tests,
+    printer_options,
     seed_list,
     user_input,
 )
@@ -211,9 +212,8 @@ def _prepare(args: argparse.Namespace):
     options = [design_options(args, n) for n in args.compare] if args.compare else [design_options(args)]
     seeds = seed_list(args)
     base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
-                         noise_mode=args.noise_mode or PrinterConfig.noise_mode,
                          repetitive_error=args.repetitive_error, spreading_per_nm=args.spreading,
-                         scan_noise_nm=args.scan_noise)
+                         scan_noise_nm=args.scan_noise, **printer_options(args))
     reference = reference_from_args(args, args.grid)
     designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
     b2b = None

@@ -11,7 +11,7 @@ from ...cell.jobdir import JobDir, JobLocked
 from ...errors import InputError
 from ...ros import interface as ri
 from .. import campaign as camp
-from ..options import design_options, law_option_names, printer_option_names, user_input
+from ..options import design_options, law_option_names, printer_option_names, printer_options, user_input
 
 #: Job options stored in ``DIR/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = (*law_option_names(), *printer_option_names(), "layers", "seed", "namespace", "grid", "run_to_run",
@@ -121,7 +121,7 @@ def validate_job(args: argparse.Namespace, job_dir: JobDir | None = None, resume
     rows, cols = args.grid
     with user_input(f"--grid {rows}x{cols}: "):
         config = PrinterConfig(rows=rows, cols=cols, seed=args.seed, run_to_run=args.run_to_run,
-                               **({"noise_mode": args.noise_mode} if args.noise_mode else {}))
+                               **printer_options(args))
     saved = resumed and job_dir is not None and job_dir.reference_file.exists()
     saved_weights = resumed and job_dir is not None and job_dir.weights_file.exists()
     try:

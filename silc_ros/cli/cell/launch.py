@@ -19,6 +19,7 @@ from ...laws.presets import preset_key
 from ...ros import interface as ri
 from ...ros.replay_config import law_params, param
 from .. import campaign as camp
+from ..options import printer_options
 
 #: The nodes of a cell, in the order they start.
 NODES = ("printer", "controller", "supervisor")
@@ -97,8 +98,8 @@ def cell_commands(args: argparse.Namespace, job_dir: JobDir, state_dir: str, sum
     job = _param("state_dir", state_dir)
     managed = _param("autostart", False)       # the supervisor drives their lifecycle
     printer = ros_common + ["--log-level", args.log_level] + grid + job + managed + _param("seed", args.seed)
-    if args.noise_mode:
-        printer += _param("noise_mode", args.noise_mode)
+    for name, value in printer_options(args).items():     # the printer options of every front end
+        printer += _param(name, value)
     for item in args.printer_param:
         printer += ["-p", item]
     controller_reference, supervisor_reference = reference_params(args, job_dir, resumed)
