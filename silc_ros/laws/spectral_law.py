@@ -10,12 +10,18 @@ with ``F, E, ΔE, R`` the 2-D DFTs of the input ``f_l`` (µm), the total error
 ``r = Δg_d`` (nm). ``L_r`` is zero for NO-SILC and HO-SILC; SILC-MPC's
 forward prediction of future layers (seed A eq. 13) gives it a feedforward
 term. Filters are stored on the ``rfft2`` half spectrum.
+
+:meth:`SpectralLaw.apply_to_scan` is the controller's path: it forms ``E_l`` and ``ΔE_l`` from the
+spectra of the scans in the same compiled pass (:mod:`silc_ros.laws.spectral_kernels`), bit for bit
+:meth:`SpectralLaw.apply` of the errors formed in numpy.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from . import spectral_kernels
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +44,15 @@ class SpectralLaw:
     layer_error_filter: np.ndarray
     reference_filter: np.ndarray
     parameters: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # the compiled update skips a filter that is zero everywhere (NO-SILC's L_e and L_r, HO-SILC's L_r)
+        object.__setattr__(self, "_terms", (bool(np.any(self.total_error_filter)),
+                                            bool(np.any(self.reference_filter))))
+        # the compiled loop takes a real L_f (every law's is: a function of |H0|²) and one shape for all
+        filters = (self.input_filter, self.total_error_filter, self.layer_error_filter, self.reference_filter)
+        object.__setattr__(self, "_compiled", np.isrealobj(self.input_filter)
+                           and len({np.shape(f) for f in filters}) == 1)
 
     def with_error_units(self, error_unit_nm: float) -> "SpectralLaw":
         """The same law fed with errors in nm when it was designed for errors in units of ``error_unit_nm``.
@@ -68,3 +83,42 @@ class SpectralLaw:
                 + self.total_error_filter * total_error_spectrum
                 + self.layer_error_filter * layer_error_spectrum
                 + self.reference_filter * reference_spectrum)
+
+    def apply_to_scan(self, input_spectrum: np.ndarray, scan_spectrum: np.ndarray,
+                      previous_scan_spectrum: np.ndarray, increment_spectrum: np.ndarray,
+                      total_reference_spectrum: np.ndarray, next_reference_spectrum: np.ndarray,
+                      total_scale: float = 1.0, out: np.ndarray | None = None) -> np.ndarray:
+        """Next input spectrum from the spectra of the scans (one compiled pass, no temporaries).
+
+        The errors of Afkhami et al. 2022 eq. (3) in the frequency domain,
+        ``E_l = total_scale · G_d - S_l`` and ``ΔE_l = ΔG_d - (S_l - S_{l-1})``, go into :meth:`apply` with
+        ``R = next_reference_spectrum``; the result equals ``apply(F, E, ΔE, R)`` bit for bit (numpy's
+        complex products are fused multiply-adds on x86-64 with FMA, see :mod:`~silc_ros.laws.spectral_kernels`).
+
+        Parameters
+        ----------
+        input_spectrum, scan_spectrum, previous_scan_spectrum : ndarray
+            ``F_l``, ``S_l``, ``S_{l-1}`` on the half spectrum.
+        increment_spectrum, total_reference_spectrum, next_reference_spectrum : ndarray
+            ``ΔG_d(l)``, ``G_d`` (scaled by ``total_scale``: the layer count for a constant increment,
+            ``1`` for a desired total given as such) and ``R = ΔG_d(l+1)``.
+        total_scale : float
+            Factor of ``total_reference_spectrum`` in ``E_l``.
+        out : ndarray, optional
+            Complex array of the spectrum's shape to write into.
+        """
+        shape = input_spectrum.shape
+        if not (self._compiled and shape == self.input_filter.shape):
+            total = total_scale * total_reference_spectrum - scan_spectrum
+            layer = increment_spectrum - (scan_spectrum - previous_scan_spectrum)
+            return self.apply(input_spectrum, total, layer, next_reference_spectrum)
+        if out is None:
+            out = np.empty(shape, dtype=np.complex128)
+        flat = [np.ascontiguousarray(a, dtype=dtype).reshape(-1) for a, dtype in (
+            (self.input_filter, np.float64), (self.total_error_filter, np.complex128),
+            (self.layer_error_filter, np.complex128), (self.reference_filter, np.complex128),
+            (input_spectrum, np.complex128), (scan_spectrum, np.complex128),
+            (previous_scan_spectrum, np.complex128), (increment_spectrum, np.complex128),
+            (total_reference_spectrum, np.complex128), (next_reference_spectrum, np.complex128))]
+        spectral_kernels.layer_spectrum(*flat, float(total_scale), self._terms, out.reshape(-1))
+        return out

@@ -13,6 +13,16 @@ Holds the learning state of seed A Fig. 1 (``f_l``, the last scan and so
    limits (seed B eq. 8) and rounded to float32 as it goes on the wire; the
    input the printer will really apply, ``f = calibration(t_p)``, becomes
    ``f_{l+1}`` for the next update.
+
+``F_l`` is the spectrum of the applied input, so it is transformed every layer
+(a forward FFT batched with the scan's): the applied input is not the law's
+``f_{l+1}`` even where nothing clipped, the float32 pulse width of the wire
+moves it by up to 6e-8 relative in every pixel, and keeping the law's spectrum
+instead would change every map in its last float32 bits. Everything between
+the FFTs is compiled (:mod:`silc_ros.laws.spectral_kernels` for a linear law,
+:mod:`silc_ros.loop.update_kernels` for the scan and the calibration) and
+equals the numpy formulation bit for bit. An update costs three real 2-D FFTs
+(the README's "Speed" section has the ratios).
 """
 from __future__ import annotations
 
@@ -22,9 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..laws.protocols import StatefulLaw, UpdateLaw
+from ..laws.spectral_kernels import warm_up as warm_up_law
+from ..laws.spectral_law import SpectralLaw
 from ..model.calibration import PulseCalibration
 from ..model.kernels import SpectralGrid
 from ..model.references import Reference
+from . import update_kernels
 
 
 @dataclass(frozen=True)
@@ -71,10 +84,28 @@ class LayerController:
         first = np.broadcast_to(np.asarray(first_pulse_width_us, dtype=float), reference.shape)
         self._first_pulse = self._to_wire(first)
         self._buffer = np.empty((2,) + reference.shape)  # scan and input, transformed in one call
+        self._spectrum = np.empty(expected, dtype=np.complex128)   # F_{l+1}, overwritten by the inverse FFT
+        # the compiled calibration is the numpy one's arithmetic for alpha = 1.5 only (see update_kernels)
+        self._compiled_wire = type(calibration) is PulseCalibration and calibration.exponent == 1.5
+        self._unit_input_um = float(np.cbrt(calibration.reference_volume_fl))
+        self._law_kind: tuple = (None, False, False)
+        update_kernels.warm_up()
+        warm_up_law()
         self.layer = 0
-        self.input_um: np.ndarray | None = None
+        self._input_um: np.ndarray | None = None
         self.previous_scan_nm: np.ndarray | None = None
         self._previous_scan_spectrum: np.ndarray | None = None
+
+    @property
+    def input_um(self) -> np.ndarray | None:
+        """The input ``f_l`` (µm) the printer applies to the next layer (``None`` before :meth:`start`)."""
+        return self._input_um
+
+    @input_um.setter
+    def input_um(self, value: np.ndarray | None) -> None:
+        self._input_um = None if value is None else np.array(value, dtype=float)
+        if value is not None:
+            self._buffer[1] = self._input_um
 
     @property
     def first_pulse_width_us(self) -> np.ndarray:
@@ -104,38 +135,72 @@ class LayerController:
         """Learn from the scan of the layer just printed; return the next pulse-width map (float32, µs)."""
         if self.input_um is None:
             raise RuntimeError("controller not started: call start(substrate_scan) first")
-        self._check_scan(scan_nm)
         begin = time.perf_counter()
+        scan = np.ascontiguousarray(scan_nm, dtype=np.float32)
+        if scan.shape != self.reference.shape:
+            raise ValueError(f"scan has shape {scan.shape}, the controller grid is {self.reference.shape}")
+        kept = np.empty(scan.shape, dtype=np.float32)
+        if not update_kernels.take_scan(scan.reshape(-1), self._buffer[0].reshape(-1), kept.reshape(-1)):
+            raise ValueError("scan has NaN/Inf values")
         layer = self.layer + 1
-        scan = np.asarray(scan_nm, dtype=np.float32)
-        self._buffer[0] = scan
-        self._buffer[1] = self.input_um
         scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
         if self.reference.layer_dependent and not self.run_to_run:
-            desired = self.grid.forward(np.stack([self.reference.increment_at(layer),
-                                                  self.reference.total_nm(layer),
-                                                  self.reference.increment_at(layer + 1)]))
-            increment, total_error, reference = desired[0], desired[1] - scan_spectrum, desired[2]
+            increment, total, reference = self.grid.forward(np.stack([self.reference.increment_at(layer),
+                                                                      self.reference.total_nm(layer),
+                                                                      self.reference.increment_at(layer + 1)]))
+            scale = 1
         else:
-            reference = increment = self._reference_spectrum
-            total_error = (1 if self.run_to_run else layer) * reference - scan_spectrum
-        layer_error = increment - (scan_spectrum - self._previous_scan_spectrum)
-        next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
-        wanted = self.calibration.pulse_width_us(next_input)
-        pulse = self._to_wire(wanted)
-        clipped = np.count_nonzero((next_input < 0) | (wanted > self.calibration.max_pulse_us)
-                                   | (wanted < self.calibration.min_pulse_us))
-        saturated = clipped / next_input.size
-        self.input_um = self.calibration.input_um(pulse)
+            reference = increment = total = self._reference_spectrum
+            scale = 1 if self.run_to_run else layer
+        linear, stateful = self._kind()
+        if linear:
+            spectrum = self.law.apply_to_scan(input_spectrum, scan_spectrum, self._previous_scan_spectrum,
+                                              increment, total, reference, scale, out=self._spectrum)
+            next_input = self.grid.inverse(spectrum)
+        else:
+            total_error = scale * total - scan_spectrum
+            layer_error = increment - (scan_spectrum - self._previous_scan_spectrum)
+            next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
+        pulse, clipped = self._wire(next_input)
         if not self.run_to_run:
-            self.previous_scan_nm = scan.copy()
+            self.previous_scan_nm = kept
             self._previous_scan_spectrum = scan_spectrum
         self.layer = layer
+        saturated = clipped / next_input.size
         elapsed_ms = 1e3 * (time.perf_counter() - begin)
         # iterative laws (constrained SILC-MPC) report their last solve; linear laws have none
-        if isinstance(self.law, StatefulLaw):
+        if stateful:
             return pulse, UpdateInfo(layer, elapsed_ms, saturated, self.law.last_iterations, self.law.last_residual)
         return pulse, UpdateInfo(layer, elapsed_ms, saturated)
+
+    def _kind(self) -> tuple[bool, bool]:
+        """Whether the law is linear (:class:`SpectralLaw`) and whether it has state (:class:`StatefulLaw`).
+
+        Cached per law object: a ``runtime_checkable`` protocol's ``isinstance`` costs more than an FFT at
+        100 × 100.
+        """
+        if self._law_kind[0] is not self.law:
+            self._law_kind = (self.law, isinstance(self.law, SpectralLaw), isinstance(self.law, StatefulLaw))
+        return self._law_kind[1], self._law_kind[2]
+
+    def _wire(self, next_input: np.ndarray) -> tuple[np.ndarray, int]:
+        """The float32 pulse widths of ``next_input`` and the count of clipped pixels; the applied input becomes
+        ``input_um`` (and the input row of the forward transform's buffer)."""
+        cal = self.calibration
+        if self._compiled_wire:
+            pulse = np.empty(next_input.shape, dtype=np.float32)
+            applied = np.empty(next_input.shape)
+            clipped = update_kernels.wire_pulse(np.ascontiguousarray(next_input).reshape(-1),
+                                                cal.reference_pulse_us, self._unit_input_um, cal.min_pulse_us,
+                                                cal.max_pulse_us, pulse.reshape(-1), applied.reshape(-1),
+                                                self._buffer[1].reshape(-1))
+            self._input_um = applied
+            return pulse, int(clipped)
+        wanted = cal.pulse_width_us(next_input)
+        pulse = self._to_wire(wanted)
+        clipped = np.count_nonzero((next_input < 0) | (wanted > cal.max_pulse_us) | (wanted < cal.min_pulse_us))
+        self.input_um = cal.input_um(pulse)
+        return pulse, int(clipped)
 
     def state(self) -> dict:
         """Checkpointable learning state (everything needed to continue bit for bit)."""
@@ -146,6 +211,6 @@ class LayerController:
         """Continue from a checkpoint taken with :meth:`state`."""
         self._check_scan(previous_scan_nm)
         self.layer = int(layer)
-        self.input_um = np.asarray(input_um, dtype=float).copy()
+        self.input_um = input_um
         self.previous_scan_nm = np.asarray(previous_scan_nm, dtype=np.float32).copy()
         self._previous_scan_spectrum = self.grid.forward(self.previous_scan_nm.astype(float))

@@ -1,0 +1,76 @@
+"""Compiled loops of the controller's update around the FFTs (:class:`~silc_ros.loop.controller.LayerController`).
+
+- :func:`take_scan`: the scan's finiteness check and its copies (float64 for the transform, float32 kept
+  as the previous scan) in one pass;
+- :func:`wire_pulse`: the inverse calibration, the saturation to the pulse-width limits, the rounding
+  to float32 of the wire, the count of clipped pixels and the applied input in one pass.
+
+:func:`wire_pulse` is the arithmetic of :class:`~silc_ros.model.calibration.PulseCalibration` for
+its default exponent ``alpha = 1.5`` (``t_p = t_ref (f / f_ref)²``, ``f = f_ref sqrt(t_p / t_ref)``):
+squares, square roots, products and quotients are correctly rounded, so it equals the numpy
+calibration bit for bit (``tests/test_controller_sim.py`` checks it). Other exponents take the numpy
+path (``np.power`` is not correctly rounded and its SIMD variants differ by CPU).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def take_scan(scan, as_float64, kept):
+    """Copy the float32 ``scan`` into ``as_float64`` and ``kept``; ``False`` if it has a NaN or an Inf."""
+    finite = True
+    for p in range(scan.size):
+        v = scan[p]
+        if not np.isfinite(v):
+            finite = False
+        as_float64[p] = v
+        kept[p] = v
+    return finite
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _maximum(a, b):
+    return a if (a >= b or np.isnan(a)) else b          # np.maximum: NaN propagates
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def wire_pulse(input_um, reference_pulse_us, unit_input_um, min_pulse_us, max_pulse_us, pulse_us, applied_um,
+               applied_copy_um):
+    """Pulse widths of ``input_um`` as they go on the wire, and the input the printer applies.
+
+    ``pulse_us`` (float32) receives ``clip(t_ref (max(f, 0) / f_ref)², t_min, t_max)``, ``applied_um``
+    and ``applied_copy_um`` (float64) receive ``f_ref sqrt(max(t_p, 0) / t_ref)``. Returns the number of
+    pixels where the law's input was clipped (negative, or its pulse width outside the limits).
+    """
+    clipped = 0
+    for p in range(input_um.size):
+        f = input_um[p]
+        x = _maximum(f, 0.0) / unit_input_um
+        wanted = reference_pulse_us * (x * x)
+        if f < 0 or wanted > max_pulse_us or wanted < min_pulse_us:
+            clipped += 1
+        # np.clip: min(max(x, lo), hi), NaN propagating, the bound where equal
+        width = wanted if (np.isnan(wanted) or wanted > min_pulse_us) else min_pulse_us
+        width = width if (np.isnan(width) or width < max_pulse_us) else max_pulse_us
+        wire = np.float32(width)
+        pulse_us[p] = wire
+        applied = unit_input_um * np.sqrt(_maximum(np.float64(wire), 0.0) / reference_pulse_us)
+        applied_um[p] = applied
+        applied_copy_um[p] = applied
+    return clipped
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile the loops here, or load them from the on-disk cache, on a tiny problem (once per process)."""
+    global _WARM
+    if _WARM:
+        return
+    scan = np.zeros(2, dtype=np.float32)
+    take_scan(scan, np.zeros(2), scan.copy())
+    wire_pulse(np.zeros(2), 1.0, 1.0, 0.0, 1.0, scan.copy(), np.zeros(2), np.zeros(2))
+    _WARM = True
