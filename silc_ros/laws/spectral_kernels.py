@@ -32,35 +32,33 @@ def fma(typingctx, a, b, c):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def layer_spectrum(input_filter, total_filter, layer_filter, reference_filter, input_spectrum, scan, previous_scan,
-                   increment, total_reference, next_reference, total_scale, terms, out):
+                   increment, total_reference, next_reference, total_scale, out):
     """``out = L_f F + L_e E + L_Δe ΔE + L_r R`` with ``E = total_scale · G - S`` and ``ΔE = I - (S - S_prev)``.
 
-    All arrays are flat, the half spectrum in ``rfft2`` order: ``input_filter`` real, the rest complex.
-    ``terms`` is ``(use L_e, use L_r)``: a filter that is zero everywhere (NO-SILC's ``L_e`` and ``L_r``,
-    HO-SILC's ``L_r``) is skipped; adding its ``±0`` products would only change the sign of an output that
-    is exactly zero.
+    The half spectrum in ``rfft2`` order, flat, complex arrays viewed as float64 pairs (re, im):
+    ``input_filter`` real (length ``F``), every other array ``2F``. All four terms are computed, as numpy
+    does (a zero filter's ``±0`` products included), and the loop has no branch, so that it is vectorised.
     """
-    use_total, use_reference = terms
-    for q in range(out.size):
-        s, f, g = scan[q], input_spectrum[q], input_filter[q]
+    for q in range(input_filter.size):
+        re, im = 2 * q, 2 * q + 1
+        sr, si = scan[re], scan[im]
         # E = scale·G - S: numpy's ``layer * G`` (an integer times a complex array) is exact componentwise
-        t = total_reference[q]
-        er, ei = t.real * total_scale - s.real, t.imag * total_scale - s.imag
-        p, i = previous_scan[q], increment[q]
-        dr, di = i.real - (s.real - p.real), i.imag - (s.imag - p.imag)
-        acc_r, acc_i = g * f.real, g * f.imag           # real L_f times F: componentwise in numpy
-        if use_total:
-            a = total_filter[q]
-            acc_r = acc_r + fma(a.real, er, -(a.imag * ei))
-            acc_i = acc_i + fma(a.real, ei, a.imag * er)
-        a = layer_filter[q]
-        acc_r = acc_r + fma(a.real, dr, -(a.imag * di))
-        acc_i = acc_i + fma(a.real, di, a.imag * dr)
-        if use_reference:
-            a, n = reference_filter[q], next_reference[q]
-            acc_r = acc_r + fma(a.real, n.real, -(a.imag * n.imag))
-            acc_i = acc_i + fma(a.real, n.imag, a.imag * n.real)
-        out[q] = complex(acc_r, acc_i)
+        er = total_reference[re] * total_scale - sr
+        ei = total_reference[im] * total_scale - si
+        dr = increment[re] - (sr - previous_scan[re])
+        di = increment[im] - (si - previous_scan[im])
+        g = input_filter[q]
+        acc_r, acc_i = g * input_spectrum[re], g * input_spectrum[im]     # real L_f times F: componentwise
+        ar, ai = total_filter[re], total_filter[im]
+        acc_r = acc_r + fma(ar, er, -(ai * ei))
+        acc_i = acc_i + fma(ar, ei, ai * er)
+        ar, ai = layer_filter[re], layer_filter[im]
+        acc_r = acc_r + fma(ar, dr, -(ai * di))
+        acc_i = acc_i + fma(ar, di, ai * dr)
+        ar, ai = reference_filter[re], reference_filter[im]
+        nr, ni = next_reference[re], next_reference[im]
+        out[re] = acc_r + fma(ar, nr, -(ai * ni))
+        out[im] = acc_i + fma(ar, ni, ai * nr)
 
 
 _WARM = False
@@ -71,7 +69,7 @@ def warm_up() -> None:
     global _WARM
     if _WARM:
         return
-    real, spectrum = np.zeros(2), np.zeros(2, dtype=np.complex128)
+    real, spectrum = np.zeros(2), np.zeros(4)
     layer_spectrum(real, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum,
-                   1.0, (True, True), spectrum.copy())
+                   1.0, spectrum.copy())
     _WARM = True

@@ -46,13 +46,13 @@ class SpectralLaw:
     parameters: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        # the compiled update skips a filter that is zero everywhere (NO-SILC's L_e and L_r, HO-SILC's L_r)
-        object.__setattr__(self, "_terms", (bool(np.any(self.total_error_filter)),
-                                            bool(np.any(self.reference_filter))))
-        # the compiled loop takes a real L_f (every law's is: a function of |H0|²) and one shape for all
+        # the compiled loop takes a real L_f (every law's is: a function of |H0|²) and one shape for all;
+        # it reads the filters flat, complex ones as float64 (re, im) pairs
         filters = (self.input_filter, self.total_error_filter, self.layer_error_filter, self.reference_filter)
-        object.__setattr__(self, "_compiled", np.isrealobj(self.input_filter)
-                           and len({np.shape(f) for f in filters}) == 1)
+        compiled = np.isrealobj(self.input_filter) and len({np.shape(f) for f in filters}) == 1
+        object.__setattr__(self, "_flat_filters", None if not compiled else (
+            np.ascontiguousarray(self.input_filter, dtype=np.float64).reshape(-1),
+            *(_pairs(f) for f in filters[1:])))
 
     def with_error_units(self, error_unit_nm: float) -> "SpectralLaw":
         """The same law fed with errors in nm when it was designed for errors in units of ``error_unit_nm``.
@@ -108,17 +108,20 @@ class SpectralLaw:
             Complex array of the spectrum's shape to write into.
         """
         shape = input_spectrum.shape
-        if not (self._compiled and shape == self.input_filter.shape):
+        if self._flat_filters is None or shape != self.input_filter.shape:
             total = total_scale * total_reference_spectrum - scan_spectrum
             layer = increment_spectrum - (scan_spectrum - previous_scan_spectrum)
             return self.apply(input_spectrum, total, layer, next_reference_spectrum)
         if out is None:
             out = np.empty(shape, dtype=np.complex128)
-        flat = [np.ascontiguousarray(a, dtype=dtype).reshape(-1) for a, dtype in (
-            (self.input_filter, np.float64), (self.total_error_filter, np.complex128),
-            (self.layer_error_filter, np.complex128), (self.reference_filter, np.complex128),
-            (input_spectrum, np.complex128), (scan_spectrum, np.complex128),
-            (previous_scan_spectrum, np.complex128), (increment_spectrum, np.complex128),
-            (total_reference_spectrum, np.complex128), (next_reference_spectrum, np.complex128))]
-        spectral_kernels.layer_spectrum(*flat, float(total_scale), self._terms, out.reshape(-1))
+        elif out.shape != shape or out.dtype != np.complex128 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous complex128 array of shape {shape}")
+        spectra = (_pairs(a) for a in (input_spectrum, scan_spectrum, previous_scan_spectrum, increment_spectrum,
+                                       total_reference_spectrum, next_reference_spectrum))
+        spectral_kernels.layer_spectrum(*self._flat_filters, *spectra, float(total_scale), _pairs(out))
         return out
+
+
+def _pairs(spectrum: np.ndarray) -> np.ndarray:
+    """A complex array as a flat float64 view ``(re, im, re, im, ...)`` (a copy only if not contiguous)."""
+    return np.ascontiguousarray(spectrum, dtype=np.complex128).reshape(-1).view(np.float64)

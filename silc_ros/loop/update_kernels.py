@@ -20,19 +20,18 @@ from numba import njit
 @njit(cache=True, nogil=True, error_model="numpy")
 def take_scan(scan, as_float64, kept):
     """Copy the float32 ``scan`` into ``as_float64`` and ``kept``; ``False`` if it has a NaN or an Inf."""
-    finite = True
+    bad = 0
     for p in range(scan.size):
         v = scan[p]
-        if not np.isfinite(v):
-            finite = False
+        bad += (v - v) != 0              # NaN or Inf (v - v is NaN); branch-free, vectorised
         as_float64[p] = v
         kept[p] = v
-    return finite
+    return bad == 0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _maximum(a, b):
-    return a if (a >= b or np.isnan(a)) else b          # np.maximum: NaN propagates
+    return a if (a >= b or a != a) else b               # np.maximum: NaN propagates
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -43,17 +42,18 @@ def wire_pulse(input_um, reference_pulse_us, unit_input_um, min_pulse_us, max_pu
     ``pulse_us`` (float32) receives ``clip(t_ref (max(f, 0) / f_ref)², t_min, t_max)``, ``applied_um``
     and ``applied_copy_um`` (float64) receive ``f_ref sqrt(max(t_p, 0) / t_ref)``. Returns the number of
     pixels where the law's input was clipped (negative, or its pulse width outside the limits).
+    Branch-free (selects), so that the loop is vectorised.
     """
     clipped = 0
+    unit = unit_input_um == 1.0           # V_ref = 1 fL (the default): x / 1 is x, one division less
     for p in range(input_um.size):
         f = input_um[p]
-        x = _maximum(f, 0.0) / unit_input_um
+        x = _maximum(f, 0.0) if unit else _maximum(f, 0.0) / unit_input_um
         wanted = reference_pulse_us * (x * x)
-        if f < 0 or wanted > max_pulse_us or wanted < min_pulse_us:
-            clipped += 1
+        clipped += (f < 0) | (wanted > max_pulse_us) | (wanted < min_pulse_us)
         # np.clip: min(max(x, lo), hi), NaN propagating, the bound where equal
-        width = wanted if (np.isnan(wanted) or wanted > min_pulse_us) else min_pulse_us
-        width = width if (np.isnan(width) or width < max_pulse_us) else max_pulse_us
+        width = wanted if (wanted != wanted or wanted > min_pulse_us) else min_pulse_us
+        width = width if (width != width or width < max_pulse_us) else max_pulse_us
         wire = np.float32(width)
         pulse_us[p] = wire
         applied = unit_input_um * np.sqrt(_maximum(np.float64(wire), 0.0) / reference_pulse_us)
