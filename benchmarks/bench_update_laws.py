@@ -94,15 +94,15 @@ def peak_memory(name, shape):
     return peak
 
 
-def interleaved_medians(steps: dict, repeats: int, rounds: int = 5) -> dict:
-    """Median time of each step, sampled in interleaved rounds so that drift of the machine hits all alike."""
+def interleaved_medians(steps: dict, repeats: int) -> dict:
+    """Median time of each step, the steps called in turn (one call each per round), so that the load of a
+    shared machine, which comes in bursts, hits all alike."""
     samples = {key: [] for key in steps}
-    for _ in range(rounds):
+    for _ in range(repeats):
         for key, step in steps.items():
-            for _ in range(max(1, repeats // rounds)):
-                start = time.perf_counter()
-                step()
-                samples[key].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            step()
+            samples[key].append(time.perf_counter() - start)
     return {key: statistics.median(values) for key, values in samples.items()}
 
 
@@ -163,11 +163,11 @@ def main() -> int:
         label, name = CONSTRAINED
         setup, step = law_step(name, shape)
         step()                                   # the first solve starts cold; later ones are warm-started
-        floor_again = median_seconds(fft_floor_step(shape), repeats[shape[0]] // 5 + 1)
-        update = median_seconds(step, constrained_repeats[shape[0]])
-        results[(name, shape)] = update / floor_again
+        pair = interleaved_medians({"floor": fft_floor_step(shape), name: step}, constrained_repeats[shape[0]])
+        update = pair[name]
+        results[(name, shape)] = update / pair["floor"]
         print(f"{label:28s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setup:9.2f} {1e3 * update:10.4f} "
-              f"{update / floor_again:10.2f}")
+              f"{update / pair['floor']:10.2f}")
     for shape, (label, name) in [((20, 20), LAWS[1]), ((40, 40), LAWS[1]), ((20, 20), LAWS[2]), ((30, 30), LAWS[2])]:
         setup, update = dense_law(name, shape, 5)
         print(f"{'dense ' + label:28s} {shape[0]:>4d}x{shape[1]:<4d} {1e3 * setup:9.1f} {1e3 * update:10.4f}")

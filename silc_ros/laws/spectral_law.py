@@ -124,4 +124,6 @@ class SpectralLaw:
 
 def _pairs(spectrum: np.ndarray) -> np.ndarray:
     """A complex array as a flat float64 view ``(re, im, re, im, ...)`` (a copy only if not contiguous)."""
-    return np.ascontiguousarray(spectrum, dtype=np.complex128).reshape(-1).view(np.float64)
+    if not (spectrum.dtype == np.complex128 and spectrum.flags.c_contiguous):
+        spectrum = np.ascontiguousarray(spectrum, dtype=np.complex128)
+    return spectrum.reshape(-1).view(np.float64)
