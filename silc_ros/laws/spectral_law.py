@@ -21,8 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import spectral_kernels
-
 
 @dataclass(frozen=True, eq=False)
 class SpectralLaw:
@@ -53,6 +51,8 @@ class SpectralLaw:
         object.__setattr__(self, "_flat_filters", None if not compiled else (
             np.ascontiguousarray(self.input_filter, dtype=np.float64).reshape(-1),
             *(_pairs(f) for f in filters[1:])))
+        if compiled:      # load (or compile) the loop when the law is designed, not when a layer waits for it
+            _kernels()
 
     def with_error_units(self, error_unit_nm: float) -> "SpectralLaw":
         """The same law fed with errors in nm when it was designed for errors in units of ``error_unit_nm``.
@@ -118,7 +118,7 @@ class SpectralLaw:
             raise ValueError(f"out must be a C-contiguous complex128 array of shape {shape}")
         spectra = (_pairs(a) for a in (input_spectrum, scan_spectrum, previous_scan_spectrum, increment_spectrum,
                                        total_reference_spectrum, next_reference_spectrum))
-        spectral_kernels.layer_spectrum(*self._flat_filters, *spectra, float(total_scale), _pairs(out))
+        _kernels().layer_spectrum(*self._flat_filters, *spectra, float(total_scale), _pairs(out))
         return out
 
 
@@ -127,3 +127,11 @@ def _pairs(spectrum: np.ndarray) -> np.ndarray:
     if not (spectrum.dtype == np.complex128 and spectrum.flags.c_contiguous):
         spectrum = np.ascontiguousarray(spectrum, dtype=np.complex128)
     return spectrum.reshape(-1).view(np.float64)
+
+
+def _kernels():
+    """:mod:`~silc_ros.laws.spectral_kernels`, imported and warmed up on first use (numba is not imported
+    with this module: command lines that build no law start without it)."""
+    from . import spectral_kernels
+    spectral_kernels.warm_up()
+    return spectral_kernels

@@ -32,12 +32,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..laws.protocols import StatefulLaw, UpdateLaw
-from ..laws.spectral_kernels import warm_up as warm_up_law
 from ..laws.spectral_law import SpectralLaw
 from ..model.calibration import PulseCalibration
 from ..model.kernels import SpectralGrid
 from ..model.references import Reference
-from . import update_kernels
+
+
+def _update_kernels():
+    """:mod:`~silc_ros.loop.update_kernels`, imported and warmed up when the first controller is built
+    (numba is not imported with this module)."""
+    from . import update_kernels
+    update_kernels.warm_up()
+    return update_kernels
 
 
 @dataclass(frozen=True)
@@ -90,8 +96,7 @@ class LayerController:
         self._compiled_wire = type(calibration) is PulseCalibration and calibration.exponent == 1.5
         self._unit_input_um = float(np.cbrt(calibration.reference_volume_fl))
         self._law_kind: tuple = (None, False, False)
-        update_kernels.warm_up()
-        warm_up_law()
+        self._kernels = _update_kernels()
         self.layer = 0
         self._input_um: np.ndarray | None = None
         self.previous_scan_nm: np.ndarray | None = None
@@ -141,7 +146,7 @@ class LayerController:
         if scan.shape != self.reference.shape:
             raise ValueError(f"scan has shape {scan.shape}, the controller grid is {self.reference.shape}")
         kept = np.empty(scan.shape, dtype=np.float32)
-        if not update_kernels.take_scan(scan.reshape(-1), self._scan_row, kept.reshape(-1)):
+        if not self._kernels.take_scan(scan.reshape(-1), self._scan_row, kept.reshape(-1)):
             raise ValueError("scan has NaN/Inf values")
         layer = self.layer + 1
         scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
@@ -191,7 +196,7 @@ class LayerController:
         if self._compiled_wire:
             pulse = np.empty(next_input.shape, dtype=np.float32)
             applied = np.empty(next_input.shape)
-            clipped = update_kernels.wire_pulse(np.ascontiguousarray(next_input).reshape(-1),
+            clipped = self._kernels.wire_pulse(np.ascontiguousarray(next_input).reshape(-1),
                                                 cal.reference_pulse_us, self._unit_input_um, cal.min_pulse_us,
                                                 cal.max_pulse_us, pulse.reshape(-1), applied.reshape(-1),
                                                 self._input_row)
