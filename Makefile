@@ -20,7 +20,7 @@ $(VENV)/.deps-installed: requirements.txt
 $(STAMP): $(VENV)/.deps-installed $(SOURCES)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
 	rm -rf build *.egg-info
-	cd / && $(CURDIR)/$(PY) -c "from silc_ros.model import deposition; from silc_ros.laws import admm_kernels; deposition.warm_up(); admm_kernels.warm_up()"
+	cd / && $(CURDIR)/$(PY) -c "from silc_ros.model import deposition; from silc_ros.laws import admm_kernels, spectral_kernels; from silc_ros.loop import update_kernels; deposition.warm_up(); admm_kernels.warm_up(); spectral_kernels.warm_up(); update_kernels.warm_up()"
 	touch $@
 
 ## main job: the 25-layer cell job (SILC-MPC test 4), bag + PNG report in $(OUT)/
