@@ -112,9 +112,9 @@ def test_layer_dependent_reference_run_to_run_and_other_calibrations_equal_the_n
 def test_compiled_calibration_equals_pulse_calibration_bit_for_bit():
     cal = PulseCalibration(min_pulse_us=50.0, max_pulse_us=3000.0, reference_volume_fl=1.7)
     rng = np.random.default_rng(4)
-    f = np.concatenate([rng.normal(1.0, 0.8, 20000), [0.0, -0.0, -1e-300, 1e-300, 1e300, -1e300,
-                                                     np.sqrt(50.0 / 1000) * np.cbrt(1.7)]])
-    pulse, applied, copy = np.empty(f.size, np.float32), np.empty(f.size), np.empty(f.size)
+    f = np.concatenate([rng.normal(1.0, 0.8, 20000), [0.0, -0.0, -1e-300, 1e-300, 1e300, -1e300, 1.0,
+                                                     np.sqrt(50.0 / 1000) * np.cbrt(1.7)]]).reshape(8, -1)
+    pulse, applied, copy = np.empty(f.shape, np.float32), np.empty(f.shape), np.empty(f.shape)
     clipped = update_kernels.wire_pulse(f, cal.reference_pulse_us, float(np.cbrt(cal.reference_volume_fl)),
                                         cal.min_pulse_us, cal.max_pulse_us, pulse, applied, copy)
     with np.errstate(over="ignore"):       # 1e300 µm squared: an infinite pulse width, clipped

@@ -35,30 +35,28 @@ def layer_spectrum(input_filter, total_filter, layer_filter, reference_filter, i
                    increment, total_reference, next_reference, total_scale, out):
     """``out = L_f F + L_e E + L_Δe ΔE + L_r R`` with ``E = total_scale · G - S`` and ``ΔE = I - (S - S_prev)``.
 
-    The half spectrum in ``rfft2`` order, flat, complex arrays viewed as float64 pairs (re, im):
-    ``input_filter`` real (length ``F``), every other array ``2F``. All four terms are computed, as numpy
-    does (a zero filter's ``±0`` products included), and the loop has no branch, so that it is vectorised.
+    Every array is a C-contiguous half spectrum ``(M, N // 2 + 1)``, ``input_filter`` real, the rest
+    complex. All four terms are computed, as numpy does (a zero filter's ``±0`` products included), and
+    the loop has no branch.
     """
-    for q in range(input_filter.size):
-        re, im = 2 * q, 2 * q + 1
-        sr, si = scan[re], scan[im]
-        # E = scale·G - S: numpy's ``layer * G`` (an integer times a complex array) is exact componentwise
-        er = total_reference[re] * total_scale - sr
-        ei = total_reference[im] * total_scale - si
-        dr = increment[re] - (sr - previous_scan[re])
-        di = increment[im] - (si - previous_scan[im])
-        g = input_filter[q]
-        acc_r, acc_i = g * input_spectrum[re], g * input_spectrum[im]     # real L_f times F: componentwise
-        ar, ai = total_filter[re], total_filter[im]
-        acc_r = acc_r + fma(ar, er, -(ai * ei))
-        acc_i = acc_i + fma(ar, ei, ai * er)
-        ar, ai = layer_filter[re], layer_filter[im]
-        acc_r = acc_r + fma(ar, dr, -(ai * di))
-        acc_i = acc_i + fma(ar, di, ai * dr)
-        ar, ai = reference_filter[re], reference_filter[im]
-        nr, ni = next_reference[re], next_reference[im]
-        out[re] = acc_r + fma(ar, nr, -(ai * ni))
-        out[im] = acc_i + fma(ar, ni, ai * nr)
+    rows, cols = out.shape
+    for u in range(rows):
+        for v in range(cols):
+            s, f, g = scan[u, v], input_spectrum[u, v], input_filter[u, v]
+            # E = scale·G - S: numpy's ``layer * G`` (an integer times a complex array) is exact componentwise
+            t, p, i = total_reference[u, v], previous_scan[u, v], increment[u, v]
+            er, ei = t.real * total_scale - s.real, t.imag * total_scale - s.imag
+            dr, di = i.real - (s.real - p.real), i.imag - (s.imag - p.imag)
+            acc_r, acc_i = g * f.real, g * f.imag          # real L_f times F: componentwise in numpy
+            a = total_filter[u, v]
+            acc_r = acc_r + fma(a.real, er, -(a.imag * ei))
+            acc_i = acc_i + fma(a.real, ei, a.imag * er)
+            a = layer_filter[u, v]
+            acc_r = acc_r + fma(a.real, dr, -(a.imag * di))
+            acc_i = acc_i + fma(a.real, di, a.imag * dr)
+            a, n = reference_filter[u, v], next_reference[u, v]
+            out[u, v] = complex(acc_r + fma(a.real, n.real, -(a.imag * n.imag)),
+                                acc_i + fma(a.real, n.imag, a.imag * n.real))
 
 
 _WARM = False
@@ -69,7 +67,7 @@ def warm_up() -> None:
     global _WARM
     if _WARM:
         return
-    real, spectrum = np.zeros(2), np.zeros(4)
+    real, spectrum = np.zeros((2, 2)), np.zeros((2, 2), dtype=np.complex128)
     layer_spectrum(real, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum, spectrum,
                    1.0, spectrum.copy())
     _WARM = True

@@ -44,13 +44,13 @@ class SpectralLaw:
     parameters: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        # the compiled loop takes a real L_f (every law's is: a function of |H0|²) and one shape for all;
-        # it reads the filters flat, complex ones as float64 (re, im) pairs
+        # the compiled loop takes a real L_f (every law's is: a function of |H0|²), one shape for all, C order
         filters = (self.input_filter, self.total_error_filter, self.layer_error_filter, self.reference_filter)
-        compiled = np.isrealobj(self.input_filter) and len({np.shape(f) for f in filters}) == 1
-        object.__setattr__(self, "_flat_filters", None if not compiled else (
-            np.ascontiguousarray(self.input_filter, dtype=np.float64).reshape(-1),
-            *(_pairs(f) for f in filters[1:])))
+        compiled = np.isrealobj(self.input_filter) and np.ndim(self.input_filter) == 2 \
+            and len({np.shape(f) for f in filters}) == 1
+        object.__setattr__(self, "_compiled_filters", None if not compiled else (
+            np.ascontiguousarray(self.input_filter, dtype=np.float64),
+            *(_contiguous(f) for f in filters[1:])))
         if compiled:      # load (or compile) the loop when the law is designed, not when a layer waits for it
             _kernels()
 
@@ -108,7 +108,7 @@ class SpectralLaw:
             Complex array of the spectrum's shape to write into.
         """
         shape = input_spectrum.shape
-        if self._flat_filters is None or shape != self.input_filter.shape:
+        if self._compiled_filters is None or shape != self.input_filter.shape:
             total = total_scale * total_reference_spectrum - scan_spectrum
             layer = increment_spectrum - (scan_spectrum - previous_scan_spectrum)
             return self.apply(input_spectrum, total, layer, next_reference_spectrum)
@@ -116,17 +116,22 @@ class SpectralLaw:
             out = np.empty(shape, dtype=np.complex128)
         elif out.shape != shape or out.dtype != np.complex128 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous complex128 array of shape {shape}")
-        spectra = (_pairs(a) for a in (input_spectrum, scan_spectrum, previous_scan_spectrum, increment_spectrum,
-                                       total_reference_spectrum, next_reference_spectrum))
-        _kernels().layer_spectrum(*self._flat_filters, *spectra, float(total_scale), _pairs(out))
+        loop = _LOOP[0] or _kernels().layer_spectrum      # (a law unpickled in another process)
+        loop(*self._compiled_filters, _contiguous(input_spectrum), _contiguous(scan_spectrum),
+             _contiguous(previous_scan_spectrum), _contiguous(increment_spectrum),
+             _contiguous(total_reference_spectrum), _contiguous(next_reference_spectrum), float(total_scale), out)
         return out
 
 
-def _pairs(spectrum: np.ndarray) -> np.ndarray:
-    """A complex array as a flat float64 view ``(re, im, re, im, ...)`` (a copy only if not contiguous)."""
-    if not (spectrum.dtype == np.complex128 and spectrum.flags.c_contiguous):
-        spectrum = np.ascontiguousarray(spectrum, dtype=np.complex128)
-    return spectrum.reshape(-1).view(np.float64)
+def _contiguous(spectrum: np.ndarray) -> np.ndarray:
+    """``spectrum`` as a C-contiguous complex128 array (itself when it is one, as the FFT's output is)."""
+    if spectrum.dtype == np.complex128 and spectrum.flags.c_contiguous:
+        return spectrum
+    return np.ascontiguousarray(spectrum, dtype=np.complex128)
+
+
+#: the compiled loop, once loaded (``_kernels``)
+_LOOP: list = [None]
 
 
 def _kernels():
@@ -134,4 +139,5 @@ def _kernels():
     with this module: command lines that build no law start without it)."""
     from . import spectral_kernels
     spectral_kernels.warm_up()
+    _LOOP[0] = spectral_kernels.layer_spectrum
     return spectral_kernels

@@ -91,7 +91,7 @@ class LayerController:
         self._first_pulse = self._to_wire(first)
         self._buffer = np.empty((2,) + reference.shape)  # scan and input, transformed in one call
         self._spectrum = np.empty(expected, dtype=np.complex128)   # F_{l+1}, overwritten by the inverse FFT
-        self._scan_row, self._input_row = self._buffer[0].reshape(-1), self._buffer[1].reshape(-1)   # flat views
+        self._scan_row, self._input_row = self._buffer[0], self._buffer[1]
         # the compiled calibration is the numpy one's arithmetic for alpha = 1.5 only (see update_kernels)
         self._compiled_wire = type(calibration) is PulseCalibration and calibration.exponent == 1.5
         self._unit_input_um = float(np.cbrt(calibration.reference_volume_fl))
@@ -146,7 +146,7 @@ class LayerController:
         if scan.shape != self.reference.shape:
             raise ValueError(f"scan has shape {scan.shape}, the controller grid is {self.reference.shape}")
         kept = np.empty(scan.shape, dtype=np.float32)
-        if not self._kernels.take_scan(scan.reshape(-1), self._scan_row, kept.reshape(-1)):
+        if not self._kernels.take_scan(scan, self._scan_row, kept):
             raise ValueError("scan has NaN/Inf values")
         layer = self.layer + 1
         scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
@@ -196,10 +196,9 @@ class LayerController:
         if self._compiled_wire:
             pulse = np.empty(next_input.shape, dtype=np.float32)
             applied = np.empty(next_input.shape)
-            clipped = self._kernels.wire_pulse(np.ascontiguousarray(next_input).reshape(-1),
-                                                cal.reference_pulse_us, self._unit_input_um, cal.min_pulse_us,
-                                                cal.max_pulse_us, pulse.reshape(-1), applied.reshape(-1),
-                                                self._input_row)
+            clipped = self._kernels.wire_pulse(np.ascontiguousarray(next_input), cal.reference_pulse_us,
+                                               self._unit_input_um, cal.min_pulse_us, cal.max_pulse_us, pulse,
+                                               applied, self._input_row)
             self._input_um = applied
             return pulse, int(clipped)
         wanted = cal.pulse_width_us(next_input)

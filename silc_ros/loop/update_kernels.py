@@ -21,11 +21,13 @@ from numba import njit
 def take_scan(scan, as_float64, kept):
     """Copy the float32 ``scan`` into ``as_float64`` and ``kept``; ``False`` if it has a NaN or an Inf."""
     bad = 0
-    for p in range(scan.size):
-        v = scan[p]
-        bad += (v - v) != 0              # NaN or Inf (v - v is NaN); branch-free, vectorised
-        as_float64[p] = v
-        kept[p] = v
+    rows, cols = scan.shape
+    for i in range(rows):
+        for j in range(cols):
+            v = scan[i, j]
+            bad += (v - v) != 0              # NaN or Inf (v - v is NaN); branch-free, vectorised
+            as_float64[i, j] = v
+            kept[i, j] = v
     return bad == 0
 
 
@@ -46,19 +48,21 @@ def wire_pulse(input_um, reference_pulse_us, unit_input_um, min_pulse_us, max_pu
     """
     clipped = 0
     unit = unit_input_um == 1.0           # V_ref = 1 fL (the default): x / 1 is x, one division less
-    for p in range(input_um.size):
-        f = input_um[p]
-        x = _maximum(f, 0.0) if unit else _maximum(f, 0.0) / unit_input_um
-        wanted = reference_pulse_us * (x * x)
-        clipped += (f < 0) | (wanted > max_pulse_us) | (wanted < min_pulse_us)
-        # np.clip: min(max(x, lo), hi), NaN propagating, the bound where equal
-        width = wanted if (wanted != wanted or wanted > min_pulse_us) else min_pulse_us
-        width = width if (width != width or width < max_pulse_us) else max_pulse_us
-        wire = np.float32(width)
-        pulse_us[p] = wire
-        applied = unit_input_um * np.sqrt(_maximum(np.float64(wire), 0.0) / reference_pulse_us)
-        applied_um[p] = applied
-        applied_copy_um[p] = applied
+    rows, cols = input_um.shape
+    for i in range(rows):
+        for j in range(cols):
+            f = input_um[i, j]
+            x = _maximum(f, 0.0) if unit else _maximum(f, 0.0) / unit_input_um
+            wanted = reference_pulse_us * (x * x)
+            clipped += (f < 0) | (wanted > max_pulse_us) | (wanted < min_pulse_us)
+            # np.clip: min(max(x, lo), hi), NaN propagating, the bound where equal
+            width = wanted if (wanted != wanted or wanted > min_pulse_us) else min_pulse_us
+            width = width if (width != width or width < max_pulse_us) else max_pulse_us
+            wire = np.float32(width)
+            pulse_us[i, j] = wire
+            applied = unit_input_um * np.sqrt(_maximum(np.float64(wire), 0.0) / reference_pulse_us)
+            applied_um[i, j] = applied
+            applied_copy_um[i, j] = applied
     return clipped
 
 
@@ -70,7 +74,7 @@ def warm_up() -> None:
     global _WARM
     if _WARM:
         return
-    scan = np.zeros(2, dtype=np.float32)
-    take_scan(scan, np.zeros(2), scan.copy())
-    wire_pulse(np.zeros(2), 1.0, 1.0, 0.0, 1.0, scan.copy(), np.zeros(2), np.zeros(2))
+    scan, maps = np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2, 2))    # 2-D maps, rows of a stack
+    take_scan(scan, maps[0], scan.copy())
+    wire_pulse(maps[0], 1.0, 1.0, 0.0, 1.0, scan.copy(), np.zeros((2, 2)), maps[1])
     _WARM = True
