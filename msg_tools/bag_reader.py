@@ -96,6 +96,34 @@ class BagSummary:
         return max(0, self.end_ns - self.start_ns)
 
 
+class BagPathError(Exception):
+    """The path given as a bag names no bag: nothing was read from it and nothing written."""
+
+
+class BagNotFoundError(BagPathError, FileNotFoundError):
+    """The path does not exist, or is a directory without an MCAP file."""
+
+
+class NotABagError(BagPathError, ValueError):
+    """The path is a file (or holds ``.mcap`` files) that is not MCAP: no ``\\x89MCAP0\\r\\n`` magic."""
+
+
+def _is_mcap_file(path: Path) -> bool:
+    """True when ``path`` starts with the MCAP magic, or is a ``.mcap`` file cut inside the magic
+    (a recorder killed before its first write)."""
+    with path.open("rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    return head == MCAP_MAGIC or (path.suffix == ".mcap" and MCAP_MAGIC.startswith(head))
+
+
+def _checked(files: list[Path]) -> list[Path]:
+    for file in files:
+        if not _is_mcap_file(file):
+            raise NotABagError(f"{file} is not an MCAP file (no MCAP magic at its start); "
+                               "a bag is an .mcap file or a directory of them")
+    return files
+
+
 def _natural_key(path: Path) -> list[Any]:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
@@ -103,14 +131,21 @@ def _natural_key(path: Path) -> list[Any]:
 def find_mcap_files(bag: str | os.PathLike[str]) -> list[Path]:
     """The MCAP files of a bag, in ``relative_file_paths`` order (or ``[bag]`` for a file).
 
+    Every verb that takes a bag goes through here, so a path that is no bag is refused before
+    anything is read or written.
+
     Raises
     ------
-    FileNotFoundError
-        If the directory holds no MCAP file.
+    BagNotFoundError
+        If the path does not exist or the directory holds no MCAP file (a ``FileNotFoundError``).
+    NotABagError
+        If the file, or a listed file, is not MCAP (a ``ValueError``).
     """
     path = Path(bag)
-    if path.is_file():
-        return [path]
+    if not path.exists():
+        raise BagNotFoundError(f"{path}: no such bag (no file or directory of that name)")
+    if not path.is_dir():
+        return _checked([path])
     if (path / METADATA_FILE).is_file():
         try:
             listed = [path / name for name in read_metadata(path).relative_file_paths]
@@ -118,11 +153,25 @@ def find_mcap_files(bag: str | os.PathLike[str]) -> list[Path]:
             listed = []
         present = [p for p in listed if p.is_file()]
         if present:
-            return present
+            return _checked(present)
     files = sorted(path.glob("*.mcap"), key=_natural_key)
     if not files:
-        raise FileNotFoundError(f"no .mcap file in {path}")
-    return files
+        raise BagNotFoundError(f"{path} is not a bag: no .mcap file in it")
+    return _checked(files)
+
+
+def bag_parts(bag: str | os.PathLike[str]) -> list[Path]:
+    """Sub-directories of a bag directory that are bags themselves (natural order of their names).
+
+    A job continued after an interruption keeps each continuation as a bag of its own inside
+    the first one (``DIR/resume_1/``, ...); ``msg-tools info DIR`` lists them all.
+    """
+    path = Path(bag)
+    if not path.is_dir():
+        return []
+    return sorted((p for p in path.iterdir()
+                   if p.is_dir() and ((p / METADATA_FILE).is_file() or any(p.glob("*.mcap")))),
+                  key=_natural_key)
 
 
 def find_mcap_file(bag: str | os.PathLike[str]) -> Path:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .bag_reader import deserialize, read_bag
+from .bag_reader import BagPathError, deserialize, read_bag
 from .grids import ArrayMessage, decode_array_message, safe_name
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
@@ -252,6 +252,9 @@ def run_export(bag: str, topic: str, fmt: str, output: str | None, grid: bool,
     """Export ``topic`` of ``bag`` to ``fmt``; prints the written path(s)."""
     try:
         data = load_topic_arrays(bag, topic)
+    except BagPathError as exc:
+        print(f"export: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except (TypeError, ValueError, OSError) as exc:
         print(f"export: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -4,9 +4,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
-from .bag_reader import BagSummary, TopicSummary, open_bag_summary
+from .bag_reader import BagPathError, BagSummary, TopicSummary, bag_parts, open_bag_summary
 from .reindex import reindex
 
 LABEL_WIDTH = 19   # "Topic information: ": every value starts in column 20
@@ -115,12 +116,43 @@ def format_info(summary: BagSummary, *, sort: str = "name", verbose: bool = Fals
     return "\n".join(lines)
 
 
+def _part_status(summary: BagSummary) -> str:
+    if summary.complete:
+        return "complete"
+    return f"INCOMPLETE: run `msg-tools reindex {summary.path}`"
+
+
+def _read_part(part: Path) -> BagSummary | str:
+    try:
+        return open_bag_summary(part)
+    except (BagPathError, OSError) as exc:
+        return f"{part.name}/ | unreadable: {exc}"
+
+
+def format_parts(summary: BagSummary, parts: list[BagSummary | str]) -> str:
+    """``Parts:`` lines of a bag directory that holds bags of its own (a resumed job's
+    ``resume_<k>/``): one line per part, the top-level bag first, each complete or not."""
+    lines = [f"./ | Messages: {summary.message_count} | Duration: "
+             f"{format_seconds(summary.duration_ns)}s | {_part_status(summary)}"]
+    lines += [part if isinstance(part, str) else
+              f"{part.path.name}/ | Messages: {part.message_count} | Duration: "
+              f"{format_seconds(part.duration_ns)}s | {_part_status(part)}" for part in parts]
+    complete = sum(not isinstance(s, str) and s.complete for s in [summary, *parts])
+    lines.append(f"{complete} of {len(parts) + 1} parts complete; the report above is of ./ only "
+                 f"(run `msg-tools info` on a part for its own)")
+    return "\n".join(_labelled("Parts:", lines))
+
+
 def run_info(bag: str, sort: str = "name", verbose: bool = False,
              topic_names_only: bool = False) -> int:
-    """Print the report of ``bag``; exit code 1 if it cannot be read."""
+    """Print the report of ``bag``; exit code 2 if it is no bag, 1 if it cannot be read."""
     try:
         summary = open_bag_summary(bag)
-    except (FileNotFoundError, OSError) as exc:
+        parts = [_read_part(part) for part in bag_parts(bag)]
+    except BagPathError as exc:
+        print(f"info: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
         print(f"info: {exc}", file=sys.stderr)
         return 1
     if topic_names_only:
@@ -128,6 +160,8 @@ def run_info(bag: str, sort: str = "name", verbose: bool = False,
             print(topic.name)
         return 0
     print(format_info(summary, sort=sort, verbose=verbose))
+    if parts:
+        print(format_parts(summary, parts))
     return 0
 
 
@@ -135,7 +169,10 @@ def run_reindex(bag: str, compression: str, force: bool) -> int:
     """Repair ``bag`` and report what was recovered."""
     try:
         result = reindex(bag, compression=compression, force=force)
-    except (FileNotFoundError, OSError) as exc:
+    except BagPathError as exc:
+        print(f"reindex: {exc}; nothing written", file=sys.stderr)
+        return 2
+    except OSError as exc:
         print(f"reindex: {exc}", file=sys.stderr)
         return 1
     if result.already_complete:

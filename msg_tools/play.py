@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from .bag_reader import open_bag_summary, read_bag
+from .bag_reader import BagPathError, open_bag_summary, read_bag
 from .qos import RECORD_DEPTH, adapted_qos
 from .runtime import StopFlag, ros_node
 from .typesupport import get_message_class
@@ -107,9 +108,24 @@ def playable_topics(topics: list[Any]) -> tuple[list[Any], list[str]]:
     return playable, skipped
 
 
+def rate_factor(text: str) -> float:
+    """``--rate``: a finite speed factor >= 0 (0: as fast as possible)."""
+    try:
+        rate = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(rate) or rate < 0:
+        raise argparse.ArgumentTypeError(f"{text} is not a speed factor >= 0 (0: as fast as possible)")
+    return rate
+
+
 def run_play(options: PlayOptions) -> int:
-    """Play the bag; exit 1 when the subscriber wait times out, 0 otherwise."""
-    summary = open_bag_summary(options.bag)
+    """Play the bag; exit 2 when it is no bag, 1 when the subscriber wait times out, 0 otherwise."""
+    try:
+        summary = open_bag_summary(options.bag)
+    except BagPathError as exc:
+        print(f"play: {exc}", file=sys.stderr)
+        return 2
     qos_by_topic = ({t.name: t.offered_qos_profiles for t in summary.metadata.topics}
                     if summary.metadata else {})
     wanted = [t for t in summary.topics if options.topics is None or t.name in options.topics]
@@ -198,8 +214,8 @@ def add_parser(subparsers: Any) -> None:
                "  msg-tools play bags/run1 --topics /a --remap /a:=/replay/a "
                "--wait-for-subscribers 1 --wait-timeout 10")
     p.add_argument("bag", metavar="DIR", help="bag directory (or .mcap file)")
-    p.add_argument("--rate", type=float, default=1.0, metavar="R",
-                   help="speed factor (default 1; 0 = as fast as possible)")
+    p.add_argument("--rate", type=rate_factor, default=1.0, metavar="R",
+                   help="speed factor >= 0 (default 1; 0 = as fast as possible)")
     p.add_argument("--topics", nargs="+", metavar="T", help="play only these recorded topics")
     p.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO",
                    help="publish recorded topic FROM on topic TO")
