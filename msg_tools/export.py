@@ -2,7 +2,10 @@
 
 Every message is decoded by :func:`msg_tools.grids.decode_array_message`: a
 MultiArray keeps its ``layout.dim`` shape and labels, an Image its height and
-width; ``key=value;...`` labels (``job=j1;layer=3``) name the message.
+width; ``key=value;...`` labels (``job=j1;layer=3``) name the message. An
+authentication tag in a label (``auth=<hex>``, see :data:`msg_tools.grids.TAG_KEYS`)
+is transport, not a name: no file name, CSV column, ``label_<key>`` array or
+title carries it (``dim_labels`` keeps the recorded labels verbatim).
 
 * **npz**: ``data`` ``(n, *shape)`` (ragged: ``data_<i>``), ``log_time_ns``,
   ``dim_labels`` ``(n, ndim)`` and one ``label_<key>`` array per identity key
@@ -13,7 +16,9 @@ width; ``key=value;...`` labels (``job=j1;layer=3``) name the message.
 * **png**: one image per message, a heightmap with axes in pixels (or µm with
   ``--pitch-um``) and a colour bar in ``--unit``, named
   ``<topic>_<key>-<value>_...png`` from the identity (``<topic>_<i>.png``
-  without one); ``--grid``: every message in one image on one colour scale.
+  without one); ``--grid``: every message in one image on one colour scale, what
+  all messages share (the job) in the figure's title, what varies (the layer) over
+  each panel.
 """
 from __future__ import annotations
 
@@ -192,9 +197,22 @@ def draw_message(ax: Any, message: ArrayMessage, options: PngOptions, value_rang
     return image
 
 
+def identity_text(identity: dict[str, str]) -> str:
+    """``job j1, layer 3`` of ``{"job": "j1", "layer": "3"}`` (what a title shows)."""
+    return ", ".join(f"{k} {v}" for k, v in identity.items())
+
+
 def _title(topic: str, message: ArrayMessage, extra: str = "") -> str:
-    ident = "; ".join(f"{k}={v}" for k, v in message.identity.items())
-    return " ".join(part for part in (topic, ident, extra) if part)
+    return " ".join(part for part in (topic, identity_text(message.identity), extra) if part)
+
+
+def split_identities(messages: list[ArrayMessage]) -> tuple[dict[str, str], list[dict[str, str]]]:
+    """The identity pairs every message shares (the job of a job's scans), and what varies per message."""
+    if not messages:
+        return {}, []
+    first = messages[0].identity
+    common = {k: v for k, v in first.items() if all(m.identity.get(k) == v for m in messages)}
+    return common, [{k: v for k, v in m.identity.items() if k not in common} for m in messages]
 
 
 def export_png(data: ExportedTopic, out: Path, grid: bool, options: PngOptions | None = None) -> list[Path]:
@@ -211,17 +229,25 @@ def export_png(data: ExportedTopic, out: Path, grid: bool, options: PngOptions |
         n = max(1, len(data.messages))
         cols = math.ceil(math.sqrt(n))
         rows = math.ceil(n / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), squeeze=False)
+        fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols + 1.2, 2.6 * rows + 0.6), squeeze=False,
+                                 sharex=True, sharey=True, layout="constrained")
+        common, varying = split_identities(data.messages)
         image = None
         for i, ax in enumerate(axes.flat):
             if i < n and data.messages:
                 image = draw_message(ax, data.messages[i], options, shared) or image
-                ax.set_title(_title("", data.messages[i], f"#{i}"), fontsize=7)
+                ax.set_title(identity_text(varying[i]) or f"message {i}", fontsize=10)
+                if i % cols:
+                    ax.set_ylabel("")
+                if i + cols < n:
+                    ax.set_xlabel("")
+                else:                          # nothing below: show its x ticks as well
+                    ax.xaxis.set_tick_params(labelbottom=True)
             else:
                 ax.axis("off")
         if image is not None:
             fig.colorbar(image, ax=axes.ravel().tolist(), label=options.colorbar_label, shrink=0.8)
-        fig.suptitle(data.topic)
+        fig.suptitle(f"{data.topic}: {identity_text(common)}" if common else data.topic)
         out.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(out, dpi=80, metadata={"Title": data.topic, "Description": f"unit={options.colorbar_label}"})
         plt.close(fig)
@@ -234,7 +260,8 @@ def export_png(data: ExportedTopic, out: Path, grid: bool, options: PngOptions |
         image = draw_message(ax, message, options, options.value_range)
         if image is not None:
             fig.colorbar(image, ax=ax, label=options.colorbar_label)
-        ax.set_title(f"{_title(data.topic, message)}\nlog time {int(t)} ns", fontsize=8)
+        ax.set_title("\n".join(part for part in (data.topic, identity_text(message.identity),
+                                                  f"log time {int(t)} ns") if part), fontsize=9)
         stem = file_stem(data.topic, message, i)
         if stem in used:                      # the same identity again (a re-published layer)
             stem = f"{stem}_{i:05d}"

@@ -10,6 +10,11 @@ Dimension labels of the form ``key=value;key=value`` (for example
 ``job=j1;layer=3``, which names the job and layer of a map) are parsed into
 an identity; plain labels (``rows``, ``cols``) are names of axes. Both
 ``export`` and ``foxglove`` use this module.
+
+A pair whose key is in :data:`TAG_KEYS` (``auth=<hex>``: a message authentication
+tag, such as the per-run signature of a SILC cell's maps and scans) is transport,
+not identity: it is kept in :attr:`ArrayMessage.tags` and never named in what the
+tools show or write (file names, CSV columns, npz label arrays, titles).
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ import numpy as np
 from .arrays import image_to_numpy, is_image, is_multiarray, multiarray_to_numpy
 
 _PAIR = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.-]*)\s*=\s*(.*?)\s*$")
+TAG_KEYS = frozenset({"auth"})
 
 
 def parse_labels(label: str) -> dict[str, str]:
@@ -50,7 +56,10 @@ class ArrayMessage:
     dim_labels : tuple of str
         ``layout.dim[i].label`` (MultiArray) or ``("height", "width"[, "channel"])`` (Image).
     identity : dict
-        The ``key=value`` pairs of every dimension label, merged in order.
+        The ``key=value`` pairs of every dimension label, merged in order, without the
+        authentication tags.
+    tags : dict
+        The pairs whose key is in :data:`TAG_KEYS` (``{"auth": "<hex>"}``), as recorded.
     color : bool
         True for a multi-channel image (drawn as colours, not as a heightmap).
     """
@@ -59,6 +68,7 @@ class ArrayMessage:
     dim_labels: tuple[str, ...] = ()
     identity: dict[str, str] = field(default_factory=dict)
     color: bool = False
+    tags: dict[str, str] = field(default_factory=dict)
 
     @property
     def heightmap(self) -> np.ndarray | None:
@@ -80,10 +90,12 @@ def decode_array_message(msg: Any) -> ArrayMessage:
     """:class:`ArrayMessage` of a MultiArray or Image message; ``TypeError`` for anything else."""
     if is_multiarray(msg):
         labels = tuple(str(d.label) for d in msg.layout.dim)
-        identity: dict[str, str] = {}
+        pairs: dict[str, str] = {}
         for label in labels:
-            identity.update(parse_labels(label))
-        return ArrayMessage(multiarray_to_numpy(msg), labels, identity)
+            pairs.update(parse_labels(label))
+        identity = {k: v for k, v in pairs.items() if k not in TAG_KEYS}
+        tags = {k: v for k, v in pairs.items() if k in TAG_KEYS}
+        return ArrayMessage(multiarray_to_numpy(msg), labels, identity, tags=tags)
     if is_image(msg):
         array = image_to_numpy(msg)
         labels = ("height", "width") if array.ndim == 2 else ("height", "width", "channel")

@@ -463,7 +463,10 @@ class SupervisorJob:
         return graph.command_readers >= 2 + extra and graph.diagnostics_readers >= 1 + extra
 
     def _discovery_state(self, graph: GraphView) -> str:
-        seen = ", ".join(f"{name} {dict(status.values)}" for name, status in self.ready.items()) or "none"
+        # the matched-reader counts of each ready report (its signature tag is transport, not shown)
+        seen = ", ".join(f"{name} (" + ", ".join(f"{topic} {count}" for topic, count in status.values.items()
+                                                  if topic != "auth") + ")"
+                         for name, status in self.ready.items()) or "none"
         nodes = "".join(f"; {name} {m.state}" for name, m in self.nodes.items())
         return (f"ready reports: {seen}; job_command readers {graph.command_readers} "
                 f"(need {2 + self.o.extra_subscribers}){nodes}")
