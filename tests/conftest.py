@@ -90,3 +90,7 @@ def compiled_kernels():
     from silc_ros.model import deposition
     deposition.warm_up()
     admm_kernels.warm_up()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "dds: starts real processes talking DDS (slow; `-m 'not dds'` leaves them out)")

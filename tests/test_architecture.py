@@ -29,8 +29,8 @@ DEPENDENCY_KEYS = {
     "websockets": "python3-websockets", "foxglove": "python3-foxglove-sdk", "numba": "python3-numba",
     "google": "python3-protobuf",
 }
-LOCAL_TEST_MODULES = {"conftest", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
-                      "ros_cell_helpers", "timing"}
+LOCAL_TEST_MODULES = {"conftest", "doc_commands", "fault_helpers", "lifted_cost", "msg_tools_helpers",
+                      "picture_helpers", "ros_cell_helpers", "timing"}
 
 
 def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:

@@ -55,7 +55,9 @@ def test_part_pictures_choices(layers, rows, cols, flat, seed):
     for layer in shown:
         assert low <= scans[layer].min() and scans[layer].max() <= high
     assert part.patterned == (not flat and np.ptp(desired) > 0)
-    assert 0 < part.error_range_nm() <= max(np.max(np.abs(part.error_nm())), 1.0)
+    centred = part.error_nm() - part.error_center_nm()
+    assert part.error_center_nm() == pytest.approx(float(np.mean(part.error_nm())))
+    assert 0 < part.error_range_nm() <= max(np.max(np.abs(centred)), 1.0)
     assert part.extent_um() == (0.0, cols * 0.5, rows * 0.5, 0.0)
     assert 0 <= part.profile_row < rows
 
@@ -102,9 +104,9 @@ def test_report_heightmaps_follow_the_data_on_one_colour_scale(tmp_path):
     last = panel_cells(rgb, out.panels["layer_9"], SHAPE, HEIGHT_CMAP).mean(axis=0)
     assert np.corrcoef(last, scans[9].mean(axis=0))[0, 1] > 0.999
     # error map e = g_d - s: negative on the left (nothing desired), positive on the right
-    span = part.error_range_nm()
-    error = panel_cells(rgb, out.panels["error"], SHAPE, ERROR_CMAP) * 2 * span - span
-    expected = np.clip(part.error_nm(), -span, span)
+    span, center = part.error_range_nm(), part.error_center_nm()
+    error = panel_cells(rgb, out.panels["error"], SHAPE, ERROR_CMAP) * 2 * span - span + center
+    expected = np.clip(part.error_nm(), center - span, center + span)
     assert np.nanmax(np.abs(error - expected)) < 0.02 * span
     reference = panel_cells(rgb, out.panels["reference"], SHAPE, HEIGHT_CMAP)
     np.testing.assert_allclose(reference, (desired - low) / (high - low), atol=0.015)
@@ -177,3 +179,17 @@ def test_write_report_takes_one_run_or_several(tmp_path):
     assert read_png(one).shape[:2] == read_png(several).shape[:2] == (1300, 1700)
     with pytest.raises(ValueError, match="does not match"):
         write_report(_metrics(3), tmp_path / "bad.png", scans_nm=scans, desired_nm=np.zeros((5, 6)))
+
+
+def test_a_report_of_an_incomplete_job_says_so(tmp_path):
+    """Layers 1-9 of 25: red "INCOMPLETE: layers 1-9 of 25" above the panels; a complete job has no red there."""
+    from silc_ros.report import incomplete_note
+    assert incomplete_note({"cell": _metrics(LAYERS)}, 25).startswith(f"INCOMPLETE: layers 1-{LAYERS} of 25 printed")
+    assert incomplete_note({"cell": _metrics(LAYERS)}, LAYERS) == incomplete_note({"cell": _metrics(3)}, None) == ""
+    reds = []
+    for name, layers in (("aborted", 25), ("done", LAYERS)):
+        png = write_report(_metrics(LAYERS), tmp_path / f"{name}.png", "job", scans_nm=_synthetic(),
+                           desired_nm=np.full(SHAPE, 100.0 * LAYERS), layers=layers)
+        top = read_png(png)[:40] * 255                          # the band above the title's panels
+        reds.append(int(np.sum((top[..., 0] > 150) & (top[..., 1] < 60) & (top[..., 2] < 60))))
+    assert reds[0] > 200 and reds[1] == 0, reds

@@ -71,6 +71,9 @@ def test_vertex_plant_far_design_grows_at_the_predicted_rate_inside_design_conve
     assert far.errors[0, -1] > 1.5 * far.errors[0].min()
     table = format_table(result)
     assert "| far |" in table and "worst-mode growth" in table
+    head, separator, *rows = table.splitlines()
+    cells = head.count("|") - 1          # a Markdown table: one separator cell per column, as many per row
+    assert separator.count("---") == cells and all(row.count("|") - 1 == cells for row in rows), table
 
 
 def test_turning_iteration():

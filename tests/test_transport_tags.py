@@ -11,11 +11,11 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from msg_tools.bag_writer import BagWriter
 from msg_tools.cli import main
@@ -27,6 +27,18 @@ from silc_ros.ros.interface import grid_to_msg, msg_to_grid
 
 JOB, TOPIC, LAYERS, SHAPE = "job-signed-7", "/topography_scan", 3, (6, 9)
 KEY = CellKey.from_hex(new_token())
+
+
+def png_text(path: Path) -> dict[str, str]:
+    """The ``tEXt`` chunks of a PNG (matplotlib writes its ``metadata`` there), read by the PNG layout."""
+    data, found, at = path.read_bytes(), {}, 8
+    while at < len(data):
+        length, kind = struct.unpack(">I4s", data[at:at + 8])
+        if kind == b"tEXt":
+            key, _, value = data[at + 8:at + 8 + length].partition(b"\0")
+            found[key.decode("latin-1")] = value.decode("latin-1")
+        at += 12 + length
+    return found
 
 
 def scan(layer: int) -> np.ndarray:
@@ -78,11 +90,11 @@ def test_png_files_and_titles_name_job_and_layer_only(signed_bag, tmp_path):
     names = sorted(p.name for p in (tmp_path / "pngs").iterdir())
     assert names == [f"topography_scan_job-{JOB}_layer-{layer:04d}.png" for layer in range(LAYERS)]
     for path in (tmp_path / "pngs").iterdir():
-        title = Image.open(path).info["Title"]
+        title = png_text(path)["Title"]
         assert_no_tag(title, bag_tags)
         assert JOB in title and "layer" in title
     export(str(signed_bag), "--topic", TOPIC, "--to", "png", "--grid", "-o", str(tmp_path / "grid.png"))
-    assert_no_tag(Image.open(tmp_path / "grid.png").info["Title"], bag_tags)
+    assert_no_tag(png_text(tmp_path / "grid.png")["Title"], bag_tags)
 
 
 def test_csv_and_npz_carry_job_and_layer_not_the_tag(signed_bag, tmp_path):

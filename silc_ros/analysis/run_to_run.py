@@ -275,7 +275,7 @@ def format_table(result: RunToRunResult) -> str:
     head = ("| design | q | s | r | r_max (nm/µm) | " + " | ".join(f"RMC {a:g}σ" for a in levels)
             + " | G | ρ(T) persistent | final ‖e‖/‖Δg_d‖ | peak | smallest at j | late dither "
             "| late growth /it | worst-mode growth /it |")
-    lines = [head, "|" + "---|" * (14 + len(levels))]
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for row in result.rows:
         mean, std = row.final_error
         verdicts = " | ".join("yes" if row.verdicts[a] else "no" for a in levels)
@@ -295,7 +295,7 @@ def plot_run_to_run(result: RunToRunResult, path: str | Path, title: str = "") -
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(11.5, 5.5), constrained_layout=True)
     iterations = np.arange(1, result.iterations + 1)
     for row in result.rows:
         verdict = "RMC" if row.verdicts.get(result.level, next(iter(row.verdicts.values()))) else "not RMC"
@@ -311,7 +311,8 @@ def plot_run_to_run(result: RunToRunResult, path: str | Path, title: str = "") -
     ax.set_title(title or f"Run-to-run NO-SILC, kernels within h0 ± {result.level:g}σ\n({plant}, "
                           f"σ = {result.sigma:g} nm/µm), {len(result.seeds)} seeds", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    # beside the axes, not over them: the curves fill the whole panel (the far design grows in a corner)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

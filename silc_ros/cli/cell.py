@@ -337,6 +337,7 @@ def _part_pictures(record) -> dict:
     pattern = record.custom_data.get("pattern", "flat")
     return {"scans_nm": record.scans, "desired_nm": reference.total_nm(last),
             "pitch_um": float(record.printer_config.get("pitch_um", 1.0)),
+            "layers": int(record.custom_data.get("layers", 0)) or None,
             "part_label": f"the part: AFM scans of {len(printed)} layers recorded in the bag"
                           + ("" if pattern == "flat" else f" (pattern {pattern})")}
 

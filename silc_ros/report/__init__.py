@@ -17,13 +17,13 @@ from ..model.metrics import LayerMetrics
 from .campaign import CampaignPictures
 from .part import PartPictures
 
-__all__ = ["CampaignPictures", "PartPictures", "write_campaign_report", "write_report"]
+__all__ = ["CampaignPictures", "PartPictures", "incomplete_note", "write_campaign_report", "write_report"]
 
 
 def write_report(metrics: Sequence[LayerMetrics] | Mapping[str, Sequence[LayerMetrics]],
                  png: str | os.PathLike[str], title: str = "", label: str = "cell", *,
                  scans_nm: Mapping[int, np.ndarray] | None = None, desired_nm: np.ndarray | None = None,
-                 pitch_um: float = 1.0, part_label: str = "") -> Path:
+                 pitch_um: float = 1.0, part_label: str = "", layers: int | None = None) -> Path:
     """Write the PNG report of a job and return its path.
 
     Parameters
@@ -45,12 +45,24 @@ def write_report(metrics: Sequence[LayerMetrics] | Mapping[str, Sequence[LayerMe
         Pixel pitch (µm) of the map axes.
     part_label
         What the pictured run is (shown in the title; e.g. the first run of a comparison).
+    layers
+        The layers the job was to print. When the metrics end before it (an aborted or interrupted
+        job), the report says so in red under its title: "INCOMPLETE: layers 1-k of N".
     """
     from .plots import render_report  # matplotlib (Agg) only when a report is drawn
 
     runs = dict(metrics) if isinstance(metrics, Mapping) else {label: list(metrics)}
     part = None if scans_nm is None else PartPictures(scans_nm, desired_nm, pitch_um, part_label)
-    return render_report(runs, png, title, part=part).path
+    return render_report(runs, png, title, part=part, warning=incomplete_note(runs, layers)).path
+
+
+def incomplete_note(runs: Mapping[str, Sequence[LayerMetrics]], layers: int | None) -> str:
+    """``"INCOMPLETE: layers 1-10 of 25 printed (the job stopped before its last layer)"``, or ``""``."""
+    printed = max((m.layer for metrics in runs.values() for m in metrics), default=0)
+    if layers is None or printed >= layers:
+        return ""
+    return (f"INCOMPLETE: layers 1-{printed} of {layers} printed (the job stopped before its last layer; "
+            "`silc-cell --resume` continues it)")
 
 
 def write_campaign_report(builds: Sequence[Sequence[LayerMetrics]], png: str | os.PathLike[str], title: str = "", *,

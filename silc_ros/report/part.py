@@ -109,14 +109,25 @@ class PartPictures:
         high = max(float(m.max()) for m in maps)
         return (low, high) if high > low else (low - 0.5, high + 0.5)
 
+    def error_center_nm(self) -> float:
+        """The centre of the error map's diverging colour scale: the mean of ``e_L`` (nm).
+
+        A flat film ends with a mean bias (a few nm) much larger than its spatial error; a scale
+        centred on 0 then paints every pixel the same saturated colour. Centred on the mean, the
+        colours show where the part is higher or lower than on average, and the title gives the mean.
+        """
+        error = self.error_nm()
+        return float(np.mean(error)) if error is not None else 0.0
+
     def error_range_nm(self) -> float:
-        """Half-width of the symmetric colour range of the error map: the 99th percentile of ``|e_L|`` (nm, > 0).
+        """Half-width of the error map's colour range about :meth:`error_center_nm`: the 99th percentile
+        of ``|e_L − mean e_L|`` (nm, > 0).
 
         A percentile, not the peak, so that a few edge pixels of a pad (errors of a whole layer
         stack) do not wash out the film's error; the colour bar extends beyond it.
         """
         error = self.error_nm()
-        peak = float(np.percentile(np.abs(error), 99)) if error is not None else 0.0
+        peak = float(np.percentile(np.abs(error - self.error_center_nm()), 99)) if error is not None else 0.0
         return peak if peak > 0 else 1.0
 
     @property

@@ -17,6 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..model.metrics import LayerMetrics  # noqa: E402
 from .campaign import BUILD_PANELS, CampaignPictures  # noqa: E402
@@ -59,7 +60,13 @@ def draw_fig4(axes: Sequence[Any], runs: Mapping[str, Sequence[LayerMetrics]]) -
         ax.grid(True, alpha=0.3)
         if field in ("layer_error", "total_error", "roughness_nm"):
             ax.set_yscale("log")
-    axes[0].legend(fontsize=7)
+
+
+def fig4_legend(fig: Any, axes: Sequence[Any], runs: Mapping[str, Sequence[LayerMetrics]], **where: Any) -> None:
+    """One legend for the four Fig. 4 panels, outside them (inside, it covered panel (a)'s curves); none for
+    a single run (the title names it)."""
+    if len(runs) > 1:
+        fig.legend(*axes[0].get_legend_handles_labels(), fontsize=8, ncol=min(len(runs), 3), frameon=False, **where)
 
 
 def plot_fig4(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "") -> Path:
@@ -68,6 +75,7 @@ def plot_fig4(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, titl
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
     draw_fig4(axes.ravel(), runs)
+    fig4_legend(fig, axes.ravel(), runs, loc="outside lower center")
     if title:
         fig.suptitle(title)
     fig.savefig(path, dpi=110)
@@ -109,10 +117,13 @@ def _draw_part(fig: Any, grid: Any, part: PartPictures) -> dict[str, Any]:
         ax.axis("off")
         ax.text(0.5, 0.5, "no reference: no error map", ha="center", va="center", transform=ax.transAxes)
     else:
-        span = part.error_range_nm()
-        im = ax.imshow(error, cmap=ERROR_CMAP, vmin=-span, vmax=span, extent=extent, interpolation="nearest")
-        _map_axes(ax, f"total error e_{part.last_layer} = g_d({part.last_layer}) − s_{part.last_layer}")
-        fig.colorbar(im, ax=ax, label="g_d − s (nm)", shrink=0.9, extend="both")
+        span, center = part.error_range_nm(), part.error_center_nm()
+        im = ax.imshow(error, cmap=ERROR_CMAP, vmin=center - span, vmax=center + span, extent=extent,
+                       interpolation="nearest")
+        _map_axes(ax, f"total error e_{part.last_layer} = g_d({part.last_layer}) − s_{part.last_layer}\n"
+                      f"white = its mean, {center:+.2f} nm")
+        bar = fig.colorbar(im, ax=ax, label="g_d − s (nm)", shrink=0.9, extend="both")
+        bar.ax.axhline(center, color="black", linewidth=0.8)
         axes["error"] = ax
 
     ax = fig.add_subplot(grid[2, 0:2])
@@ -126,7 +137,10 @@ def _draw_part(fig: Any, grid: Any, part: PartPictures) -> dict[str, Any]:
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("height (nm)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    # room above the curves for a one-row legend, so that it covers none of them
+    bottom, top = ax.get_ylim()
+    ax.set_ylim(bottom, top + 0.22 * (top - bottom))
+    ax.legend(fontsize=8, loc="upper center", ncol=len(shown) + (part.desired_nm is not None), frameon=False)
     axes["profile"] = ax
 
     surface_cols = slice(3, 4) if part.patterned else slice(2, 4)
@@ -153,11 +167,13 @@ def _draw_surface(ax: Any, part: PartPictures) -> None:
     ax.plot_surface(x_um[::step_r, ::step_c], y_um[::step_r, ::step_c], z[::step_r, ::step_c], cmap=HEIGHT_CMAP,
                     vmin=low, vmax=high, linewidth=0, antialiased=False, rstride=1, cstride=1)
     ax.set_box_aspect((cols, rows, 0.4 * max(rows, cols)))
-    ax.set_xlabel("x (µm)", fontsize=8)
-    ax.set_ylabel("y (µm)", fontsize=8)
-    ax.set_zlabel("height (nm)", fontsize=8)
+    ax.set_xlabel("x (µm)", fontsize=10, labelpad=8)
+    ax.set_ylabel("y (µm)", fontsize=10, labelpad=8)
+    ax.set_zlabel("height (nm)", fontsize=10, labelpad=10)
     ax.set_title(f"final part, layer {part.last_layer} (3-D, height exaggerated)", fontsize=9)
-    ax.tick_params(labelsize=7)
+    ax.tick_params(labelsize=9)
+    for axis, ticks in ((ax.xaxis, 5), (ax.yaxis, 5), (ax.zaxis, 4)):     # fewer, readable ticks
+        axis.set_major_locator(MaxNLocator(ticks))
 
 
 def _box_px(ax: Any, height_px: int) -> tuple[int, int, int, int]:
@@ -177,14 +193,15 @@ def _save(fig: Any, path: Path, heading: str, axes: dict[str, Any], dpi: int) ->
 
 
 def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "", *,
-                  part: PartPictures | None = None, dpi: int = DPI) -> RenderedReport:
+                  part: PartPictures | None = None, dpi: int = DPI, warning: str = "") -> RenderedReport:
     """Draw the report PNG: seed A Fig. 4 panels, and the part's pictures when ``part`` is given.
 
     Layout with a part: row 1 the Fig. 4 panels (a)-(d); row 2 the printed
     topography of the first, a middle and the last layer (one colour scale, one
     colour bar in nm) and the total-error map ``g_d(L) − s_L``; row 3 a
     cross-section through the middle row against the reference, the reference
-    itself for a patterned job, and a 3-D view of the final part.
+    itself for a patterned job, and a 3-D view of the final part. ``warning`` (an incomplete job) is
+    written in red in the top-left corner, above the title's panels.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -196,13 +213,21 @@ def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, 
     else:
         # a fixed layout: constrained layout would double the drawing time (ticks are measured twice)
         fig = plt.figure(figsize=(17, 13), dpi=dpi)
+        legend_rows = -(-len(runs) // 3) if len(runs) > 1 else 0       # the runs' legend above row 1
+        top = 0.92 - 0.018 * legend_rows
         grid = fig.add_gridspec(3, 4, height_ratios=(0.8, 1.0, 1.0), left=0.05, right=0.96, bottom=0.05,
-                                top=0.92, wspace=0.38, hspace=0.32)
+                                top=top, wspace=0.38, hspace=0.32)
         fig4 = [fig.add_subplot(grid[0, j]) for j in range(4)]
         axes = _draw_part(fig, grid, part)
     draw_fig4(fig4, runs)
+    if part is None:
+        fig4_legend(fig, fig4, runs, loc="outside lower center")
+    else:
+        fig4_legend(fig, fig4, runs, loc="lower center", bbox_to_anchor=(0.5, top + 0.02))
     axes.update({f"fig4_{field}": ax for ax, (field, _) in zip(fig4, FIG4_PANELS)})
     heading = title if part is None or not part.label else f"{title}\n{part.label}" if title else part.label
+    if warning:
+        fig.text(0.01, 0.995, warning, color="#c00000", fontsize=12, fontweight="bold", ha="left", va="top")
     return _save(fig, path, heading, axes, dpi)
 
 
