@@ -29,7 +29,7 @@ DEPENDENCY_KEYS = {
     "websockets": "python3-websockets", "foxglove": "python3-foxglove-sdk", "numba": "python3-numba",
     "google": "python3-protobuf",
 }
-LOCAL_TEST_MODULES = {"conftest", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
+LOCAL_TEST_MODULES = {"conftest", "doc_commands", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
                       "cell_processes", "cell_probe", "cell_bags", "memory_cell", "timing"}
 
 
