@@ -1,251 +1,284 @@
-"""Build-to-build learning against the within-build laws, over the build index (issue #15 §2).
+"""What a print farm sees: build-to-build learning over many seeds, with confidence intervals and tests.
 
-For each pattern and seed (25 layers, 100 x 100, default printer): a campaign of
-``--builds`` builds with a build-to-build learner on top of a within-build law, and,
-as horizontal references on the same seed (paired), the clipped ``silc_mpc`` law
-(test 4) and the within-build constrained SILC-MPC (test 4 weights), each printed
-once (build 0, the build a lone job prints). Figures after the last layer from the
-scan (:func:`silc_ros.model.patterns.pattern_errors`): total error and film roughness.
+For each pattern and evaluation seed (25 layers, 100 x 100, default printer): the single print
+(the clipped ``silc_mpc`` law of test 4 printed once, build 0, what a lone job prints) and a
+campaign of ``--builds`` builds with the build-to-build learner on top of the same law
+(``run_campaign``, what ``silc-sim --test 4 --builds K --pattern P --seeds ...`` runs). Figures
+after the last layer from the scan (:func:`silc_ros.model.patterns.pattern_errors`): total error
+and film roughness (nm).
 
-- ``--model lpv`` (default): the nominal LPV learner (eq. L1-L8 of docs/build_to_build.md);
-  ``--model h0``: the ``h0`` learner (eq. B1-B6).
-- The learner rides on the clipped law for pad, ring and pad + keep-out, and on the
-  constrained law for the staircases and flat (``--inner`` overrides).
-- Edge patterns: open-loop achievable points of each seed, constructed as (S2) of
-  ``benchmarks/edge_tradeoff.py`` with the cost (L4) for each ``λ`` of ``--open-loop-weights``:
-  the (S1) input on the printer's *true* frozen kernels (LPV at the clipped law's final
-  scan plus the repetitive error), then ``--open-loop-passes`` Gauss–Newton passes on the
-  printer itself (print ``F/L`` open loop on build 0's noise, freeze the true kernels at
-  the printed topography, re-solve), every pass printed and measured. They use what a
-  learner must not (the printer's repetitive error, the same noise draw every pass): a
-  reference, not a law. The best point for a seed is the one the learner's last build is
-  closest to on both figures: ``min_p max(TE/TE_p, R/R_p)``.
-- Verdicts per seed (the issue's criteria): edge patterns, both figures below the clipped
-  law's at build 3 and every later build; at the last build, within 10 % of the best
-  open-loop point on both figures (``min_p max(TE/TE_p, R/R_p) <= 1.1``: no constructed
-  point is more than 10 % better on both).
-  Staircases: from build 2 on, both figures ``<=`` the constrained law's. Flat: against the
-  inner law printed alone on the same builds' noise (paired per build): the mean of each
-  figure over builds 2..K ``<=`` the paired mean.
+Patterns: the pad, the ring, a pad with a keep-out hole of another size and place than
+``compare_constrained.py``'s (22 x 22 px, off centre), and an L-shaped part given as a user
+heightmap (:func:`silc_ros.model.patterns.heightmap_reference`, as ``--pattern L.npy`` loads it);
+``flat`` (the constrained law, as in ``docs/build_to_build.md``) is paired per build with the law
+alone on the same builds' noise.
 
-Run: ``.venv/bin/python benchmarks/compare_builds.py [--seeds 0-4] [--builds 5] [--plot docs/build_to_build.png]``
+Criteria (docs/build_to_build.md, "What a print farm sees"):
+
+- expectation: for every pattern and figure, no step ``k -> k+1`` (``k = 1..K-1``) rises
+  significantly: paired one-sided Wilcoxon signed-rank test (``scipy.stats.wilcoxon``,
+  ``alternative="greater"`` on ``x_{k+1} - x_k`` over the seeds) at 5 %, Holm-corrected over the
+  ``K-1`` steps; and the seed mean at build ``K`` <= the seed mean at build 2;
+- per part: at build 3 and every later build both figures below the single print's in >= 90 % of
+  the (seed, pattern) pairs, and no pair worse than its single print by more than the seed-to-seed
+  standard deviation of build 1 of that pattern;
+- flat: per seed, the mean over builds 2..K of the total error not above the law alone's by more
+  than one standard error of the paired difference, and the roughness equal (within one standard error).
+
+The seeds must not be the tuning seeds (:data:`TUNING_SEEDS`). Every finished (pattern, seed) is
+appended to ``--results`` (JSON lines) at once, and a run with the same file skips what is there:
+a killed run continues where it stopped. ``--report-only`` reads the file and reports.
+
+Run: ``nice -n 10 .venv/bin/python benchmarks/compare_builds.py --seeds 100-119 --builds 10
+--results out/farm.jsonl --plot docs/build_to_build_farm.png [--workers 2]``
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_constrained import PATTERN_BUILDERS  # noqa: E402
-
-from silc_ros.laws.build_to_build import BuildToBuildOptions  # noqa: E402
-from silc_ros.laws.build_to_build_lpv import DropletKernels, LpvBuildToBuildOptions, solve_feed_forward  # noqa: E402
+from silc_ros.laws.build_to_build_lpv import STEPS, LpvBuildToBuildOptions  # noqa: E402
 from silc_ros.laws.design import DesignOptions, build_design  # noqa: E402
 from silc_ros.loop.campaign import run_campaign  # noqa: E402
 from silc_ros.loop.simulator import simulate  # noqa: E402
-from silc_ros.model.patterns import pattern_errors  # noqa: E402
-from silc_ros.model.plant import EjetPrinter, PrinterConfig  # noqa: E402
+from silc_ros.model.patterns import (  # noqa: E402
+    DEFAULT_INCREMENT_NM,
+    heightmap_reference,
+    pattern_errors,
+    ring,
+    square_pad,
+    with_keep_out,
+)
+from silc_ros.model.plant import PrinterConfig  # noqa: E402
+from silc_ros.model.references import flat_film  # noqa: E402
 
 FIGURES = ("total_error", "roughness_nm")
-EDGE = ("pad", "ring", "pad_keep_out")
-WITHIN = 1.10          # "within 10 %" of the best open-loop point: each figure <= 1.1 x its value
+#: Seeds the learner's weights and the certificate's defaults were tuned on (never evaluation seeds).
+TUNING_SEEDS = tuple(range(0, 5))
+ALPHA = 0.05
+SHARE = 0.90
 
 
-def laws(reference):
-    clipped = build_design(DesignOptions(preset="test4"), reference=reference)
-    constrained = build_design(DesignOptions(preset="test4", algorithm="silc_mpc_constrained"), reference=reference)
-    return {"clipped": clipped, "constrained": constrained}
+def pad_with_offset_keep_out(shape):
+    """Square pad with a 22 % keep-out hole off its centre (another size and place than the centred fifth)."""
+    rows, cols = shape
+    hole = np.zeros(shape, bool)
+    hole[int(0.30 * rows):int(0.52 * rows), int(0.46 * cols):int(0.68 * cols)] = True
+    return with_keep_out(square_pad(shape), hole, "square pad with an off-centre keep-out hole")
 
 
-def final_figures(reference, layers, scan):
+def l_shape_heightmap(shape):
+    """A user's L-shaped part as a 0/1 heightmap (what ``--pattern L.npy`` loads)."""
+    rows, cols = shape
+    part = np.zeros(shape)
+    part[int(0.2 * rows):int(0.8 * rows), int(0.2 * cols):int(0.45 * cols)] = 1.0
+    part[int(0.55 * rows):int(0.8 * rows), int(0.2 * cols):int(0.8 * cols)] = 1.0
+    return heightmap_reference(part, increment_nm=DEFAULT_INCREMENT_NM, name="L-shaped heightmap")
+
+
+PATTERNS = {"pad": square_pad, "ring": ring, "pad_keep_out": pad_with_offset_keep_out,
+            "l_shape": l_shape_heightmap, "flat": flat_film}
+
+
+def figures(reference, layers, scan):
     m = pattern_errors(reference, layers, scan)
-    return {k: m[k] for k in FIGURES}
+    return {k: float(m[k]) for k in FIGURES}
 
 
-def measured_cost(reference, layers, scan, roughness_weight):
-    """(L4) without the input term, on a printed scan (µm²)."""
-    error = (np.asarray(reference.total_nm(layers), float) - np.asarray(scan, float)) / 1000.0
-    film = error[np.asarray(reference.film_mask, bool)]
-    return 0.5 * float(np.sum(error ** 2)) + 0.5 * roughness_weight * float(np.sum((film - film.mean()) ** 2))
+def run_pair(pattern, seed, builds, layers, size, fields):
+    """One (pattern, seed): the single print and the campaign's builds (and, flat, the paired law alone)."""
+    shape = (size, size)
+    reference = PATTERNS[pattern](shape)
+    algorithm = "silc_mpc_constrained" if pattern == "flat" else "silc_mpc"
+    design = build_design(DesignOptions(preset="test4", algorithm=algorithm), reference=reference)
+    config = PrinterConfig(rows=size, cols=size, seed=seed)
+    options = LpvBuildToBuildOptions(**fields)
+    campaign = run_campaign(design, config, layers, builds, reference, options, keep_maps=True)
+    built = [figures(reference, layers, b.scans_nm[-1]) for b in campaign.builds]
+    # build 1 of a campaign is the lone job bit for bit (test_first_build_is_simulate_bit_for_bit): the single print
+    row = {"pattern": pattern, "seed": seed, "builds": built, "single": dict(built[0]), "options": options.as_dict(),
+           "layers": layers, "size": size}
+    if pattern == "flat":
+        row["paired"] = [figures(reference, layers, simulate(design, config.with_(build=b), layers,
+                                                             reference=reference, keep_maps=True).scans_nm[-1])
+                         for b in range(builds)]
+    return row
 
 
-def true_kernels_um(config, topography_nm):
-    """The printer's own frozen kernels at a topography: LPV plus the repetitive error and offset (µm/µm)."""
-    taps = np.asarray(config.kernel, dtype=float).ravel()[:, None, None]
-    kernels = EjetPrinter(config).lpv_kernels(np.asarray(topography_nm, float)) + config.repetitive_error * taps
-    if config.kernel_offset is not None:
-        kernels = kernels + np.asarray(config.kernel_offset, float).ravel()[:, None, None]
-    return kernels / 1000.0
+def same_learner(recorded, wanted):
+    """The recorded options are the wanted ones; an option a row predates must be at its default.
 
-
-def print_open_loop(config, reference, layers, total_input_um):
-    printer = EjetPrinter(config)
-    f_max = config.calibration.input_limits_um[1]
-    upper = reference.input_upper_bound_um(f_max) if hasattr(reference, "input_upper_bound_um") else f_max
-    pulse = config.calibration.pulse_width_us(np.clip(total_input_um / layers, 0.0, upper))
-    for _ in range(layers):
-        printer.print_layer(pulse)
-    return printer.scan(), printer.topography_nm.copy()
-
-
-def open_loop_front(config, reference, layers, clipped_scan, weights, passes, iterations):
-    """(S2) with the cost (L4) for each ``λ`` of ``weights``: every printed pass (figures, ``λ``, pass)."""
-    model = DropletKernels(config)
-    target = np.asarray(reference.total_nm(layers), float) / 1000.0
-    film = np.asarray(reference.film_mask, bool)
-    f_max = config.calibration.input_limits_um[1]
-    upper = layers * (reference.input_upper_bound_um(f_max) if hasattr(reference, "input_upper_bound_um")
-                      else np.full(config.shape, f_max))
-    substrate = EjetPrinter(config).substrate_nm / 1000.0
-    points = []
-    for weight in weights:
-        solver = LpvBuildToBuildOptions(roughness_weight=weight, input_weight=1e-12)
-        kernels = true_kernels_um(config, clipped_scan)
-        total = solve_feed_forward(model, kernels, substrate, target, film, np.zeros(config.shape), upper, solver,
-                                   iterations).total_input_um
-        for k in range(1, passes + 1):
-            scan, topography = print_open_loop(config, reference, layers, total)
-            points.append({**final_figures(reference, layers, scan), "weight": weight, "pass": k})
-            kernels = true_kernels_um(config, topography)
-            base = topography / 1000.0 - model.forward(kernels, total)      # g ≈ g_k + H_k (F - F_k)
-            total = solve_feed_forward(model, kernels, base, target, film, total, upper, solver,
-                                       iterations).total_input_um
-    return points
-
-
-def distance_to_front(point, front):
-    """``min_p max(TE/TE_p, R/R_p)`` over the open-loop points ``p``, and the ``p`` that attains it.
-
-    ``<= 1.1`` means: some constructed open-loop point is at most 10 % better than ``point`` on *both*
-    figures (the learner is within 10 % of the front; below 1 it beats that point on both).
+    (A row written before an option existed ran the learner without it, which is the option's default
+    behaviour on that part: ``shrink`` changes only parts invariant under some translation, e.g. flat.)
     """
-    ratios = [max(point[f] / p[f] for f in FIGURES) for p in front]
-    best = int(np.argmin(ratios))
-    return ratios[best], front[best]
+    defaults = LpvBuildToBuildOptions().as_dict()
+    return all(recorded.get(k, defaults[k]) == v for k, v in wanted.items())
 
 
-def run_pattern(name, seeds, builds, layers, shape, inner, options, front_weights, passes, iterations):
-    reference = PATTERN_BUILDERS[name](shape)
-    designs = laws(reference)
-    rows = []
-    for seed in seeds:
-        config = PrinterConfig(rows=shape[0], cols=shape[1], seed=seed)
-        runs = {label: simulate(d, config, layers, reference=reference, keep_maps=True) for label, d in designs.items()}
-        refs = {label: final_figures(reference, layers, run.scans_nm[-1]) for label, run in runs.items()}
-        law = inner or ("clipped" if name in EDGE else "constrained")
-        campaign = run_campaign(designs[law], config, layers, builds, reference, options, keep_maps=True)
-        row = {"seed": seed, "inner": law, "references": refs,
-               "builds": [final_figures(reference, layers, run.scans_nm[-1]) for run in campaign.builds],
-               "mean_total_error": campaign.mean_over_layers("total_error").tolist()}
-        if name in EDGE and isinstance(options, LpvBuildToBuildOptions):
-            front = open_loop_front(config, reference, layers, runs["clipped"].scans_nm[-1], front_weights, passes,
-                                    iterations)
-            row["distance"], row["open_loop"] = distance_to_front(row["builds"][-1], front)
-        if name == "flat":
-            row["paired"] = [final_figures(reference, layers, simulate(designs[law], config.with_(build=b), layers,
-                                                                       reference=reference,
-                                                                       keep_maps=True).scans_nm[-1])
-                             for b in range(builds)]
-        rows.append(row)
-    return rows
+def key(row):
+    return row["pattern"], row["seed"], json.dumps(row["options"], sort_keys=True), len(row["builds"])
 
 
-def below(point, target):
-    return all(point[f] < target[f] for f in FIGURES)
-
-
-def verdicts(name, rows):
-    """The issue's criteria, per seed: (text, met)."""
-    out = []
-    for row in rows:
-        builds, refs = row["builds"], row["references"]
-        if name in EDGE:
-            hit = [k + 1 for k, b in enumerate(builds) if below(b, refs["clipped"])]
-            stays = len(builds) >= 3 and all(below(b, refs["clipped"]) for b in builds[2:])
-            text = f"seed {row['seed']}: below clipped on both at builds {hit or 'none'}"
-            met = stays
-            if "open_loop" in row:
-                best = row["open_loop"]
-                text += (f"; build {len(builds)} within {100 * (row['distance'] - 1):+.1f} % of the open-loop point "
-                         f"λ={best['weight']:g} pass {best['pass']} ({best['total_error']:.4f} / "
-                         f"{best['roughness_nm']:.1f} nm)")
-                met = met and row["distance"] <= WITHIN
-        elif name == "flat":
-            pairs = list(zip(builds[1:], row["paired"][1:]))
-            means = {f: (np.mean([b[f] for b, _ in pairs]), np.mean([p[f] for _, p in pairs])) for f in FIGURES}
-            text = f"seed {row['seed']}: builds 2-{len(builds)}, learned / paired inner law alone: " + ", ".join(
-                f"{f} {a:.4g} / {b:.4g} (worse in {sum(x[f] > y[f] for x, y in pairs)} of {len(pairs)})"
-                for f, (a, b) in means.items())
-            met = all(a <= b for a, b in means.values())
-        else:
-            target = refs["constrained"]
-            met = all(all(b[f] <= target[f] for f in FIGURES) for b in builds[1:])
-            text = f"seed {row['seed']}: at least as good as constrained from build 2: {'yes' if met else 'no'}"
-        out.append((text, met))
+def holm(p_values):
+    """Holm's step-down adjusted p-values (scipy has no Holm; statsmodels is not installed)."""
+    p = np.asarray(p_values, dtype=float)
+    order = np.argsort(p)
+    adjusted = np.maximum.accumulate((len(p) - np.arange(len(p))) * p[order])
+    out = np.empty_like(p)
+    out[order] = np.minimum(adjusted, 1.0)
     return out
 
 
-def ms(values):
-    return f"{np.mean(values):.4g} ± {np.std(values):.2g}"
+def mean_ci(values, confidence=0.95):
+    """Seed mean and the half width of its t confidence interval."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return float(values.mean()), float("nan")
+    return float(values.mean()), float(scipy.stats.t.ppf(0.5 + confidence / 2, len(values) - 1)
+                                       * values.std(ddof=1) / np.sqrt(len(values)))
 
 
-def table(results, builds):
-    print("| pattern | inner law | figure | clipped (build 0) | constrained (build 0) | best open loop | "
-          + " | ".join(f"build {k + 1}" for k in range(builds)) + " |")
-    print("|---|---|---|---|---|---|" + "---|" * builds)
-    for name, rows in results.items():
+def series(rows, figure):
+    """``(seeds, builds)`` of one figure and the single prints ``(seeds,)``."""
+    return (np.array([[b[figure] for b in r["builds"]] for r in rows]),
+            np.array([r["single"][figure] for r in rows]))
+
+
+def step_tests(values):
+    """Per step ``k -> k+1``: Wilcoxon one-sided p (rise), Holm-adjusted p."""
+    raw = []
+    for k in range(values.shape[1] - 1):
+        diff = values[:, k + 1] - values[:, k]
+        raw.append(1.0 if np.all(diff == 0) else float(scipy.stats.wilcoxon(diff, alternative="greater").pvalue))
+    return np.array(raw), holm(raw)
+
+
+def analyse(by_pattern):
+    """The criteria per pattern and figure (and pooled over the edge patterns' pairs)."""
+    report = {}
+    pooled = {}
+    for pattern, rows in by_pattern.items():
+        if pattern == "flat":
+            report[pattern] = flat_verdicts(rows)
+            continue
+        entry = {}
+        both_below = np.array([[all(b[f] < r["single"][f] for f in FIGURES) for b in r["builds"]] for r in rows])
         for figure in FIGURES:
-            cells = [ms([r["builds"][k][figure] for r in rows]) for k in range(builds)]
-            clipped = ms([r['references']['clipped'][figure] for r in rows])
-            constrained = ms([r['references']['constrained'][figure] for r in rows])
-            best = ms([r["open_loop"][figure] for r in rows]) if "open_loop" in rows[0] else "–"
-            print(f"| {name} | {rows[0]['inner']} | {figure} | {clipped} | {constrained} | {best} | "
-                  + " | ".join(cells) + " |")
+            values, single = series(rows, figure)
+            raw, adjusted = step_tests(values)
+            spread = values[:, 0].std(ddof=1)
+            excess = values - single[:, None]
+            entry[figure] = {
+                "mean_ci": [mean_ci(values[:, k]) for k in range(values.shape[1])], "single_ci": mean_ci(single),
+                "p_rise": raw.tolist(), "p_rise_holm": adjusted.tolist(),
+                "no_significant_rise": bool(np.all(adjusted >= ALPHA)),
+                "last_at_or_below_build_2": bool(values[:, -1].mean() <= values[:, 1].mean()),
+                "build_1_spread": float(spread),
+                "worst_excess_from_build_3": float(excess[:, 2:].max()),
+                "within_spread": bool(excess[:, 2:].max() <= spread)}
+        share = both_below.mean(axis=0)
+        entry["share_both_below"] = share.tolist()
+        entry["share_met"] = bool(np.all(share[2:] >= SHARE))
+        report[pattern] = entry
+        pooled[pattern] = both_below
+    if pooled:
+        stacked = np.concatenate(list(pooled.values()))
+        report["pooled"] = {"pairs": int(stacked.shape[0]), "share_both_below": stacked.mean(axis=0).tolist(),
+                            "share_met": bool(np.all(stacked.mean(axis=0)[2:] >= SHARE))}
+    return report
 
 
-def plot(results, path, builds):
-    """Figures against the build index, one curve per seed; the clipped (dashed) and constrained (dotted) laws
-    as horizontal references; the best open-loop point of each seed (star) and, on the flat film, the paired
-    inner law alone (crosses). The y range shows the learner and the reference it is judged against."""
+def flat_verdicts(rows):
+    out = []
+    for r in rows:
+        entry = {"seed": r["seed"]}
+        for figure in FIGURES:
+            learned = np.array([b[figure] for b in r["builds"][1:]])
+            paired = np.array([p[figure] for p in r["paired"][1:]])
+            diff = learned - paired
+            se = diff.std(ddof=1) / np.sqrt(len(diff)) if len(diff) > 1 else float("nan")
+            entry[figure] = {"learned": float(learned.mean()), "paired": float(paired.mean()), "se": float(se),
+                             "met": bool(diff.mean() <= se)}
+        out.append(entry)
+    return out
+
+
+def print_report(by_pattern, report, builds):
+    shown = [k for k in (1, 2, 3, 5, builds) if k <= builds]
+    shown = sorted(set(shown))
+    print("Seed mean ± 95 % CI (t), final layer.\n")
+    print("| pattern | figure | single print | " + " | ".join(f"build {k}" for k in shown)
+          + " | no significant rise (min Holm p) | build K ≤ build 2 | worst excess from build 3 / build-1 spread |")
+    print("|---|---|---|" + "---|" * len(shown) + "---|---|---|")
+    for pattern, entry in report.items():
+        if pattern in ("pooled", "flat"):
+            continue
+        for figure in FIGURES:
+            e = entry[figure]
+            cells = [f"{e['mean_ci'][k - 1][0]:.4g} ± {e['mean_ci'][k - 1][1]:.2g}" for k in shown]
+            print(f"| {pattern} | {figure} | {e['single_ci'][0]:.4g} ± {e['single_ci'][1]:.2g} | "
+                  + " | ".join(cells)
+                  + f" | {'yes' if e['no_significant_rise'] else 'NO'} ({min(e['p_rise_holm']):.3g}) | "
+                    f"{'yes' if e['last_at_or_below_build_2'] else 'NO'} | "
+                    f"{e['worst_excess_from_build_3']:+.4g} / {e['build_1_spread']:.4g} "
+                    f"({'yes' if e['within_spread'] else 'NO'}) |")
+    print("\nShare of seeds with both figures below the single print, builds 1..K:\n")
+    for pattern, entry in report.items():
+        if pattern == "flat":
+            continue
+        share = entry["share_both_below"]
+        label = f"pooled ({entry['pairs']} pairs)" if pattern == "pooled" else pattern
+        print(f"- {label}: " + ", ".join(f"{100 * s:.0f} %" for s in share)
+              + f" -> {'met' if entry['share_met'] else 'NOT met'} (>= {100 * SHARE:.0f} % from build 3)")
+    if "flat" in report:
+        print("\nFlat film, builds 2..K, learned / law alone on the same builds (mean, one SE of the difference):\n")
+        for e in report["flat"]:
+            print(f"- seed {e['seed']}: " + "; ".join(
+                f"{f} {e[f]['learned']:.4g} / {e[f]['paired']:.4g} (SE {e[f]['se']:.2g}, "
+                f"{'met' if e[f]['met'] else 'NOT met'})" for f in FIGURES))
+    print("\nHolm-adjusted p of a rise per step 1->2 .. (K-1)->K:\n")
+    for pattern, entry in report.items():
+        if pattern in ("pooled", "flat"):
+            continue
+        for figure in FIGURES:
+            print(f"- {pattern} {figure}: " + ", ".join(f"{p:.2g}" for p in entry[figure]["p_rise_holm"]))
+
+
+def plot(by_pattern, report, path, builds):
+    """Builds on the x axis, seed mean ± 95 % CI per pattern; the single print as a band (mean ± CI)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(len(FIGURES), len(results), figsize=(3.2 * len(results), 5.5), squeeze=False)
-    index = range(1, builds + 1)
-    for col, (name, rows) in enumerate(results.items()):
-        judged = "clipped" if name in EDGE else "constrained"
-        for row_index, figure in enumerate(FIGURES):
-            ax = axes[row_index, col]
-            shown = []
-            for i, row in enumerate(rows):
-                color = f"C{i}"
-                curve = [b[figure] for b in row["builds"]]
-                ax.plot(index, curve, "o-", color=color, ms=3, label=f"seed {row['seed']}")
-                ax.axhline(row["references"]["clipped"][figure], color=color, ls="--", lw=0.8)
-                ax.axhline(row["references"]["constrained"][figure], color=color, ls=":", lw=0.8)
-                shown += curve + [row["references"][judged][figure]]
-                if "open_loop" in row:
-                    ax.plot([builds + 0.3], [row["open_loop"][figure]], "*", color=color, ms=7)
-                    shown.append(row["open_loop"][figure])
-                if "paired" in row:
-                    paired = [p[figure] for p in row["paired"]]
-                    ax.plot(index, paired, "x", color=color, ms=4)
-                    shown += paired
-            low, high = min(shown), max(shown)
-            ax.set_ylim(low - 0.08 * (high - low), high + 0.08 * (high - low))
-            ax.set_xticks(list(index))
+    names = [p for p in by_pattern if p != "flat"]
+    fig, axes = plt.subplots(len(FIGURES), len(names), figsize=(3.3 * len(names), 5.6), squeeze=False)
+    index = np.arange(1, builds + 1)
+    for col, name in enumerate(names):
+        for row, figure in enumerate(FIGURES):
+            ax, e = axes[row, col], report[name][figure]
+            mean = np.array([m for m, _ in e["mean_ci"]])
+            half = np.array([h for _, h in e["mean_ci"]])
+            single, single_half = e["single_ci"]
+            ax.axhspan(single - single_half, single + single_half, color="0.8", label="single print (mean ± CI)")
+            ax.axhline(single, color="0.5", lw=0.8)
+            ax.errorbar(index, mean, yerr=half, fmt="o-", ms=3, capsize=2, color="C0", label="learner (mean ± CI)")
+            ax.set_xticks(index)
             ax.set_title(f"{name}: {figure}", fontsize=8)
             ax.set_xlabel("build")
             ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=6)
-    fig.suptitle("build-to-build learner (solid) vs clipped (dashed) and constrained (dotted) laws, same seeds; "
-                 "* best open-loop point; x flat: the inner law alone on the same build", fontsize=9)
+    seeds = len(next(iter(by_pattern.values())))
+    fig.suptitle(f"build-to-build learner over {seeds} evaluation seeds: seed mean ± 95 % CI; "
+                 "grey band: the single print (clipped law)", fontsize=9)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -258,48 +291,73 @@ def parse_seeds(text):
     return [int(v) for v in text.split(",")]
 
 
+def load(path):
+    rows = []
+    if path and Path(path).exists():
+        with open(path) as handle:
+            rows = [json.loads(line) for line in handle if line.strip()]
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--patterns", default="pad,ring,pad_keep_out,staircase,stopping_staircase,flat")
-    parser.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,2")
-    parser.add_argument("--builds", type=int, default=5)
+    parser.add_argument("--patterns", default="pad,ring,pad_keep_out,l_shape",
+                        help=f"comma-separated, of {', '.join(PATTERNS)}")
+    parser.add_argument("--seeds", default="100-119", help="evaluation seeds, e.g. 100-119 (not the tuning seeds "
+                        f"{TUNING_SEEDS[0]}-{TUNING_SEEDS[-1]})")
+    parser.add_argument("--builds", type=int, default=10)
     parser.add_argument("--layers", type=int, default=25)
     parser.add_argument("--size", type=int, default=100)
-    parser.add_argument("--inner", choices=("clipped", "constrained"), help="within-build law under the learner")
-    parser.add_argument("--model", choices=("lpv", "h0"), default="lpv", help="the learner (default lpv)")
-    parser.add_argument("--input-weight", type=float, help="μ (lpv) or s_b (h0) of the build-domain cost")
-    parser.add_argument("--roughness-weight", type=float, default=LpvBuildToBuildOptions().roughness_weight,
-                        help="λ of (L4), lpv only")
-    parser.add_argument("--open-loop-weights", default="11,20,30,50", help="λ of the (S2) open-loop points")
-    parser.add_argument("--open-loop-passes", type=int, default=3, help="(S2) passes per λ")
-    parser.add_argument("--open-loop-iterations", type=int, default=300, help="(L5) iterations per (S2) solve")
+    parser.add_argument("--step", choices=STEPS, default=LpvBuildToBuildOptions().step,
+                        help="the learner's build-to-build step (default: the certified gain)")
+    parser.add_argument("--workers", type=int, default=1, help="processes (the box is shared: keep it small)")
+    parser.add_argument("--results", type=Path, help="JSON lines, appended per (pattern, seed); reused on rerun")
+    parser.add_argument("--report-only", action="store_true", help="report what --results holds, run nothing")
     parser.add_argument("--plot", type=Path)
+    parser.add_argument("--allow-tuning-seeds", action="store_true", help="for tuning runs only")
     args = parser.parse_args(argv)
     seeds = parse_seeds(args.seeds)
-    if args.model == "h0":
-        options = BuildToBuildOptions(**({} if args.input_weight is None else {"input_weight": args.input_weight}))
-    else:
-        options = LpvBuildToBuildOptions(roughness_weight=args.roughness_weight,
-                                         **({} if args.input_weight is None else {"input_weight": args.input_weight}))
+    patterns = args.patterns.split(",")
+    unknown = [p for p in patterns if p not in PATTERNS]
+    if unknown:
+        parser.error(f"unknown pattern(s) {', '.join(unknown)}")
+    if set(seeds) & set(TUNING_SEEDS) and not args.allow_tuning_seeds:
+        parser.error(f"seeds {sorted(set(seeds) & set(TUNING_SEEDS))} are tuning seeds; evaluate on others")
+    options = LpvBuildToBuildOptions(step=args.step)
+    done = {key(r): r for r in load(args.results)}
+    todo = [(p, s) for s in seeds for p in patterns            # seed by seed: a partial run covers every pattern
+            if not any(r["pattern"] == p and r["seed"] == s and len(r["builds"]) == args.builds
+                       and same_learner(r["options"], options.as_dict()) for r in done.values())]
     start = time.perf_counter()
-    results = {name: run_pattern(name, seeds, args.builds, args.layers, (args.size, args.size), args.inner, options,
-                                 [float(v) for v in args.open_loop_weights.split(",")], args.open_loop_passes,
-                                 args.open_loop_iterations)
-               for name in args.patterns.split(",")}
-    print(f"seeds {seeds}, {args.builds} builds x {args.layers} layers, {args.size} x {args.size}, "
-          f"learner {options.as_dict()}, mean ± std over seeds (final layer)\n")
-    table(results, args.builds)
-    print()
-    for name, rows in results.items():
-        found = verdicts(name, rows)
-        print(f"{name}: criterion met in {sum(met for _, met in found)} of {len(found)} seeds")
-        for text, _ in found:
-            print(f"  {text}")
-        print("  mean total error over layers, per build (seed mean): "
-              + ", ".join(f"{v:.4f}" for v in np.mean([r['mean_total_error'] for r in rows], axis=0)))
+    if todo and not args.report_only:
+        print(f"{len(todo)} (pattern, seed) to run, {len(done)} in {args.results}", flush=True)
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            futures = [pool.submit(run_pair, p, s, args.builds, args.layers, args.size,
+                                   dataclasses.asdict(options))
+                       for p, s in todo]
+            for future in as_completed(futures):
+                row = future.result()
+                done[key(row)] = row
+                if args.results:
+                    args.results.parent.mkdir(parents=True, exist_ok=True)
+                    with open(args.results, "a") as handle:
+                        handle.write(json.dumps(row) + "\n")
+                print(f"  {row['pattern']} seed {row['seed']} done ({time.perf_counter() - start:.0f} s)", flush=True)
+    by_pattern = {p: sorted((r for r in done.values() if r["pattern"] == p and r["seed"] in seeds
+                             and same_learner(r["options"], options.as_dict())
+                             and len(r["builds"]) == args.builds), key=lambda r: r["seed"]) for p in patterns}
+    by_pattern = {p: rows for p, rows in by_pattern.items() if rows}
+    if not by_pattern:
+        print("nothing to report")
+        return
+    print(f"\nseeds {sorted({r['seed'] for rows in by_pattern.values() for r in rows})} "
+          f"({', '.join(f'{p}: {len(rows)}' for p, rows in by_pattern.items())}), {args.builds} builds x "
+          f"{args.layers} layers, {args.size} x {args.size}, learner {options.as_dict()}\n")
+    report = analyse(by_pattern)
+    print_report(by_pattern, report, args.builds)
     if args.plot:
-        plot(results, args.plot, args.builds)
-        print(f"wrote {args.plot}")
+        plot(by_pattern, report, args.plot, args.builds)
+        print(f"\nwrote {args.plot}")
     print(f"\n({time.perf_counter() - start:.0f} s)")
 
 

@@ -1,6 +1,6 @@
 """Build-to-build learning with a model that sees the edge: the nominal LPV kernels of the recorded scans.
 
-Equations (L1)-(L8) are derived with numbers in ``docs/build_to_build.md``; this is
+Equations (L1)-(L11) are derived with numbers in ``docs/build_to_build.md``; this is
 the default learner of a campaign (:class:`~silc_ros.loop.campaign.CampaignLaw`).
 The ``h0`` learner of :mod:`silc_ros.laws.build_to_build` (B1-B8) stays available.
 
@@ -64,9 +64,18 @@ the film and the bounds), and the learner keeps only that part::
 A flat film is invariant under every translation: it learns its mean only. A staircase
 is invariant along its steps; a pad, a ring or a keep-out under none (unchanged).
 
+The step from build to build keeps only the frequencies a robust monotonic-convergence
+certificate allows (:mod:`silc_ros.laws.build_to_build_certificate`, eq. C1-C6, in the
+spirit of Altın et al.'s interval criterion through the DFT)::
+
+    F^{k+1} = Π_[0, F_max]( F^k + IFFT( β(ω) FFT(F_opt - F^k) ) ),   β(ω) ∈ {0, 1}        (L10)
+
+and the translation-invariant part of ``r̂`` (a flat film: its mean, mostly a non-repeatable
+offset) is shrunk where it is not significant over the builds (L11, positive-part James–Stein).
+
 Work per layer (right after the layer's scan): one kernel map ``H_l``, one
 convolution for ``a``, the running sum ``H̃``, and (L7) (three forward FFTs, one
-inverse). After the last layer of a build: (L3) and the iterations of (L5).
+inverse). After the last layer of a build: (L3), the iterations of (L5), (L10) and (L11).
 Memory is independent of the number of builds (:meth:`LpvBuildToBuildLearner.state`).
 """
 from __future__ import annotations
@@ -79,9 +88,13 @@ from ..model.kernels import SpectralGrid, kernel_offsets
 from ..model.plant import EjetPrinter, PrinterConfig
 from ..model.references import Reference
 from .build_to_build import COST_UNIT_NM, InnerLawDelegate, law_filters
+from .build_to_build_certificate import GainCertificate, KernelInterval, certify_gain
 
 #: Where the model's kernels come from: every layer's scan, or the build's final scan.
 KERNEL_SOURCES = ("layers", "final")
+#: The step from build to build: the certified per-frequency gain (C5, default), or the gain 1 at every
+#: frequency (what (C4) rejects: the learner before the certificate, bit for bit).
+STEPS = ("certified", "unity")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,6 +121,28 @@ class LpvBuildToBuildOptions:
         (L9): average the next feed-forward and predicted final over the grid translations that
         leave the part (reference, film, bounds) unchanged (default ``True``; a flat film learns
         its mean only). ``False`` keeps every pixel as (L5) left it.
+    step : str
+        The build-to-build step (L10): ``"certified"`` (default), ``F^{k+1} = F^k + β ⊛ (F_opt - F^k)``
+        with ``F_opt`` the minimiser (L5) and ``β(ω) ∈ {0, 1}`` the gain the certificate (C4)-(C5)
+        chooses (a frequency it cannot certify keeps the last build's feed-forward); ``"unity"``,
+        ``β = 1`` at every frequency (``F^{k+1} = F_opt``, what the certificate rejects).
+    repetitive_bound : float
+        ``ε_rep`` of (C2): bound of the repetitive kernel error ``δ h0``, a gain error (0.1 = 10 %).
+    tap_bound : float
+        ``ε_tap`` of (C2): bound of a repetitive error of each tap on its own, relative to that tap
+        (Altın et al.'s interval kernel; default 0).
+    spreading_nm : float
+        ``D`` of (C2) (nm): how far the neighbour height differences of the next build may move
+        from the recorded scans the model's LPV kernels use (``ε_spread = e^{2κD} - 1``).
+    layer_sigmas : float
+        Scale of the per-layer variation in (C4): its variance ``noise_variance`` (relative to each
+        tap, as identified), averaged over the build, enters as ``(a σ_b)²`` (1 = as identified).
+    margin : float
+        ``m`` of (C5): a frequency is learned only where its certified factor is ``<= 1 - m``.
+    shrink : bool
+        (L11): shrink the translation-invariant part of the residual (a flat film: its mean) where it
+        is not significant over the builds so far (default ``True``; parts with no invariant axis are
+        unchanged).
     """
 
     roughness_weight: float = 11.0
@@ -116,6 +151,13 @@ class LpvBuildToBuildOptions:
     iterations: int = 40
     kernels: str = "layers"
     symmetric: bool = True
+    step: str = "certified"
+    repetitive_bound: float = 0.1
+    tap_bound: float = 0.0
+    spreading_nm: float = 5.0
+    layer_sigmas: float = 1.0
+    margin: float = 0.1
+    shrink: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.roughness_weight) and self.roughness_weight >= 0):
@@ -132,6 +174,16 @@ class LpvBuildToBuildOptions:
             raise ValueError(f"build-to-build kernels must be one of {', '.join(KERNEL_SOURCES)}, got {self.kernels!r}")
         if not isinstance(self.symmetric, (bool, np.bool_)):
             raise ValueError(f"build-to-build symmetric must be True or False, got {self.symmetric!r}")
+        if self.step not in STEPS:
+            raise ValueError(f"build-to-build step must be one of {', '.join(STEPS)}, got {self.step!r}")
+        for name in ("repetitive_bound", "tap_bound", "spreading_nm", "layer_sigmas"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"build-to-build {name.replace('_', ' ')} must be >= 0, got {value!r}")
+        if not isinstance(self.shrink, (bool, np.bool_)):
+            raise ValueError(f"build-to-build shrink must be True or False, got {self.shrink!r}")
+        if not (np.isfinite(self.margin) and 0 <= self.margin < 1):
+            raise ValueError(f"build-to-build certificate margin must be in [0, 1), got {self.margin!r}")
 
     model = "lpv"
 
@@ -142,7 +194,17 @@ class LpvBuildToBuildOptions:
     def as_dict(self) -> dict:
         return {"model": self.model, "roughness_weight": self.roughness_weight, "input_weight": self.input_weight,
                 "gain": "1/k" if self.gain is None else self.gain, "iterations": int(self.iterations),
-                "kernels": self.kernels, "symmetric": bool(self.symmetric)}
+                "kernels": self.kernels, "symmetric": bool(self.symmetric), "step": self.step,
+                "repetitive_bound": self.repetitive_bound, "tap_bound": self.tap_bound,
+                "spreading_nm": self.spreading_nm, "layer_sigmas": self.layer_sigmas, "margin": self.margin,
+                "shrink": bool(self.shrink)}
+
+    def kernel_interval(self, config: PrinterConfig, share: np.ndarray) -> KernelInterval:
+        """(C2) for a printer's identified ``κ`` and noise variance and the layer shares ``φ_l``."""
+        layer_sigma = np.sqrt(config.noise_variance * float(np.max(np.sum(np.asarray(share) ** 2, axis=0))))
+        return KernelInterval(repetitive=float(self.repetitive_bound), taps=float(self.tap_bound),
+                              spreading=float(np.expm1(2.0 * config.spreading_per_nm * self.spreading_nm)),
+                              layer=float(self.layer_sigmas * layer_sigma))
 
 
 class DropletKernels:
@@ -335,6 +397,11 @@ class LpvBuildToBuildLearner:
         self.film = np.asarray(reference.film_mask, dtype=bool)
         self.symmetric_axes = invariant_axes(self.share, self.target_um, self.film, self.lower, self.upper) \
             if self.options.symmetric else ()
+        self.certificate: GainCertificate = certify_gain(
+            config.kernel, config.shape, self.options.kernel_interval(config, self.share),
+            self.options.roughness_weight, self.options.input_weight, self.options.margin)
+        self.step_gain = self.certificate.gain if self.options.step == "certified" \
+            else np.ones(self.certificate.gain.shape)                          # β(ω) of (L10)
         shape = config.shape
         taps = len(self.model.offsets)
         self.builds_done = 0
@@ -345,6 +412,7 @@ class LpvBuildToBuildLearner:
         self.next_feed_forward = np.zeros(shape)     # F^{k+1}
         self.next_predicted_final = np.zeros(shape)
         self.residual = np.zeros(shape)              # r̂ (nm), (L3)
+        self.residual_square = np.zeros(shape)       # mean over builds of (T r^k)², T the (L9) average (L11)
         self.gain_correction = 0.0                   # θ̂
         self.substrate = np.zeros(shape)             # s_0 of the build in progress (nm)
         self.previous_scan = np.zeros(shape)         # s_{l-1}
@@ -438,21 +506,50 @@ class LpvBuildToBuildLearner:
         unexplained = final_scan - self.substrate - deposit
         theta = float(np.sum(unexplained * deposit) / max(float(np.sum(deposit * deposit)), 1e-300))
         self.gain_correction += gain * (theta - self.gain_correction)
-        self.residual += gain * ((unexplained - theta * deposit) - self.residual)
+        last = unexplained - theta * deposit
+        self.residual += gain * (last - self.residual)
+        if self.symmetric_axes:
+            self.residual_square += gain * (symmetrize(last, self.symmetric_axes) ** 2 - self.residual_square)
+        residual = self.shrunk_residual()
         start = self.feed_forward if self.learning else self.applied_total
         operator = (1.0 + self.gain_correction) * self.combined_kernels / COST_UNIT_NM
-        base = self.residual / COST_UNIT_NM          # s̄_0 = 0: heights are above the substrate's mean plane
+        base = residual / COST_UNIT_NM               # s̄_0 = 0: heights are above the substrate's mean plane
         solution = solve_feed_forward(self.model, operator, base, self.target_um, self.film, start,
                                       self.total_upper_um, self.options)
+        total = solution.total_input_um
+        if self.options.step == "certified":         # (L10): only the certified frequencies move
+            step = self.grid.inverse(self.step_gain * self.grid.forward(total - start))
+            total = np.clip(start + step, 0.0, np.maximum(self.total_upper_um, 0.0))
         self.last_solution = solution
-        predicted = self.residual + COST_UNIT_NM * self.model.forward(operator, solution.total_input_um)
-        self.next_feed_forward = symmetrize(solution.total_input_um, self.symmetric_axes)      # (L9)
+        predicted = residual + COST_UNIT_NM * self.model.forward(operator, total)
+        self.next_feed_forward = symmetrize(total, self.symmetric_axes)      # (L9)
         self.next_predicted_final = symmetrize(predicted, self.symmetric_axes)
         self.layer = self.layers
         self.builds_done += 1
 
+    def shrunk_residual(self) -> np.ndarray:
+        """(L11): ``r̂`` with its translation-invariant part shrunk where it is not significant.
+
+        With ``T`` the (L9) average and ``k`` the builds recorded, the invariant part ``m = T r̂`` (the mean
+        of the ``T r^j``) has the standard error ``se² = (mean (T r^j)² - m²) / (k - 1)``, and it is kept
+        by the positive-part James–Stein factor ``max(0, 1 - se²/m²)`` (0 with one build: nothing is
+        significant yet). A part with no invariant axis (a pad, a ring) is unchanged; a flat film's is its
+        mean, mostly the non-repeatable mean offset of each build. Only for ``γ_k = 1/k`` (the mean).
+        """
+        if not self.symmetric_axes or not self.options.shrink or self.options.gain is not None:
+            return self.residual
+        builds = self.builds_done + 1
+        invariant = symmetrize(self.residual, self.symmetric_axes)
+        if builds < 2:
+            return self.residual - invariant
+        se2 = np.maximum(self.residual_square - invariant ** 2, 0.0) / (builds - 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            keep = np.where(invariant ** 2 > 0, np.clip(1.0 - se2 / invariant ** 2, 0.0, 1.0), 0.0)
+        return self.residual - invariant + keep * invariant
+
     # -- durable state ------------------------------------------------------------------------------
     _ARRAYS = ("feed_forward", "predicted_final", "next_feed_forward", "next_predicted_final", "residual",
+               "residual_square",
                "substrate", "previous_scan", "model_deposit", "applied_total", "combined_kernels")
 
     def state(self) -> dict[str, np.ndarray]:

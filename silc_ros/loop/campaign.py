@@ -7,8 +7,9 @@ build, the repeatable model error the same. The layer-to-layer law is wrapped
 by the learner that keeps the build-to-build memory:
 
 - default, :class:`~silc_ros.laws.build_to_build_lpv.LpvBuildToBuildOptions`: the
-  nominal LPV learner (eq. L1-L8 of ``docs/build_to_build.md``); from build 2 on a
-  learned feed-forward with the law acting on the deviation from its expected trajectory;
+  nominal LPV learner (eq. L1-L11 of ``docs/build_to_build.md``); from build 2 on a
+  learned feed-forward with the law acting on the deviation from its expected trajectory, its
+  step from build to build limited to the frequencies the convergence certificate (C1-C6) allows;
 - :class:`~silc_ros.laws.build_to_build.BuildToBuildOptions`: the ``h0`` learner
   (eq. B1-B8), a correction added to the law's proposal before its bounds.
 
@@ -44,7 +45,7 @@ from ..model.references import Reference, flat_film
 from .controller import UpdateInfo
 from .simulator import SimulationResult, preprint_pulse_width_us, simulate
 
-#: The build-to-build learners: the nominal LPV learner (eq. L1-L8, default) and the ``h0`` learner (eq. B1-B8).
+#: The build-to-build learners: the nominal LPV learner (eq. L1-L11, default) and the ``h0`` learner (eq. B1-B8).
 B2B_MODELS = ("lpv", "h0")
 
 
