@@ -96,7 +96,7 @@ def _phases(kernel_shape: tuple[int, int], shape: tuple[int, int]) -> np.ndarray
 
 
 def zonotope_vertices(centre: np.ndarray, generators: np.ndarray) -> np.ndarray:
-    """The vertices of ``centre + Σ_k δ_k g_k``, ``|δ_k| <= 1``, per bin (C3).
+    """The vertices of ``centre + Σ_k δ_k g_k``, ``|δ_k| <= 1``, per bin (C3), in order around it.
 
     Parameters
     ----------
@@ -106,15 +106,19 @@ def zonotope_vertices(centre: np.ndarray, generators: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, complex, shape ``(2K,) + bins``
-        The support point in the middle of each of the ``2K`` arcs of directions between the
-        breakpoints ``arg g_k ± π/2``: every vertex of the zonotope (repeated where generators align).
+        Every vertex of the zonotope (repeated where generators are parallel or zero). The generators
+        are turned into the upper half plane and sorted by angle; from ``centre - Σ g`` the boundary is
+        walked by adding ``2 g`` in that order, then back by subtracting them: the support points of
+        the ``2K`` arcs of directions between the breakpoints ``arg g_k ± π/2``, found in ``O(K log K)``
+        per bin (one ``argsort`` and two cumulative sums).
     """
-    base = np.angle(generators)
-    breaks = np.sort(np.concatenate([base + np.pi / 2, base - np.pi / 2]) % (2 * np.pi), axis=0)
-    gaps = np.diff(np.concatenate([breaks, breaks[:1] + 2 * np.pi]), axis=0)
-    directions = np.exp(-1j * (breaks + 0.5 * gaps))
-    return np.stack([centre + np.sum(np.sign(np.real(d[None] * generators)) * generators, axis=0)
-                     for d in directions])
+    generators = np.asarray(generators, dtype=complex)
+    flip = (generators.imag < 0) | ((generators.imag == 0) & (generators.real < 0))
+    upper = np.where(flip, -generators, generators)
+    order = np.argsort(np.angle(upper), axis=0, kind="stable")
+    steps = 2.0 * np.cumsum(np.take_along_axis(upper, order, axis=0), axis=0)
+    total = upper.sum(axis=0)
+    return np.concatenate([centre - total + steps, centre + total - steps])
 
 
 def worst_factor(step: np.ndarray, vertices: np.ndarray, gain: np.ndarray | float,

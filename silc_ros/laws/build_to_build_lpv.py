@@ -80,6 +80,7 @@ Memory is independent of the number of builds (:meth:`LpvBuildToBuildLearner.sta
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -326,6 +327,15 @@ def solve_feed_forward(model: DropletKernels, operator_kernels: np.ndarray, base
     return FeedForwardSolution(f, cost, float(natural), count)
 
 
+@functools.lru_cache(maxsize=8)
+def cached_certificate(kernel_bytes: bytes, kernel_shape: tuple[int, int], shape: tuple[int, int],
+                       interval: KernelInterval, roughness_weight: float, input_weight: float,
+                       margin: float) -> GainCertificate:
+    """:func:`~silc_ros.laws.build_to_build_certificate.certify_gain`, once per process for the same inputs."""
+    kernel = np.frombuffer(kernel_bytes, dtype=float).reshape(kernel_shape)
+    return certify_gain(kernel, shape, interval, roughness_weight, input_weight, margin)
+
+
 def invariant_axes(*maps: np.ndarray) -> tuple[int, ...]:
     """The grid axes along which every one of ``maps`` (``(..., M, N)``) is invariant under a one-pixel shift.
 
@@ -397,11 +407,9 @@ class LpvBuildToBuildLearner:
         self.film = np.asarray(reference.film_mask, dtype=bool)
         self.symmetric_axes = invariant_axes(self.share, self.target_um, self.film, self.lower, self.upper) \
             if self.options.symmetric else ()
-        self.certificate: GainCertificate = certify_gain(
-            config.kernel, config.shape, self.options.kernel_interval(config, self.share),
-            self.options.roughness_weight, self.options.input_weight, self.options.margin)
-        self.step_gain = self.certificate.gain if self.options.step == "certified" \
-            else np.ones(self.certificate.gain.shape)                          # β(ω) of (L10)
+        self._certificate_inputs = (np.asarray(config.kernel, dtype=float), config.shape,
+                                    self.options.kernel_interval(config, self.share))
+        self._certificate: GainCertificate | None = None
         shape = config.shape
         taps = len(self.model.offsets)
         self.builds_done = 0
@@ -424,6 +432,23 @@ class LpvBuildToBuildLearner:
     @property
     def shape(self) -> tuple[int, int]:
         return self.grid.shape
+
+    @property
+    def certificate(self) -> GainCertificate:
+        """(C4)-(C5) for this learner's interval (C2), computed when first needed (after build 1) and cached."""
+        if self._certificate is None:
+            kernel, shape, interval = self._certificate_inputs
+            self._certificate = cached_certificate(kernel.tobytes(), kernel.shape, shape, interval,
+                                                   self.options.roughness_weight, self.options.input_weight,
+                                                   self.options.margin)
+        return self._certificate
+
+    @property
+    def step_gain(self) -> np.ndarray:
+        """``β(ω)`` of (L10) on the half spectrum: the certificate's (C5), or 1 everywhere for ``step="unity"``."""
+        if self.options.step == "certified":
+            return self.certificate.gain
+        return np.ones((self.shape[0], self.shape[1] // 2 + 1))
 
     # -- the build ----------------------------------------------------------------------------------
     def begin_build(self) -> None:
