@@ -410,6 +410,8 @@ class LpvBuildToBuildLearner:
         self._certificate_inputs = (np.asarray(config.kernel, dtype=float), config.shape,
                                     self.options.kernel_interval(config, self.share))
         self._certificate: GainCertificate | None = None
+        if self.options.step == "certified":
+            self._certificate = self.certificate     # a design-time cost, as the h0 learner's K
         shape = config.shape
         taps = len(self.model.offsets)
         self.builds_done = 0
@@ -435,7 +437,7 @@ class LpvBuildToBuildLearner:
 
     @property
     def certificate(self) -> GainCertificate:
-        """(C4)-(C5) for this learner's interval (C2), computed when first needed (after build 1) and cached."""
+        """(C4)-(C5) for this learner's interval (C2), computed once per process for the same inputs (cached)."""
         if self._certificate is None:
             kernel, shape, interval = self._certificate_inputs
             self._certificate = cached_certificate(kernel.tobytes(), kernel.shape, shape, interval,
