@@ -232,6 +232,24 @@ def print_report(by_pattern, report, builds):
                     f"{'yes' if e['last_at_or_below_build_2'] else 'NO'} | "
                     f"{e['worst_excess_from_build_3']:+.4g} / {e['build_1_spread']:.4g} "
                     f"({'yes' if e['within_spread'] else 'NO'}) |")
+    print("\nSummary (total error / film roughness nm, seed means):\n")
+    print("| pattern | seeds | single print | build 2 | build 3 | build K | no significant rise | build K ≤ build 2 "
+          "| both below the single print from build 3 (worst build) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for pattern, entry in report.items():
+        if pattern in ("pooled", "flat"):
+            continue
+        te, ro = entry["total_error"], entry["roughness_nm"]
+
+        def pair(k, te=te, ro=ro):
+            return f"{te['mean_ci'][k][0]:.4f} / {ro['mean_ci'][k][0]:.1f}"
+        share = entry["share_both_below"][2:]
+        print(f"| {pattern} | {len(by_pattern[pattern])} | {te['single_ci'][0]:.4f} / {ro['single_ci'][0]:.1f} | "
+              f"{pair(1)} | {pair(2)} | {pair(builds - 1)} | "
+              f"{'yes' if te['no_significant_rise'] and ro['no_significant_rise'] else 'NO'} | "
+              f"{'yes' if te['last_at_or_below_build_2'] else 'NO'} / "
+              f"{'yes' if ro['last_at_or_below_build_2'] else 'NO'} | "
+              f"{100 * min(share):.0f} % (build {3 + int(np.argmin(share))}) |")
     print("\nShare of seeds with both figures below the single print, builds 1..K:\n")
     for pattern, entry in report.items():
         if pattern == "flat":
