@@ -27,6 +27,11 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-foxglove-sdk</exec_depend>
+  <!-- the `afm` extra: real AFM files in and scan registration (imported only by the exchange backend) -->
+  <exec_depend>python3-skimage</exec_depend>
+  <exec_depend>python3-tifffile</exec_depend>
+  <exec_depend>python3-gwyfile</exec_depend>
+  <exec_depend>python3-igor2</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

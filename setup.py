@@ -23,6 +23,8 @@ setup(
     description="Spatial iterative learning control (SILC, HO-SILC, SILC-MPC) e-jet printer cell for ROS 2",
     license="Apache-2.0",
     tests_require=["pytest"],
+    # real AFM files in (msg_tools.afm) and scan processing (silc_ros.scan); `make setup` installs them
+    extras_require={"afm": ["gwyfile", "igor2", "tifffile", "scikit-image"]},
     entry_points={
         "console_scripts": [
             "silc-sim = silc_ros.cli.sim:main",

@@ -1,4 +1,5 @@
-"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, pub, list, hz, export, foxglove).
+"""``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, pub, list, hz, export, foxglove),
+and ``afm-info`` for AFM instrument files.
 
 Each verb module registers itself with one ``add_parser(subparsers)`` line in
 :func:`build_parser`.
@@ -9,7 +10,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from . import discovery, echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
+from . import afm_info, discovery, echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
 from .runtime import RosArgsError, split_ros_args
 
 DESCRIPTION = """\
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     lifecycle.add_parser(sub)
     foxglove.add_parser(sub)
     discovery.add_parser(sub)
+    afm_info.add_parser(sub)
     return parser
 
 

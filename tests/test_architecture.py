@@ -27,7 +27,8 @@ DEPENDENCY_KEYS = {
     "yaml": "python3-yaml", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
     "hypothesis": "python3-hypothesis", "pytest": "python3-pytest", "rosbags": "python3-rosbags",
     "websockets": "python3-websockets", "foxglove": "python3-foxglove-sdk", "numba": "python3-numba",
-    "google": "python3-protobuf",
+    "google": "python3-protobuf", "skimage": "python3-skimage", "tifffile": "python3-tifffile",
+    "gwyfile": "python3-gwyfile", "igor2": "python3-igor2",
 }
 LOCAL_TEST_MODULES = {"conftest", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
                       "ros_cell_helpers", "timing"}
