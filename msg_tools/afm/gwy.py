@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .scan import AfmFileError, AfmReaderMissingError, AfmScan, choose_channel, length_to_nm
+from .scan import AfmFileError, AfmReaderMissingError, AfmScan, choose_channel, length_to_nm, library_error
 
 __all__ = ["read_gwy", "write_gwy", "MAGIC"]
 
@@ -42,7 +42,7 @@ def read_gwy(path: Path, channel: str | None = None) -> AfmScan:
         fields = gwyfile.util.get_datafields(container)
         images = {str(title): (field.data, field) for title, field in fields.items()}
     except Exception as exc:  # noqa: BLE001 - a damaged file raises anything from the parser
-        raise AfmFileError(path, f"truncated or damaged Gwyddion file ({type(exc).__name__}: {exc})") from None
+        raise library_error(path, "Gwyddion file", exc) from None
     if not images:
         raise AfmFileError(path, "the Gwyddion file holds no image channel")
     names = tuple(images)

@@ -19,7 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .scan import AfmFileError, AfmReaderMissingError, AfmScan, choose_channel, length_to_nm, length_to_nm_or_none
+from .scan import (
+    AfmFileError,
+    AfmReaderMissingError,
+    AfmScan,
+    choose_channel,
+    length_to_nm,
+    length_to_nm_or_none,
+    library_error,
+    quiet_library,
+)
 
 __all__ = ["read_ibw"]
 
@@ -50,12 +59,13 @@ def read_ibw(path: Path, channel: str | None = None) -> AfmScan:
     if len(head) < 2 or (head[0] not in (1, 2, 3, 5) and head[1] not in (1, 2, 3, 5)):
         raise AfmFileError(path, "not an Igor binary wave (unknown version field)")
     try:
-        wave = binarywave.load(str(path))["wave"]
+        with quiet_library("igor2", "igor2.binarywave"):
+            wave = binarywave.load(str(path))["wave"]
         data = np.asarray(wave["wData"])
         header = wave["wave_header"]
         labels = [[_decode(x) for x in dim] for dim in wave.get("labels", [[], [], [], []])]
     except Exception as exc:  # noqa: BLE001 - a damaged wave raises anything from the parser
-        raise AfmFileError(path, f"truncated or damaged Igor binary wave ({type(exc).__name__}: {exc})") from None
+        raise library_error(path, "Igor binary wave", exc) from None
     if data.ndim == 2:
         data = data[:, :, np.newaxis]
     if data.ndim != 3 or "sfA" not in header:

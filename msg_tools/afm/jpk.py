@@ -11,11 +11,21 @@ flipped unless the grid says *reflect*. Channels are named ``<name>_trace`` / ``
 """
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
 
-from .scan import AfmFileError, AfmReaderMissingError, AfmScan, choose_channel, length_to_nm, length_to_nm_or_none
+from .scan import (
+    AfmFileError,
+    AfmReaderMissingError,
+    AfmScan,
+    choose_channel,
+    length_to_nm,
+    length_to_nm_or_none,
+    library_error,
+    quiet_library,
+)
 
 __all__ = ["read_jpk", "TAG_U_LENGTH", "TAG_V_LENGTH", "TAG_REFLECT", "TAG_CHANNEL", "TAG_RETRACE"]
 
@@ -42,6 +52,26 @@ def _calibration(tags: dict[int, object]) -> tuple[float, float, str]:
     return 1.0, 0.0, ""
 
 
+def _check_complete(path: Path, tif) -> None:
+    """:class:`AfmFileError` if an IFD points past the end of the file (tifffile only logs it and stops)."""
+    size = Path(path).stat().st_size
+    pages = list(tif.pages)
+    for page in pages:
+        if any(o + c > size for o, c in zip(page.dataoffsets, page.databytecounts)):
+            raise AfmFileError(path, f"truncated JPK file: image data past its end ({size} bytes)")
+    if pages and not tif.is_bigtiff:
+        order = tif.byteorder
+        with open(path, "rb") as fh:
+            fh.seek(pages[-1].offset)
+            count = struct.unpack(order + "H", fh.read(2))[0]
+            fh.seek(pages[-1].offset + 2 + 12 * count)
+            tail = fh.read(4)
+        following = struct.unpack(order + "I", tail)[0] if len(tail) == 4 else size
+        if following >= size:
+            raise AfmFileError(path, f"truncated JPK file: its channel {len(pages)} points past the end "
+                                     f"({size} bytes)")
+
+
 def read_jpk(path: Path, channel: str | None = None) -> AfmScan:
     """The height channel ``channel`` (None: the first ``*height*_trace``) of a JPK ``.jpk`` image."""
     try:
@@ -52,7 +82,8 @@ def read_jpk(path: Path, channel: str | None = None) -> AfmScan:
         if fh.read(4) not in (b"MM\x00\x2a", b"II\x2a\x00"):
             raise AfmFileError(path, "not a JPK image (not a TIFF file)")
     try:
-        with tifffile.TiffFile(str(path)) as tif:
+        with quiet_library("tifffile"), tifffile.TiffFile(str(path)) as tif:
+            _check_complete(path, tif)
             grid = _tags(tif.pages[0])
             if TAG_U_LENGTH not in grid or TAG_V_LENGTH not in grid:
                 raise AfmFileError(path, "a TIFF file without JPK's scan grid tags (not a JPK image)")
@@ -76,7 +107,7 @@ def read_jpk(path: Path, channel: str | None = None) -> AfmScan:
     except AfmFileError:
         raise
     except Exception as exc:  # noqa: BLE001 - a damaged TIFF raises anything from the parser
-        raise AfmFileError(path, f"truncated or damaged JPK file ({type(exc).__name__}: {exc})") from None
+        raise library_error(path, "JPK file", exc) from None
     multiplier, offset, unit = _calibration(tags)
     z_nm = length_to_nm(unit, path=path, what=f"height of {name!r}")
     image = raw * multiplier + offset

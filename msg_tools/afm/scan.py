@@ -15,16 +15,18 @@ only stores a height *range* (WSxM integer data: 0 nm is the lowest pixel; see :
 """
 from __future__ import annotations
 
+import logging
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
 __all__ = ["AfmScan", "AfmFileError", "AfmReaderMissingError", "LENGTH_UNITS_NM", "length_to_nm",
-           "length_to_nm_or_none", "choose_channel"]
+           "length_to_nm_or_none", "choose_channel", "library_error", "quiet_library"]
 
 #: nm per unit of every length unit the instrument formats write (µ/u/~ spellings of micrometres).
 LENGTH_UNITS_NM: Mapping[str, float] = MappingProxyType({
@@ -62,6 +64,28 @@ def length_to_nm(unit: str, *, path: str | Path = "", what: str = "length") -> f
     if factor is None:
         raise AfmFileError(path, f"the {what} unit {unit!r} is not a length (no height channel?)")
     return factor
+
+
+@contextmanager
+def quiet_library(*names: str) -> Iterator[None]:
+    """Mute the ``logging`` loggers of reader libraries while they parse (igor2 and tifffile log what
+    they then raise or skip; the reader reports it once, as an :class:`AfmFileError`)."""
+    loggers = [logging.getLogger(name) for name in names]
+    before = [lg.disabled for lg in loggers]
+    for lg in loggers:
+        lg.disabled = True
+    try:
+        yield
+    finally:
+        for lg, was in zip(loggers, before):
+            lg.disabled = was
+
+
+def library_error(path: str | Path, what: str, exc: BaseException) -> AfmFileError:
+    """One line for an exception a reader library raised on a damaged file (its message cut to 100 chars)."""
+    text = " ".join(str(exc).split())
+    text = text if len(text) <= 100 else text[:97] + "..."
+    return AfmFileError(path, f"truncated or damaged {what} ({type(exc).__name__}: {text})")
 
 
 def length_to_nm_or_none(unit: str) -> float | None:
