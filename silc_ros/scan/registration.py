@@ -128,7 +128,7 @@ class _Matcher:
 
 def register(scan_nm: np.ndarray, pixel_nm: tuple[float, float], expected_nm: np.ndarray, grid: GridGeometry, *,
              nominal: Pose = IDENTITY, max_rotation_deg: float = 2.0, margin_cells: int | None = None,
-             upsample: int = 20) -> Registration:
+             upsample: int = 20, final_upsample: int = 100) -> Registration:
     """Find the pose (G1) of the print grid in a levelled scan.
 
     Parameters
@@ -146,8 +146,8 @@ def register(scan_nm: np.ndarray, pixel_nm: tuple[float, float], expected_nm: np
         ``nominal.rotation_deg +- max_rotation_deg`` and any translation the padded grid holds.
     margin_cells : int, optional
         Width of the substrate ring (cells); default 15 % of the grid's larger side, at least 4.
-    upsample : int
-        Sub-cell precision of the translation: 1/``upsample`` cell.
+    upsample, final_upsample : int
+        Sub-cell precision of the translation during the rotation search and at the end (1/n cell).
     """
     expected = np.asarray(expected_nm, dtype=np.float64)
     if expected.shape != grid.shape:
@@ -173,6 +173,7 @@ def register(scan_nm: np.ndarray, pixel_nm: tuple[float, float], expected_nm: np
         step = 2.0 * max_rotation_deg / max(points - 1, 1) if points > 1 else max_rotation_deg
         _, pose = fine.best_rotation(max(low, pose.rotation_deg - step), min(high, pose.rotation_deg + step),
                                      pose, 1)
+    fine.upsample = final_upsample
     error, pose = fine.match(pose.rotation_deg, pose.shift_um)
     error, pose = fine.match(pose.rotation_deg, pose.shift_um)   # re-centred: the residual shift is ~0
     evaluations = coarse.evaluations + (fine.evaluations if fine is not coarse else 0)

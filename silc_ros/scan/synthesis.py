@@ -2,9 +2,11 @@
 
 The inverse of :func:`~.placement.place_scan`, for the virtual lab and the tests: every scan pixel is
 put on the grid by the inverse of eq. (G1), ``g = R^T (s - t)``; inside the grid it shows the
-topography (bilinear between the cell centres: no overshoot at a pad's edge), outside it bare substrate (a smooth random
-field of ``substrate_rms_nm`` and ``substrate_correlation_um``, 0 nm mean). Then the instrument's
-artefacts are added, each with the name an AFM user knows:
+topography (bilinear between the cell centres: no overshoot at a pad's edge), outside it bare
+substrate (0 nm, or a smooth random field of ``substrate_rms_nm`` and ``substrate_correlation_um``);
+a pixel across the grid's boundary shows both in proportion to its area on either side, so the edge
+lies at its true sub-pixel place (snapped to the pixel grid, it would move the registration by up to
+half a pixel). Then the instrument's artefacts are added, each with the name an AFM user knows:
 
 * tilt: ``tilt_nm_per_um = (per µm down, per µm right)``, the plane of a sample not normal to the tip;
 * bow: ``bow_nm`` at the image's corners, ``bow * (x^2 + y^2) / 2`` with ``x, y in [-1, 1]`` (the
@@ -64,15 +66,19 @@ def synthesize_scan(topography_nm: np.ndarray, pitch_um: float, shape: tuple[int
     gx = rot[0, 1] * dy + rot[1, 1] * dx
     row = gy / grid.pitch_nm + (grid.rows - 1) / 2.0
     col = gx / grid.pitch_nm + (grid.cols - 1) / 2.0
-    inside = (np.abs(gy) <= grid.rows * grid.pitch_nm / 2.0) & (np.abs(gx) <= grid.cols * grid.pitch_nm / 2.0)
+    # the fraction of each pixel that lies on the grid (a linear ramp one pixel wide across the boundary): an
+    # edge rendered at its true sub-pixel place, as an AFM pixel sees it, not snapped to the pixel grid
+    inside_y = (grid.rows * grid.pitch_nm / 2.0 - np.abs(gy)) / pixel_nm[0]
+    inside_x = (grid.cols * grid.pitch_nm / 2.0 - np.abs(gx)) / pixel_nm[1]
+    weight = np.clip(0.5 + np.minimum(inside_y, inside_x), 0.0, 1.0)
     image = ndimage.map_coordinates(topo, [row, col], order=1, mode="nearest")
     a = artefacts
+    substrate = np.zeros(shape)
     if a.substrate_rms_nm > 0:
         sigma = [a.substrate_correlation_um * 1e3 / p for p in pixel_nm]
         field = ndimage.gaussian_filter(rng.standard_normal(shape), sigma, mode="wrap")
-        image = np.where(inside, image, field * (a.substrate_rms_nm / max(float(field.std()), 1e-12)))
-    else:
-        image = np.where(inside, image, 0.0)
+        substrate = field * (a.substrate_rms_nm / max(float(field.std()), 1e-12))
+    image = weight * image + (1.0 - weight) * substrate
     image = image + a.tilt_nm_per_um[0] * y / 1e3 + a.tilt_nm_per_um[1] * x / 1e3
     if a.bow_nm:
         image = image + a.bow_nm * ((y / np.abs(y).max()) ** 2 + (x / np.abs(x).max()) ** 2) / 2.0
