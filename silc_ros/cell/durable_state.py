@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO, Callable
 
 import numpy as np
 
@@ -25,14 +25,15 @@ def state_path(state_dir: str | os.PathLike[str], job_id: str, role: str) -> Pat
     return Path(state_dir) / f"{check_job_id(job_id)}.{role}.npz"
 
 
-def save_state(path: str | os.PathLike[str], **arrays: Any) -> Path:
-    """Atomically write ``arrays`` (numbers, strings, numeric arrays) to ``path``."""
+def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> Path:
+    """Write ``path`` atomically: ``write(f)`` into a temporary file of the same directory, ``fsync``,
+    ``os.replace`` over ``path``, ``fsync`` of the directory (a reader sees the old or the new file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -48,6 +49,16 @@ def save_state(path: str | os.PathLike[str], **arrays: Any) -> Path:
     finally:
         os.close(dir_fd)
     return path
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """:func:`atomic_write` of ``data``."""
+    return atomic_write(path, lambda f: f.write(data))
+
+
+def save_state(path: str | os.PathLike[str], **arrays: Any) -> Path:
+    """Atomically write ``arrays`` (numbers, strings, numeric arrays) to ``path``."""
+    return atomic_write(path, lambda f: np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()}))
 
 
 def load_state(path: str | os.PathLike[str]) -> dict[str, np.ndarray] | None:

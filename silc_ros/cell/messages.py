@@ -37,6 +37,8 @@ ROWS_LABEL, COLS_LABEL = "rows", "cols"
 DIAG_PRINTER_LAYER = "printer/layer"
 DIAG_PRINTER_INPUT = "printer/input"
 DIAG_PRINTER_JOB = "printer/job"
+#: A printer on the file exchange (real hardware): the layer it waits for, and why (``silc_ros.cell.exchange``).
+DIAG_PRINTER_EXCHANGE = "printer/exchange"
 DIAG_CONTROLLER_UPDATE = "controller/update"
 DIAG_CONTROLLER_INPUT = "controller/input"
 DIAG_CONTROLLER_JOB = "controller/job"
