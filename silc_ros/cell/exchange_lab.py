@@ -38,6 +38,8 @@ from .messages import check_job_id
 #: ``writer(path, height_nm, pixel_nm)`` writes a height image (row 0 = first scan line) as an instrument file.
 Writer = Callable[[Path, np.ndarray, float], None]
 LAB_DIR = "virtual_lab"
+#: Scan pixels this far (grid pixels) outside the print are bare substrate (the datum of the heights).
+BARE_MARGIN_PX = 2.0
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,14 @@ def render_scan(topography_nm: np.ndarray, substrate_nm: np.ndarray, geometry: G
     world = np.pad(np.asarray(substrate_nm, float), pad, mode="wrap")
     world[pad:pad + geometry.rows, pad:pad + geometry.cols] = topography_nm
     surface = ndi.map_coordinates(world, where + pad, order=3, mode="nearest")
+    # the datum: the bare substrate around the print is at height 0 on average, as the model's substrate is
+    # on the grid (the AFM sees relative heights; levelling zeroes them on the bare substrate)
+    outside = np.ones_like(world)
+    outside[pad:pad + geometry.rows, pad:pad + geometry.cols] = 0.0
+    bare = (where[0] < -BARE_MARGIN_PX) | (where[0] > geometry.rows - 1 + BARE_MARGIN_PX) \
+        | (where[1] < -BARE_MARGIN_PX) | (where[1] > geometry.cols - 1 + BARE_MARGIN_PX)
+    if bare.any():
+        surface -= float(surface[bare].mean()) * ndi.map_coordinates(outside, where + pad, order=3, mode="nearest")
     i, j = np.mgrid[0:model.pixels, 0:model.pixels].astype(float)
     u, v = (j - (model.pixels - 1) / 2) * pixel_um, (i - (model.pixels - 1) / 2) * pixel_um
     phi = float(rng.uniform(0, 2 * math.pi))

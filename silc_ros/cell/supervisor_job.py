@@ -48,6 +48,7 @@ from .events import CommandOut, Diag, Finished, Output, Say, StateStore, Summary
 from .messages import (
     DIAG_CONTROLLER_READY,
     DIAG_CONTROLLER_UPDATE,
+    DIAG_PRINTER_EXCHANGE,
     DIAG_PRINTER_LAYER,
     DIAG_PRINTER_READY,
     DIAG_SUPERVISOR_INPUT,
@@ -209,6 +210,7 @@ class SupervisorJob:
         self.in_bag: set[tuple[str, int]] = set()
         self.scan_digests: dict[str, int] = {}
         self.pending_images: dict[str, list[Any]] = {}
+        self.printer_waiting: dict[str, Any] = {}     # what a printer on the file exchange reports it waits for
         self.already_done = self._restore()
 
     # -- durable state -----------------------------------------------------------------------
@@ -368,6 +370,8 @@ class SupervisorJob:
             role = status.name.split("/", 1)[0]
             if role in ("printer", "controller"):
                 self.last_heard[role] = now
+            if status.name == DIAG_PRINTER_EXCHANGE:
+                self._printer_exchange(status, now)
             if status.name in (DIAG_PRINTER_LAYER, DIAG_CONTROLLER_UPDATE) and \
                     status.values.get("job") == self.job_id and status.integer("layer") >= 0:
                 self._register("diagnostics", key, (role, status.integer("layer")))
@@ -381,6 +385,25 @@ class SupervisorJob:
                 self.error_reports.append(report)
                 out.append(Say(f"reported by {report}", stderr=True))
         return out + self.advance(now)
+
+    def _printer_exchange(self, status: Status, now: float) -> None:
+        """A printer on real hardware waits for the scan of the layer in progress: not a lost layer.
+
+        While it reports so (``printer/exchange``, every second) the layer's deadline moves on and no
+        re-publication is requested: a real print and AFM scan take minutes. ``status()`` says what it
+        waits for and why (a bad or late file). A printer that stops reporting times out as usual.
+        """
+        if status.values.get("job") != self.job_id or self.phase != "running":
+            return
+        layer, state = status.integer("layer"), str(status.values.get("state", ""))
+        if state == "scanned" or layer != self.layer:
+            self.printer_waiting = {}
+            return
+        self.printer_waiting = {"layer": layer, "state": state, "reason": str(status.values.get("reason", "")),
+                                "waited_s": status.number("waited_s")}
+        if not self.grant_pending:
+            self.deadline = max(self.deadline, now + self.o.layer_timeout_s)
+            self.retries = 0
 
     def on_node_state(self, node: str, state: str, now: float) -> list[Output]:
         """The lifecycle state a managed node reported (``unconfigured``, ``inactive``, ``active``, ...)."""
@@ -415,10 +438,19 @@ class SupervisorJob:
     def status(self, now: float) -> dict[str, Any]:
         """The job's state for ``silc-cell ctl status``."""
         state = "paused" if self.paused and self.phase == "running" else self.phase
+        waiting = self.printer_waiting if self.phase == "running" and self.printer_waiting.get("layer") == self.layer \
+            else {}
+        extra = {}
+        if waiting:
+            what = "the substrate scan" if waiting["layer"] == 0 else f"the scan of layer {waiting['layer']}"
+            held = "; the job stays at this layer until a good file arrives" if waiting["state"] in \
+                ("bad_file", "late") else ""
+            extra["printer"] = f"waiting for {what} ({waiting['waited_s']:.0f} s, {waiting['state']}" + \
+                (f": {waiting['reason']}" if waiting["reason"] else "") + f"){held}"
         return {"job_id": self.job_id, "state": state, "layer": self.layer, "layers": self.layers,
                 "completed_layers": len(self.metrics), "retries": self.total_retries, "pace_s": self.pace_s,
                 "nodes": {name: m.state for name, m in self.nodes.items()}, "failure": self.failure,
-                **self._campaign_values()}
+                **extra, **self._campaign_values()}
 
     def pause(self, now: float) -> tuple[bool, str, list[Output]]:
         if self.phase not in ("discovery", "running"):
