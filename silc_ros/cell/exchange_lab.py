@@ -155,16 +155,20 @@ class VirtualLab:
         The virtual AFM.
     pid : int
         Written to the print log.
+    half_written : set of int
+        Fault injection: these layers' scans are written half, with ``DONE``; :meth:`complete` writes them whole.
     """
 
     def __init__(self, config: PrinterConfig, layout: ExchangeLayout, writer: Writer, extension: str,
-                 model: AfmModel = AfmModel(), pid: int = 0) -> None:
+                 model: AfmModel = AfmModel(), pid: int = 0, half_written: set[int] | frozenset = frozenset()) -> None:
         self.config, self.layout, self.writer, self.extension = config, layout, writer, extension.lstrip(".")
         self.model, self.pid = model, int(pid)
         self.geometry = GridGeometry(config.rows, config.cols, config.pitch_um)
         self.printers: dict[str, EjetPrinter] = {}
         self.logs: dict[str, list[tuple[int, int, int]]] = {}
         self.scanned: dict[str, int] = {}
+        self.half_written = frozenset(half_written)
+        self.incomplete: dict[tuple[str, int], tuple[str, bytes]] = {}   # half-written scans: (name, whole file)
 
     def state_path(self, job_id: str) -> Path:
         return self.layout.root / LAB_DIR / f"{check_job_id(job_id)}.npz"
@@ -191,29 +195,45 @@ class VirtualLab:
                    print_log=np.asarray(self.logs[job_id], np.int64).reshape(-1, 3), scanned=self.scanned[job_id])
 
     def step(self, wall_ns: int = 0) -> list[str]:
-        """Print and scan every outbox layer that is ready and not yet scanned; returns what it did (lines)."""
+        """Print and scan every outbox layer that is ready and not yet scanned, in order; returns what it did.
+
+        A layer with ``DONE`` that the lab's state does not record as scanned (killed between the two)
+        is scanned again from the saved topography (the same file, bit for bit).
+        """
         done = []
         for job_id, layer in self.layout.ready_layers():
-            if (self.layout.inbox(job_id, layer) / DONE).is_file():
-                continue
             printer = self._printer(job_id)
-            if layer <= self.scanned[job_id]:
-                continue
-            if layer > printer.layer + 1 or (layer == printer.layer + 1 and self.scanned[job_id] < printer.layer):
-                continue                       # an earlier layer is not scanned yet (it comes first)
+            if layer != self.scanned[job_id] + 1 or (job_id, layer) in self.incomplete:
+                continue                       # scanned already, or an earlier layer comes first
             manifest, pulse = read_sent_map(self.layout, job_id, layer)
-            if layer == printer.layer + 1 and manifest.kind != KIND_SUBSTRATE:
-                printer.print_layer(pulse)     # raises ValueError on a bad map: the lab stops, nothing printed
+            if manifest.kind != KIND_SUBSTRATE and layer == printer.layer + 1:
+                printer.print_layer(pulse)     # raises ValueError on a bad map: nothing printed
                 self.logs[job_id].append((layer, self.pid, int(wall_ns)))
                 self._save(job_id)
                 done.append(f"printed job {job_id} layer {layer}")
-            self._scan(job_id, layer, printer)
+            elif layer != printer.layer:
+                raise ValueError(f"job {job_id} layer {layer} is ready but the lab printed {printer.layer} layers")
+            half = layer in self.half_written
+            self._scan(job_id, layer, printer, half)
+            if half:
+                done.append(f"wrote half of the scan of job {job_id} layer {layer}, with DONE")
+                continue
             self.scanned[job_id] = layer
             self._save(job_id)
             done.append(f"scanned job {job_id} layer {layer}")
         return done
 
-    def _scan(self, job_id: str, layer: int, printer: EjetPrinter) -> None:
+    def complete(self, job_id: str, layer: int) -> None:
+        """Write the whole of a half-written scan (the fault of ``half_written``) and ``DONE`` again."""
+        name, data = self.incomplete.pop((job_id, layer))
+        path = self.layout.inbox(job_id, layer) / name
+        with open(path, "wb") as f:
+            f.write(data)
+        (self.layout.inbox(job_id, layer) / DONE).write_text(name + "\n")
+        self.scanned[job_id] = layer
+        self._save(job_id)
+
+    def _scan(self, job_id: str, layer: int, printer: EjetPrinter, half: bool = False) -> None:
         rng = np.random.default_rng([self.config.seed, layer, 9001, int(self.config.build)])
         height, pixel_nm, meta, truth = render_scan(printer.topography_nm, printer.substrate_nm, self.geometry,
                                                     self.model, rng, placed=layer > 0)
@@ -225,7 +245,18 @@ class VirtualLab:
         name = f"scan.{self.extension}"
         where = self.layout.inbox(job_id, layer)
         where.mkdir(parents=True, exist_ok=True)
-        self.writer(where / name, height, pixel_nm)      # as an instrument writes it (not atomic)
+        for stale in (where / DONE, where / name):
+            stale.unlink(missing_ok=True)
+        if half:
+            whole = where / f".{name}.whole"
+            self.writer(whole, height, pixel_nm)
+            data = whole.read_bytes()
+            whole.unlink()
+            with open(where / name, "wb") as f:
+                f.write(data[:len(data) // 2])
+            self.incomplete[(job_id, layer)] = (name, data)
+        else:
+            self.writer(where / name, height, pixel_nm)      # as an instrument writes it (not atomic)
         deliver_scan(self.layout, job_id, layer, name, None, meta)
 
     def print_log(self, job_id: str) -> list[tuple[int, int, int]]:

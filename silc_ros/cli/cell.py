@@ -55,6 +55,13 @@ from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_
 from ..ros.replay_config import law_params, param
 from . import campaign as camp
 from .deploy import add_deployment_options, deployment_environment, run_token
+from .exchange import (
+    EXCHANGE_OPTIONS,
+    add_exchange_options,
+    exchange_printer_params,
+    validate_exchange,
+    virtual_lab_command,
+)
 from .options import add_campaign_arguments, parse_float_list, parse_grid, parse_node_param, parse_test
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
@@ -159,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MCAP chunk compression of the bag (default auto: zstd up to 512x512, none above, where "
                         "zstd costs the recorder ~50 ms per layer and saves ~40 %% of the bytes: 208 instead of "
                         "357 MB for 25 layers at 1024x1024, benchmarks/bench_cell.py)")
+    add_exchange_options(p)
     add_deployment_options(p)
     p.add_argument("--log-level", choices=("debug", "info", "warn", "error"),
                    help="ROS log level of printer and controller (default warn; kept by --resume)")
@@ -254,7 +262,8 @@ def _forward(stream, prefix: str = "", only: str | None = None,
 #: Job options stored in ``<bag>/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = ("test", "layers", "seed", "namespace", "grid", "algorithm", "q", "s", "r", "terminal", "n_mpc",
                "noise_mode", "run_to_run", "printer_param", "controller_param", "job_id", "state_dir",
-               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight", *camp.CAMPAIGN_OPTIONS)
+               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight", *camp.CAMPAIGN_OPTIONS,
+               *EXCHANGE_OPTIONS)
 #: Files of the job's reference and error weights in ``<bag>/cell/`` (what --resume's nodes read).
 REFERENCE_FILE, WEIGHTS_FILE = "reference.npz", "error_weights.npy"
 CELL_DIR, JOB_FILE = "cell", "job.json"
@@ -476,6 +485,7 @@ def validate_job(args: argparse.Namespace):
     if args.layers < 1:
         raise ValueError("--layers must be at least 1")
     camp.validate_campaign(args)
+    validate_exchange(args)
     if args.max_restarts < 0 or args.pace < 0 or args.max_retries < 0 or args.layer_timeout <= 0:
         raise ValueError("--max-restarts, --max-retries and --pace must be nonnegative, --layer-timeout positive")
     explicit = any(v is not None for v in (args.q, args.s, args.r))
@@ -570,7 +580,8 @@ def job_custom_data(args: argparse.Namespace, design, printer: list[str], contro
 
 
 #: Node parameters that depend on the machine or the run, not on the job (left out of the bag's metadata).
-LOCAL_PARAMS = ("state_dir", "history_bag", "autostart", "pattern", "keep_out", "error_weights")
+LOCAL_PARAMS = ("state_dir", "history_bag", "autostart", "pattern", "keep_out", "error_weights", "exchange_dir",
+                "qa_dir")
 
 
 def _node_params_text(args: list[str]) -> str:
@@ -661,6 +672,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     printer = ros_common + ["--log-level", args.log_level] + grid + job + managed + _param("seed", args.seed)
     if args.noise_mode:
         printer += _param("noise_mode", args.noise_mode)
+    printer += exchange_printer_params(args, bag / CELL_DIR)
     for item in args.printer_param:
         printer += ["-p", item]
     controller_reference, supervisor_reference = reference_params(args)
@@ -726,6 +738,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
         if args.foxglove is not None:
             _start_foxglove(cell, args.foxglove, args.namespace, bag, recording)
+        if args.virtual_lab:
+            cell.start("lab", virtual_lab_command(args))
         for name in NODES:
             if name in hosted:
                 launch(name)
@@ -766,7 +780,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 save_part_key(bag, part, token)
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
-        cell.stop(["recorder", "foxglove"])
+        cell.stop(["recorder", "foxglove", "lab"])
         configuration = code == EXIT_BAD_ARGS or any(i.endswith(" configuration") for i in interrupted)
         if serving:
             pass                   # decided above

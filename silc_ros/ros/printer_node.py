@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from ..cell.events import ScanOut
+from ..cell.exchange import ExchangeLayout
+from ..cell.exchange_job import DEFAULT_SCAN_TIMEOUT_S, ExchangePrinterJob
 from ..cell.printer_job import PrinterJob
 from . import interface as ri
+from .afm_scans import scan_pipeline
 from .cell_node import CellNode, guarded
 from .params import (
     AUTOSTART_SPEC,
@@ -25,12 +29,31 @@ from .params import (
     KERNEL_SPECS,
     LOG_LEVEL_SPEC,
     PLANT_SPECS,
+    ParameterError,
+    ParamSpec,
     node_main,
     printer_config_from_values,
     startup_job,
 )
 
-SPECS = GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + PLANT_SPECS + JOB_SPECS + (LOG_LEVEL_SPEC, AUTOSTART_SPEC)
+#: The printer's backend: the emulator, or the real printer and AFM through the exchange directory.
+BACKENDS = ("sim", "exchange")
+EXCHANGE_SPECS = (
+    ParamSpec("backend", "sim", "str", "", "sim: the emulated printer and AFM; exchange: a real printer and AFM "
+              "through exchange_dir (maps out, AFM files in; docs/hardware.md)", BACKENDS),
+    ParamSpec("exchange_dir", "", "str", "path", "backend exchange: the directory shared with the printer PC and "
+              "the AFM (outbox/, inbox/; part of the job's durable state)"),
+    ParamSpec("scan_timeout_s", DEFAULT_SCAN_TIMEOUT_S, "float", "s", "backend exchange: a layer's scan not "
+              "complete after this long is one ERROR diagnostic (the job waits on at that layer)"),
+    ParamSpec("scan_pixel_nm", 0.0, "float", "nm", "backend exchange: pixel size of plain height grids "
+              "(.npy/.csv/.txt) without one in scan.json (0 = scan.json must give it)"),
+    ParamSpec("grid_origin_um", [0.0, 0.0], "floats", "µm", "backend exchange: (x, y) of the centre of grid "
+              "pixel (0, 0) in the printer's frame (written to every manifest)"),
+    ParamSpec("qa_dir", "", "str", "path", "backend exchange: directory of the per-layer QA pictures of the scan "
+              "placement ('' = exchange_dir/qa)"),
+)
+SPECS = GRID_SPECS + KERNEL_SPECS + CALIBRATION_SPECS + PLANT_SPECS + JOB_SPECS + EXCHANGE_SPECS \
+    + (LOG_LEVEL_SPEC, AUTOSTART_SPEC)
 DESCRIPTION = """\
 Emulated e-jet printer cell: prints one layer per accepted pulse-width map (µs) with the
 core EjetPrinter and publishes the AFM scan (nm) as Float32MultiArray and 32FC1 Image.
@@ -38,12 +61,16 @@ Topics (relative): sub pulse_width_map, job_command; pub topography_scan, topogr
 diagnostics. Bad or out-of-sequence maps are refused with an ERROR diagnostic.
 A lifecycle node: configure (build the printer) and activate at start-up unless autostart:=false.
 Standalone without job_id it follows job_command, or else takes the job of the first (layer-1) map
-it gets, so playing a bag's maps to it reprints the recorded job."""
+it gets, so playing a bag's maps to it reprints the recorded job.
+backend:=exchange drives a real printer and AFM instead: each map goes to exchange_dir/outbox, each
+layer's AFM file comes back through exchange_dir/inbox and is levelled, registered and resampled
+to the grid before it is published (docs/hardware.md)."""
 EXAMPLES = ("--ros-args -r __ns:=/cell1 -p rows:=48 -p cols:=48 -p seed:=3",
             "--params-file config/printer_node.yaml",
             "--ros-args -p job_id:=job-demo -p layers:=5 -p state_dir:=/tmp/silc-state",
             "--ros-args -p seed:=0   # then: msg-tools play bags/test4_seed0 --topics /pulse_width_map "
-            "--wait-for-subscribers 1")
+            "--wait-for-subscribers 1",
+            "--ros-args -p backend:=exchange -p exchange_dir:=/mnt/lab/exchange -p scan_timeout_s:=900.0")
 
 
 class PrinterNode(CellNode):
@@ -58,13 +85,28 @@ class PrinterNode(CellNode):
 
     def build_job(self) -> PrinterJob:
         # standalone without a job (no supervisor manages it): follow the job of the first map played to it
-        follow = self.param_values["autostart"] and not self.param_values["job_id"]
-        return PrinterJob(printer_config_from_values(self.param_values), store=self.store(), pid=self.pid,
-                          follow_maps=follow, key=self.key)
+        v = self.param_values
+        follow = v["autostart"] and not v["job_id"]
+        config = printer_config_from_values(v)
+        if v["backend"] == "sim":
+            return PrinterJob(config, store=self.store(), pid=self.pid, follow_maps=follow, key=self.key)
+        if not v["exchange_dir"]:
+            raise ParameterError("backend exchange needs exchange_dir (the directory shared with the printer PC "
+                                 "and the AFM)")
+        origin = tuple(v["grid_origin_um"])
+        if len(origin) != 2:
+            raise ParameterError(f"grid_origin_um must be [x, y], got {list(origin)}")
+        if v["scan_pixel_nm"] < 0:
+            raise ParameterError(f"scan_pixel_nm must be >= 0, got {v['scan_pixel_nm']}")
+        layout = ExchangeLayout(Path(v["exchange_dir"]), Path(v["qa_dir"]) if v["qa_dir"] else None)
+        return ExchangePrinterJob(config, layout=layout, pipeline=scan_pipeline(v["scan_pixel_nm"] or None),
+                                  scan_timeout_s=v["scan_timeout_s"], origin_um=origin, store=self.store(),
+                                  pid=self.pid, follow_maps=follow, key=self.key)
 
     def describe(self) -> str:
-        c = self.job.config
-        return f"printer: grid {c.rows}x{c.cols}, seed {c.seed}, state_dir {self.param_values['state_dir'] or '(none)'}"
+        c, v = self.job.config, self.param_values
+        backend = "" if v["backend"] == "sim" else f", backend exchange in {v['exchange_dir']}"
+        return f"printer: grid {c.rows}x{c.cols}, seed {c.seed}, state_dir {v['state_dir'] or '(none)'}{backend}"
 
     def create_io(self) -> None:
         t, qos = self._types(), ri.data_qos()
