@@ -27,16 +27,19 @@ from silc_ros.cell.exchange import (
     send_layer,
 )
 from silc_ros.cell.exchange_job import HEARTBEAT_S, ExchangePrinterJob
-from silc_ros.cell.exchange_lab import AfmModel, VirtualLab, write_npy
-from silc_ros.cell.exchange_scan import GridGeometry, NpyPipeline, grid_in_scan_pixels, scan_in_grid_pixels
+from silc_ros.cell.exchange_lab import AfmModel, VirtualLab
+from silc_ros.cell.exchange_scan import GridGeometry, grid_in_scan_pixels, scan_in_grid_pixels
 from silc_ros.cell.messages import DIAG_PRINTER_EXCHANGE, DIAG_PRINTER_LAYER, ERROR, GridMessage, JobCommand, Status
 from silc_ros.cell.supervisor_job import SupervisorJob, SupervisorOptions
+from silc_ros.cli.virtual_lab import instrument_writer
 from silc_ros.model.plant import PrinterConfig
+from silc_ros.ros.afm_scans import AfmPipeline
 
 CONFIG = PrinterConfig(rows=24, cols=24)
 # nominal placement, plane background only: what the plain-grid pipeline (no registration) handles
 AFM = AfmModel(pixels=96, rotation_deg=0.0, offset_um=0.0, bow_nm=0.0, row_offset_nm=0.0, scars=0)
 JOB = "job-x"
+FORMAT = "gwy"      # the virtual lab writes real instrument files (msg_tools.afm writers)
 
 
 def command(kind: str, grant: int, seq: int, layers: int = 3) -> JobCommand:
@@ -47,11 +50,11 @@ def the_map(value: float = 700.0) -> np.ndarray:
     return np.full(CONFIG.shape, value, np.float32)
 
 
-def make(tmp_path, timeout: float = 30.0) -> tuple[ExchangePrinterJob, VirtualLab, ExchangeLayout]:
+def make(tmp_path, timeout: float = 30.0, fmt: str = FORMAT) -> tuple[ExchangePrinterJob, VirtualLab, ExchangeLayout]:
     layout = ExchangeLayout(tmp_path / "exchange")
-    job = ExchangePrinterJob(CONFIG, layout=layout, pipeline=NpyPipeline(), scan_timeout_s=timeout,
+    job = ExchangePrinterJob(CONFIG, layout=layout, pipeline=AfmPipeline(), scan_timeout_s=timeout,
                              store=FileStore(tmp_path / "state", "printer"), pid=11)
-    return job, VirtualLab(CONFIG, layout, write_npy, "npy", AFM, pid=22), layout
+    return job, VirtualLab(CONFIG, layout, instrument_writer, fmt, AFM, pid=22), layout
 
 
 def scans(out) -> list[ScanOut]:
@@ -100,8 +103,9 @@ def test_frames_are_inverse():
     np.testing.assert_allclose(back, [5, 7], atol=1e-6)
 
 
-def test_a_job_sends_each_map_once_and_takes_each_scan_once(tmp_path):
-    job, lab, layout = make(tmp_path)
+@pytest.mark.parametrize("fmt", ["gwy", "top", "spm", "npy"])
+def test_a_job_sends_each_map_once_and_takes_each_scan_once(tmp_path, fmt):
+    job, lab, layout = make(tmp_path, fmt=fmt)
     out = job.on_command(command("start", 0, 1), 0.0)
     assert (layout.outbox(JOB, 0) / READY).is_file() and not scans(out)    # the substrate is scanned first
     out = run(job, 0.0, 1.0)
@@ -137,17 +141,17 @@ def test_a_half_written_scan_is_one_error_and_is_taken_once_completed(tmp_path):
     job.on_command(command("grant", 1, 2), 1.0)
     job.on_map(GridMessage(JOB, 1, the_map()), 1.0)
     lab.step()
-    scan = layout.inbox(JOB, 1) / "scan.npy"
+    scan = layout.inbox(JOB, 1) / f"layer_0001.{FORMAT}"
     whole = scan.read_bytes()
     (layout.inbox(JOB, 1) / DONE).unlink()
     scan.write_bytes(whole[:len(whole) // 2])                                 # arriving, no DONE yet
     out = run(job, 1.0, 3.0)
     assert not errors(out) and not scans(out)
     assert [o.values["state"] for o in out if isinstance(o, Diag)][-1] == "arriving"
-    (layout.inbox(JOB, 1) / DONE).write_text("scan.npy\n")                    # DONE too early: truncated
+    (layout.inbox(JOB, 1) / DONE).write_text(f"layer_0001.{FORMAT}\n")      # DONE too early: truncated
     out = run(job, 3.0, 6.0)
     bad = errors(out)
-    assert len(bad) == 1 and "scan.npy" in bad[0].message and bad[0].values["state"] == "bad_file"
+    assert len(bad) == 1 and f"layer_0001.{FORMAT}" in bad[0].message and bad[0].values["state"] == "bad_file"
     assert not scans(out)
     assert [o.level for o in out if isinstance(o, Diag)][-1] == 1             # heartbeat WARN: still waiting
     scan.write_bytes(whole)                                                   # completed later

@@ -53,6 +53,7 @@ KIND_MAP, KIND_SUBSTRATE = "map", "substrate"
 FLIPS = ("none", "rows", "cols", "both")
 #: Files of an inbox layer directory that are not the scan (hidden and temporary files are ignored too).
 NOT_SCANS = (SCAN_META, DONE)
+NOT_SCAN_SUFFIXES = (".tmp", ".part", ".partial", ".json")
 
 
 class ExchangeError(ValueError):
@@ -336,8 +337,8 @@ def find_scan(layout: ExchangeLayout, job_id: str, layer: int) -> ArrivedScan | 
     """The scan of a layer once its ``DONE`` is there; ``None`` before.
 
     ``DONE`` may name the scan file (its first line); otherwise the inbox layer must hold exactly one
-    file besides ``scan.json`` and ``DONE`` (hidden files and ``*.tmp`` / ``*.part`` are not
-    candidates). ``ScanFileError`` names the file and the reason when the scan cannot be used.
+    file besides ``scan.json`` and ``DONE`` (hidden files, ``*.tmp`` / ``*.part`` / ``*.partial`` and ``*.json``
+    sidecars are not candidates). ``ScanFileError`` names the file and the reason when the scan cannot be used.
     """
     where = layout.inbox(job_id, layer)
     done = where / DONE
@@ -357,7 +358,7 @@ def find_scan(layout: ExchangeLayout, job_id: str, layer: int) -> ArrivedScan | 
             raise ScanFileError(path, "missing (named by DONE)")
     else:
         candidates = [p for p in sorted(where.iterdir()) if p.is_file() and p.name not in NOT_SCANS
-                      and not p.name.startswith(".") and p.suffix not in (".tmp", ".part")]
+                      and not p.name.startswith(".") and p.suffix.lower() not in NOT_SCAN_SUFFIXES]
         if not candidates:
             raise ScanFileError(where, "DONE but no scan file")
         if len(candidates) > 1:

@@ -132,7 +132,7 @@ def render_scan(topography_nm: np.ndarray, substrate_nm: np.ndarray, geometry: G
         c = int(rng.integers(0, model.pixels - length))
         height[r, c:c + length] += model.scar_nm
         scars.append([r, c, length])
-    meta = ScanMeta(channel="Height", rotation_deg=0.0, offset_um=nominal, flip="none", pixel_nm=pixel_um * 1000.0)
+    meta = ScanMeta(channel="", rotation_deg=0.0, offset_um=nominal, flip="none", pixel_nm=pixel_um * 1000.0)
     truth = {"rotation_deg": theta, "offset_um": list(offset), "nominal_offset_um": list(nominal),
              "shift_um": shift.tolist(), "tilt_nm_per_um": model.tilt_nm_per_um, "tilt_direction_rad": phi,
              "bow_nm": model.bow_nm, "row_offsets_nm_std": model.row_offset_nm, "scars": scars,
@@ -242,7 +242,7 @@ class VirtualLab:
         np.save(truth_npy, printer.topography_nm)
         atomic_write_bytes(self.truth_path(job_id, layer, "json"), json.dumps(
             {"job": job_id, "layer": layer, "model": asdict(self.model), **truth}, indent=2).encode())
-        name = f"scan.{self.extension}"
+        name = f"{layer_name(layer)}.{self.extension}"
         where = self.layout.inbox(job_id, layer)
         where.mkdir(parents=True, exist_ok=True)
         for stale in (where / DONE, where / name):
@@ -264,10 +264,4 @@ class VirtualLab:
         return list(self.logs[job_id])
 
 
-def write_npy(path: Path, height_nm: np.ndarray, pixel_nm: float) -> None:
-    """A plain ``.npy`` height grid (its pixel size goes to ``scan.json``)."""
-    with open(path, "wb") as f:
-        np.save(f, np.asarray(height_nm, np.float32), allow_pickle=False)
-
-
-__all__ = ["LAB_DIR", "AfmModel", "VirtualLab", "Writer", "scan_field", "render_scan", "write_npy"]
+__all__ = ["LAB_DIR", "AfmModel", "VirtualLab", "Writer", "scan_field", "render_scan"]

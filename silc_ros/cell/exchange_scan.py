@@ -121,20 +121,6 @@ class HeightGrid:
     channel: str = ""
 
 
-def read_npy_grid(path: Path, meta: ScanMeta, default_pixel_nm: float | None = None) -> HeightGrid:
-    """A plain ``.npy`` height grid (nm); its pixel size comes from ``scan.json``'s ``pixel_nm`` (or the default)."""
-    pixel_nm = meta.pixel_nm if meta.pixel_nm is not None else default_pixel_nm
-    if pixel_nm is None:
-        raise ScanFileError(path, "a plain height grid needs pixel_nm in scan.json (or the printer's scan_pixel_nm)")
-    try:
-        height = np.load(path, allow_pickle=False)
-    except Exception as exc:  # noqa: BLE001 - any corruption is one reason
-        raise ScanFileError(path, f"not a readable .npy height grid: {exc}") from None
-    if height.ndim != 2 or not np.issubdtype(height.dtype, np.number) or min(height.shape) < 2:
-        raise ScanFileError(path, f"not a 2-D numeric height grid (shape {height.shape}, dtype {height.dtype})")
-    return HeightGrid(np.asarray(height, dtype=float), float(pixel_nm), "npy", meta.channel)
-
-
 #: Bare substrate used for levelling: scan pixels at least this many grid pixels outside the grid.
 SUBSTRATE_MARGIN_PX = 2.0
 
@@ -171,18 +157,6 @@ def place_nominal(raw: HeightGrid, meta: ScanMeta, geometry: GridGeometry, path:
                       raw.pixel_nm, height.shape)
 
 
-@dataclass(frozen=True)
-class NpyPipeline:
-    """The pipeline on plain ``.npy`` height grids at the nominal placement (until AFM readers are given)."""
-
-    default_pixel_nm: float | None = None
-
-    def __call__(self, arrived: ArrivedScan, expected_nm: np.ndarray | None,
-                 geometry: GridGeometry) -> PlacedScan:
-        raw = read_npy_grid(arrived.path, arrived.meta, self.default_pixel_nm)
-        return place_nominal(raw, arrived.meta, geometry, arrived.path)
-
-
-__all__ = ["GridGeometry", "HeightGrid", "NpyPipeline", "PlacedScan", "ScanPipeline", "apply_flip",
+__all__ = ["GridGeometry", "HeightGrid", "PlacedScan", "ScanPipeline", "apply_flip",
            "grid_in_scan_pixels", "place_nominal",
-           "read_npy_grid", "rotation", "scan_in_grid_pixels"]
+           "rotation", "scan_in_grid_pixels"]

@@ -19,12 +19,12 @@ from typing import Any, Sequence
 import yaml
 
 from ..cell.exchange import ExchangeError, ExchangeLayout
-from ..cell.exchange_lab import AfmModel, VirtualLab, write_npy
+from ..cell.exchange_lab import AfmModel, VirtualLab
 from .options import parse_grid, parse_node_param
 
 EXIT_OK, EXIT_BAD_ARGS = 0, 2
-#: Instrument file formats the virtual lab can write (``npy``: a plain grid; its pixel size in scan.json).
-FORMATS = ("npy",)
+#: Instrument file formats the virtual lab writes (msg_tools.afm writers): Gwyddion, WSxM, Nanoscope, a plain grid.
+FORMATS = ("gwy", "top", "spm", "npy")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,7 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--printer-param", action="append", default=[], metavar="NAME:=VALUE", type=parse_node_param,
                    help="printer parameter as printer_node takes it (repeatable), e.g. noise_mode:=droplet; use the "
                         "cell's --printer-param values")
-    p.add_argument("--format", choices=FORMATS, default=FORMATS[-1], help=f"scan file format (default {FORMATS[-1]})")
+    p.add_argument("--format", choices=FORMATS, default=FORMATS[0],
+                   help=f"scan file format: Gwyddion .gwy, WSxM .top, Bruker Nanoscope .spm, plain .npy (default "
+                        f"{FORMATS[0]})")
     p.add_argument("--afm-pixels", type=int, default=512, help="AFM image side, px (default 512)")
     p.add_argument("--field-scale", type=float, default=1.2,
                    help="AFM scan field / print extent (default 1.2: bare substrate all around)")
@@ -77,6 +79,12 @@ def printer_config(args: argparse.Namespace) -> Any:
     return printer_config_from_values(values)
 
 
+def instrument_writer(path: Path, height_nm: Any, pixel_nm: float) -> None:
+    """Write the scan as the instrument does: straight into its file (not atomic; ``DONE`` follows)."""
+    from msg_tools.afm import write_scan
+    write_scan(path, height_nm, pixel_nm, atomic=False)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -91,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_ARGS
     import os
     layout = ExchangeLayout(Path(args.exchange_dir))
-    lab = VirtualLab(config, layout, write_npy, args.format, model, pid=os.getpid(),
+    lab = VirtualLab(config, layout, instrument_writer, args.format, model, pid=os.getpid(),
                      half_written=set(args.half_written))
     stop: list[str] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
