@@ -64,7 +64,7 @@ HEARTBEAT_S = 1.0
 POLL_S = 0.25
 #: Default bound of the wait for a layer's scan before one ERROR says it is late (s).
 DEFAULT_SCAN_TIMEOUT_S = 600.0
-#: Fingerprint suffix of an exchange job's state (a job cannot switch between backends midway).
+#: The backend written to the state (a job cannot switch between backends midway).
 BACKEND = "exchange"
 
 WAITING, ARRIVING, BAD, LATE = "waiting", "arriving", "bad_file", "late"
@@ -123,7 +123,6 @@ class ExchangePrinterJob(PrinterJob):
         self.pipeline = pipeline
         self.scan_timeout_s = float(scan_timeout_s)
         self.geometry = GridGeometry(config.rows, config.cols, config.pitch_um, tuple(origin_um))
-        self.fingerprint = self.job_fingerprint = f"{config_fingerprint(config)}|{BACKEND}"
         self.model: EjetPrinter | None = None
         self.sent = -1                       # last layer handed over (-1: not even the substrate)
         self.waiting: ScanWait | None = None
@@ -134,10 +133,13 @@ class ExchangePrinterJob(PrinterJob):
     def activate(self, job_id: str, now: float, build: int = 0) -> tuple[bool, list[Output]]:
         """Make ``job_id`` active: resume from its state and the exchange directory, or request the substrate scan."""
         config = self.config.with_(build=build) if build != self.config.build else self.config
-        self.job_fingerprint = f"{config_fingerprint(config)}|{BACKEND}"
+        self.job_fingerprint = config_fingerprint(config)
         ok, state, out = self._load(job_id)
         if not ok:
             return False, out
+        if state is not None and ("backend" not in state or str(scalar(state, "backend")) != BACKEND):
+            return False, self._refuse(f"job {job_id}", f"state {self.store.where(job_id)} was written by the "
+                                       "simulated printer: a job cannot change its backend midway")
         try:
             sent_layers = self.layout.sent_layers(job_id)
         except OSError as exc:
@@ -186,7 +188,8 @@ class ExchangePrinterJob(PrinterJob):
         scan = self.last_scan if self.last_scan is not None else np.zeros((0, 0), np.float32)
         placement = [self.placement.get(k, float("nan")) for k in ("background_rms_nm", "rotation_deg",
                                                                      "shift_x_um", "shift_y_um", "correlation")]
-        return {"job_id": self.job_id, "layer": self.printer.layer, "scanned": self.last_scan is not None,
+        return {"job_id": self.job_id, "backend": BACKEND, "layer": self.printer.layer,
+                "scanned": self.last_scan is not None,
                 "sent": self.sent, "scan_nm": scan, "model_uncertainty": self.last_uncertainty,
                 "mean_increment_nm": self.last_increment, "config_json": self.job_fingerprint,
                 "print_log": np.asarray(self.print_log, dtype=np.int64).reshape(-1, 3),
