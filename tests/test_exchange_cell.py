@@ -121,7 +121,8 @@ def test_kills_and_a_half_written_scan_lose_nothing_and_print_nothing_twice(ros_
             done.append("cell")
             threading.Thread(target=run.kill, daemon=True).start()
 
-    args = cell_args(bag, LAYERS, 5, "--backend", "exchange", "--exchange-dir", str(exchange))
+    # a restarted printer took 16 s to be back under load: more re-publication requests than the 3 of the default
+    args = cell_args(bag, LAYERS, 5, "--backend", "exchange", "--exchange-dir", str(exchange), "--max-retries", "8")
     try:
         run = CellRun(ros_env, *args, on_line=on_line)
         run.wait(timeout=150)

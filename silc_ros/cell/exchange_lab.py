@@ -248,7 +248,7 @@ class VirtualLab:
         for stale in (where / DONE, where / name):
             stale.unlink(missing_ok=True)
         if half:
-            whole = where / f".{name}.whole"
+            whole = where / f".whole.{name}"           # hidden, the format's suffix kept
             self.writer(whole, height, pixel_nm)
             data = whole.read_bytes()
             whole.unlink()
