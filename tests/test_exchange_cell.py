@@ -24,7 +24,7 @@ from ros_cell_helpers import REPO
 pytestmark = pytest.mark.dds
 
 LAYERS = 5
-AFM = ("--afm-pixels", "96", "--poll-s", "0.05")
+AFM = ("--afm-pixels", "128", "--field-scale", "1.6", "--poll-s", "0.05")
 
 
 class Lab:

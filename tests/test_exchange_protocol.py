@@ -28,7 +28,6 @@ from silc_ros.cell.exchange import (
 )
 from silc_ros.cell.exchange_job import HEARTBEAT_S, ExchangePrinterJob
 from silc_ros.cell.exchange_lab import AfmModel, VirtualLab
-from silc_ros.cell.exchange_scan import GridGeometry, grid_in_scan_pixels, scan_in_grid_pixels
 from silc_ros.cell.messages import DIAG_PRINTER_EXCHANGE, DIAG_PRINTER_LAYER, ERROR, GridMessage, JobCommand, Status
 from silc_ros.cell.supervisor_job import SupervisorJob, SupervisorOptions
 from silc_ros.cli.virtual_lab import instrument_writer
@@ -36,8 +35,8 @@ from silc_ros.model.plant import PrinterConfig
 from silc_ros.ros.afm_scans import AfmPipeline
 
 CONFIG = PrinterConfig(rows=24, cols=24)
-# nominal placement, plane background only: what the plain-grid pipeline (no registration) handles
-AFM = AfmModel(pixels=96, rotation_deg=0.0, offset_um=0.0, bow_nm=0.0, row_offset_nm=0.0, scars=0)
+# every artefact, rotation up to ±2°, shift up to ±3 µm; a wide field: a 24 x 24 grid has little substrate around
+AFM = AfmModel(pixels=160, field_scale=1.6)
 JOB = "job-x"
 FORMAT = "gwy"      # the virtual lab writes real instrument files (msg_tools.afm writers)
 
@@ -50,10 +49,12 @@ def the_map(value: float = 700.0) -> np.ndarray:
     return np.full(CONFIG.shape, value, np.float32)
 
 
-def make(tmp_path, timeout: float = 30.0, fmt: str = FORMAT) -> tuple[ExchangePrinterJob, VirtualLab, ExchangeLayout]:
+def make(tmp_path, timeout: float = 30.0, fmt: str = FORMAT, qa: bool = False
+         ) -> tuple[ExchangePrinterJob, VirtualLab, ExchangeLayout]:
     layout = ExchangeLayout(tmp_path / "exchange")
     job = ExchangePrinterJob(CONFIG, layout=layout, pipeline=AfmPipeline(), scan_timeout_s=timeout,
-                             store=FileStore(tmp_path / "state", "printer"), pid=11)
+                             store=FileStore(tmp_path / "state", "printer"), pid=11,
+                             run_qa=(lambda work: work()) if qa else None)
     return job, VirtualLab(CONFIG, layout, instrument_writer, fmt, AFM, pid=22), layout
 
 
@@ -92,20 +93,9 @@ def test_outbox_layer_is_complete_when_ready_and_its_map_checks(tmp_path):
         read_sent_map(layout, JOB, 1)
 
 
-def test_frames_are_inverse():
-    geometry = GridGeometry(20, 30, 1.5, (2.0, -1.0))
-    ij = grid_in_scan_pixels(geometry, 0.25, 1.7, (-4.0, 3.0))
-    rc = scan_in_grid_pixels((200, 200), 0.25, 1.7, (-4.0, 3.0), geometry)
-    # the grid pixel (5, 7) sits where the scan's inverse map says it does
-    i, j = ij[:, 5, 7]
-    import scipy.ndimage as ndi
-    back = [ndi.map_coordinates(rc[k], [[i], [j]], order=1)[0] for k in range(2)]
-    np.testing.assert_allclose(back, [5, 7], atol=1e-6)
-
-
 @pytest.mark.parametrize("fmt", ["gwy", "top", "spm", "npy"])
 def test_a_job_sends_each_map_once_and_takes_each_scan_once(tmp_path, fmt):
-    job, lab, layout = make(tmp_path, fmt=fmt)
+    job, lab, layout = make(tmp_path, fmt=fmt, qa=fmt == "gwy")      # QA pictures take 2 s each: one format
     out = job.on_command(command("start", 0, 1), 0.0)
     assert (layout.outbox(JOB, 0) / READY).is_file() and not scans(out)    # the substrate is scanned first
     out = run(job, 0.0, 1.0)
@@ -124,10 +114,11 @@ def test_a_job_sends_each_map_once_and_takes_each_scan_once(tmp_path, fmt):
         out = run(job, n + 0.1, n + 0.6)
         assert [s.layer for s in scans(out)] == [n]
         layer_diag = [o for o in out if isinstance(o, Diag) and o.name == DIAG_PRINTER_LAYER][0]
-        assert {"background_rms_nm", "rotation_deg", "shift_x_um", "correlation"} <= set(layer_diag.values)
+        assert {"background_rms_nm", "rotation_deg", "shift_dy_um", "correlation"} <= set(layer_diag.values)
+        assert fmt != "gwy" or layout.qa_picture(JOB, n).stat().st_size > 10_000          # the QA picture
         truth = np.load(lab.truth_path(JOB, n))
         inside = (slice(3, -3), slice(3, -3))
-        assert np.sqrt(np.mean((scans(out)[0].array - truth)[inside] ** 2)) < 3.0
+        assert np.sqrt(np.mean((scans(out)[0].array - truth)[inside] ** 2)) < 2.0
         assert not scans(run(job, n + 0.6, n + 0.9))                          # taken once
     assert [row[0] for row in job.print_log] == [0, 1, 2, 3]
     assert [row[0] for row in lab.print_log(JOB)] == [1, 2, 3]
@@ -177,7 +168,7 @@ def test_an_unreadable_scan_json_names_the_file(tmp_path):
     (layout.inbox(JOB, 0) / "scan.json").write_text('{"flip": "diagonal"}')
     out = run(job, 0.0, 3.0)
     assert len(errors(out)) == 1 and "scan.json" in errors(out)[0].message and "flip" in errors(out)[0].message
-    (layout.inbox(JOB, 0) / "scan.json").write_text(ScanMeta(pixel_nm=AFM.field_scale * 24e3 / 96).to_json())
+    (layout.inbox(JOB, 0) / "scan.json").write_text(ScanMeta().to_json())
     assert [s.layer for s in scans(run(job, 3.0, 4.0))] == [0]
 
 

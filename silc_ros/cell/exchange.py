@@ -260,15 +260,16 @@ def read_sent_map(layout: ExchangeLayout, job_id: str, layer: int) -> tuple[Mani
 class ScanMeta:
     """``scan.json`` of an inbox layer: what the AFM operator (or software) states about the scan.
 
-    ``rotation_deg`` (counter-clockwise) and ``offset_um`` (x, y) are the nominal placement of the
-    scan's frame in the printer's frame (the registration refines them); ``flip`` mirrors the
-    file's height array first; ``pixel_nm`` gives the pixel size of plain grids (.npy / .csv /
+    ``rotation_deg`` and ``shift_um`` are the nominal pose of the print in the scan (eq. G1 of
+    :mod:`silc_ros.scan.geometry`: the print turned counter-clockwise as the image is displayed, its
+    centre ``(dy, dx)`` µm from the image's centre; the registration refines them); ``flip`` mirrors
+    the file's height array first; ``pixel_nm`` gives the pixel size of plain grids (.npy / .csv /
     .txt) that carry none; ``channel`` picks the height channel of a multi-channel file.
     """
 
     channel: str = ""
     rotation_deg: float = 0.0
-    offset_um: tuple[float, float] = (0.0, 0.0)
+    shift_um: tuple[float, float] = (0.0, 0.0)
     flip: str = "none"
     pixel_nm: float | None = None
 
@@ -277,10 +278,10 @@ class ScanMeta:
             raise ValueError(f"channel must be a string, got {self.channel!r}")
         if self.flip not in FLIPS:
             raise ValueError(f"flip must be one of {', '.join(FLIPS)}, got {self.flip!r}")
-        offset = tuple(float(v) for v in self.offset_um)
-        if len(offset) != 2 or not all(math.isfinite(v) for v in offset):
-            raise ValueError(f"offset_um must be two finite numbers (x, y), got {self.offset_um!r}")
-        object.__setattr__(self, "offset_um", offset)
+        shift = tuple(float(v) for v in self.shift_um)
+        if len(shift) != 2 or not all(math.isfinite(v) for v in shift):
+            raise ValueError(f"shift_um must be two finite numbers (dy, dx), got {self.shift_um!r}")
+        object.__setattr__(self, "shift_um", shift)
         rotation = float(self.rotation_deg)
         if not math.isfinite(rotation) or abs(rotation) > 180:
             raise ValueError(f"rotation_deg must be within ±180, got {self.rotation_deg!r}")
@@ -290,7 +291,7 @@ class ScanMeta:
 
     def to_json(self) -> str:
         data = asdict(self)
-        data["offset_um"] = list(self.offset_um)
+        data["shift_um"] = list(self.shift_um)
         return json.dumps(data, indent=2, sort_keys=True) + "\n"
 
     @classmethod
@@ -298,10 +299,10 @@ class ScanMeta:
         data = json.loads(text)
         if not isinstance(data, dict):
             raise ValueError("scan.json is not a JSON object")
-        unknown = set(data) - {"channel", "rotation_deg", "offset_um", "flip", "pixel_nm"}
+        unknown = set(data) - {"channel", "rotation_deg", "shift_um", "flip", "pixel_nm"}
         if unknown:
             raise ValueError(f"unknown fields {sorted(unknown)}")
-        return cls(**{**data, **({"offset_um": tuple(data["offset_um"])} if "offset_um" in data else {})})
+        return cls(**{**data, **({"shift_um": tuple(data["shift_um"])} if "shift_um" in data else {})})
 
 
 @dataclass(frozen=True)

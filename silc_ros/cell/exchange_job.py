@@ -34,12 +34,13 @@ States of a layer ``n`` (``n = 0`` is the bare substrate, requested when a job s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import scipy.ndimage as ndi
 
 from ..model.plant import EjetPrinter, PrinterConfig
+from ..scan import GridGeometry
 from .auth import CellKey
 from .durable_state import scalar
 from .events import INFO, Diag, Log, Output, StateStore
@@ -54,7 +55,7 @@ from .exchange import (
     read_sent_map,
     send_layer,
 )
-from .exchange_scan import GridGeometry, PlacedScan, ScanPipeline
+from .exchange_scan import PlacedScan, ScanPipeline
 from .messages import DIAG_PRINTER_EXCHANGE, DIAG_PRINTER_JOB, ERROR, OK, WARN
 from .printer_job import PrinterJob, config_fingerprint
 
@@ -67,6 +68,8 @@ DEFAULT_SCAN_TIMEOUT_S = 600.0
 #: The backend written to the state (a job cannot switch between backends midway).
 BACKEND = "exchange"
 
+#: What the latest scan's placement found, kept with it (``printer/layer`` diagnostics of re-publications).
+PLACEMENT_KEYS = ("background_rms_nm", "rotation_deg", "shift_dy_um", "shift_dx_um", "correlation")
 WAITING, ARRIVING, BAD, LATE = "waiting", "arriving", "bad_file", "late"
 
 
@@ -110,24 +113,29 @@ class ExchangePrinterJob(PrinterJob):
         Print-frame position of the centre of grid pixel (0, 0), µm (written to the manifest).
     store, pid, follow_maps, key
         As :class:`PrinterJob`.
+    run_qa : callable, optional
+        ``run_qa(work)`` runs the writing of a layer's QA picture (about 2 s of matplotlib): the node
+        gives a worker thread, so the wait is not blocked; ``None``: no QA pictures.
     """
 
     def __init__(self, config: PrinterConfig, *, layout: ExchangeLayout, pipeline: ScanPipeline,
                  scan_timeout_s: float = DEFAULT_SCAN_TIMEOUT_S, origin_um: tuple[float, float] = (0.0, 0.0),
                  store: StateStore | None = None, pid: int = 0, follow_maps: bool = False,
-                 key: CellKey | None = None) -> None:
+                 key: CellKey | None = None, run_qa: Callable[[Callable[[], Any]], Any] | None = None) -> None:
         if not scan_timeout_s > 0:
             raise ValueError(f"scan_timeout_s must be positive, got {scan_timeout_s}")
         super().__init__(config, store=store, pid=pid, follow_maps=follow_maps, key=key)
         self.layout = layout
         self.pipeline = pipeline
         self.scan_timeout_s = float(scan_timeout_s)
-        self.geometry = GridGeometry(config.rows, config.cols, config.pitch_um, tuple(origin_um))
+        self.geometry = GridGeometry(config.rows, config.cols, config.pitch_um * 1e3)
+        self.origin_um = (float(origin_um[0]), float(origin_um[1]))
         self.model: EjetPrinter | None = None
         self.sent = -1                       # last layer handed over (-1: not even the substrate)
         self.waiting: ScanWait | None = None
         self.placement: dict[str, Any] = {}
         self.next_send = -float("inf")
+        self.run_qa = run_qa
 
     # -- job ---------------------------------------------------------------------------------
     def activate(self, job_id: str, now: float, build: int = 0) -> tuple[bool, list[Output]]:
@@ -152,8 +160,7 @@ class ExchangePrinterJob(PrinterJob):
             self.last_uncertainty = float(scalar(state, "model_uncertainty"))
             self.last_increment = float(scalar(state, "mean_increment_nm"))
             self.print_log = [tuple(int(v) for v in row) for row in state["print_log"].reshape(-1, 3)]
-            self.placement = dict(zip(("background_rms_nm", "rotation_deg", "shift_x_um", "shift_y_um",
-                                       "correlation"), (float(v) for v in state["placement"])))
+            self.placement = dict(zip(PLACEMENT_KEYS, (float(v) for v in state["placement"])))
         else:
             self.last_scan, self.print_log, self.placement = None, [], {}
             self.last_uncertainty = self.last_increment = float("nan")
@@ -186,8 +193,7 @@ class ExchangePrinterJob(PrinterJob):
     def state(self) -> dict[str, Any]:
         """Durable state: accepted scans (the latest one itself: it comes from an instrument, not a model)."""
         scan = self.last_scan if self.last_scan is not None else np.zeros((0, 0), np.float32)
-        placement = [self.placement.get(k, float("nan")) for k in ("background_rms_nm", "rotation_deg",
-                                                                     "shift_x_um", "shift_y_um", "correlation")]
+        placement = [self.placement.get(k, float("nan")) for k in PLACEMENT_KEYS]
         return {"job_id": self.job_id, "backend": BACKEND, "layer": self.printer.layer,
                 "scanned": self.last_scan is not None,
                 "sent": self.sent, "scan_nm": scan, "model_uncertainty": self.last_uncertainty,
@@ -200,7 +206,7 @@ class ExchangePrinterJob(PrinterJob):
         cal = self.config.calibration
         return Manifest(job_id=self.job_id, layer=layer, kind=KIND_MAP if layer else KIND_SUBSTRATE,
                         rows=self.config.rows, cols=self.config.cols, pitch_um=self.config.pitch_um,
-                        origin_um=self.geometry.origin_um, min_pulse_us=cal.min_pulse_us, max_pulse_us=cal.max_pulse_us,
+                        origin_um=self.origin_um, min_pulse_us=cal.min_pulse_us, max_pulse_us=cal.max_pulse_us,
                         sha256="0" * 64 if layer else "")
 
     def _send(self, layer: int, pulse: np.ndarray | None, wall_ns: int) -> list[Output]:
@@ -327,24 +333,24 @@ class ExchangePrinterJob(PrinterJob):
         if layer >= 1 and previous is not None:
             self.last_uncertainty = self.model.model_uncertainty(self.model.lpv_kernels(previous.astype(float)))
             self.last_increment = float(np.mean(scan.astype(float) - previous))
-        self.placement = {k: v for k, v in placed.values().items() if isinstance(v, float)}
+        self.placement = {k: v for k, v in placed.values().items() if k in PLACEMENT_KEYS}
         self.last_scan, self.printer.layer, self.waiting = scan, layer, None
         if self.store is not None:
             self.store.save(self.job_id, self.state())
         out: list[Output] = [Log(INFO, f"job {self.job_id}: scan of layer {layer} accepted from {path}")]
         qa = self.layout.qa_picture(self.job_id, layer)
-        if placed.write_qa is not None:
-            try:
-                qa.parent.mkdir(parents=True, exist_ok=True)
-                placed.write_qa(qa)
-            except (OSError, ValueError) as exc:
-                out.append(Log("warn", f"job {self.job_id}: QA picture {qa} not written: {exc}"))
+        writes_qa = placed.write_qa is not None and self.run_qa is not None
+        if writes_qa:
+            def work(write=placed.write_qa, path=qa) -> None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write(path)
+            self.run_qa(work)
         out.append(Diag(OK, DIAG_PRINTER_EXCHANGE, f"scan of layer {layer} placed: background "
-                        f"{placed.background_rms_nm:.2f} nm RMS, rotation {placed.rotation_deg:.3f}°, shift "
+                        f"{placed.background_rms_nm:.2f} nm RMS, rotation {placed.rotation_deg:.3f}°, shift (dy, dx) "
                         f"({placed.shift_um[0]:.2f}, {placed.shift_um[1]:.2f}) µm, correlation "
                         f"{placed.correlation:.4f}",
                         {"job": self.job_id, "layer": layer, "state": "scanned", "file": str(path),
-                         "qa_picture": str(qa) if placed.write_qa is not None else "", **placed.values()}))
+                         "qa_picture": str(qa) if writes_qa else "", **placed.values()}))
         return out + self.publish_latest(republished=False) + self.try_print()
 
     def publish_latest(self, republished: bool = True) -> list[Output]:

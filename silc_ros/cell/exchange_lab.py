@@ -27,19 +27,19 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import scipy.ndimage as ndi
 
 from ..model.plant import EjetPrinter, PrinterConfig
+from ..scan import GridGeometry, Pose, ScanArtefacts, footprint_mask, synthesize_scan
+from ..scan.geometry import IDENTITY
 from .durable_state import atomic_write_bytes, load_state, save_state
 from .exchange import DONE, KIND_SUBSTRATE, ExchangeLayout, ScanMeta, deliver_scan, layer_name, read_sent_map
-from .exchange_scan import GridGeometry, rotation, scan_in_grid_pixels
 from .messages import check_job_id
 
 #: ``writer(path, height_nm, pixel_nm)`` writes a height image (row 0 = first scan line) as an instrument file.
 Writer = Callable[[Path, np.ndarray, float], None]
 LAB_DIR = "virtual_lab"
-#: Scan pixels this far (grid pixels) outside the print are bare substrate (the datum of the heights).
-BARE_MARGIN_PX = 2.0
+#: The cell levels on the bare substrate this far outside the print (µm; ``place_scan``'s ``margin_um``).
+BARE_MARGIN_UM = 2.0
 
 
 @dataclass(frozen=True)
@@ -59,13 +59,14 @@ class AfmModel:
     scars: int = 3                      # scan-line scars per image
     scar_nm: float = 40.0               # scar height
     noise_nm: float = 0.3               # white measurement noise
+    bare_rms_nm: float = 1.0            # roughness of the bare substrate around the print (a polished wafer)
 
     def __post_init__(self) -> None:
         if self.pixels < 16 or not self.field_scale >= 1.0:
             raise ValueError(f"an AFM image needs >= 16 px and a field at least the print's, got {self.pixels} px, "
                              f"scale {self.field_scale}")
         for name in ("rotation_deg", "offset_um", "tilt_nm_per_um", "bow_nm", "row_offset_nm", "scar_nm",
-                     "noise_nm"):
+                     "noise_nm", "bare_rms_nm"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -73,71 +74,52 @@ class AfmModel:
             raise ValueError("scars must be >= 0")
 
 
-def scan_field(geometry: GridGeometry, model: AfmModel) -> tuple[float, float]:
-    """``(pixel_um, field_um)`` of the virtual AFM's images of this grid."""
-    extent = max(geometry.rows, geometry.cols) * geometry.pitch_um
-    field_um = model.field_scale * extent
-    pixel_um = field_um / model.pixels
-    return pixel_um, field_um
+def scan_field(geometry: GridGeometry, model: AfmModel) -> float:
+    """The virtual AFM's pixel size (nm) for this grid: ``field_scale`` times the print's extent over ``pixels``."""
+    return model.field_scale * max(geometry.rows, geometry.cols) * geometry.pitch_nm / model.pixels
 
 
-def _centre_offset(geometry: GridGeometry, pixel_um: float, pixels: int, theta_deg: float,
-                   shift_um: np.ndarray) -> tuple[float, float]:
-    centre_print = np.array(geometry.origin_um) + geometry.pitch_um * np.array([(geometry.cols - 1) / 2,
-                                                                                (geometry.rows - 1) / 2])
-    centre_scan = pixel_um * (pixels - 1) / 2 * np.ones(2)
-    offset = centre_print + shift_um - rotation(theta_deg) @ centre_scan
-    return float(offset[0]), float(offset[1])
-
-
-def render_scan(topography_nm: np.ndarray, substrate_nm: np.ndarray, geometry: GridGeometry, model: AfmModel,
-                rng: np.random.Generator, placed: bool = True) -> tuple[np.ndarray, float, ScanMeta, dict[str, Any]]:
+def render_scan(topography_nm: np.ndarray, config: PrinterConfig, model: AfmModel, rng: np.random.Generator,
+                placed: bool = True) -> tuple[np.ndarray, float, ScanMeta, dict[str, Any]]:
     """An AFM image of the printed surface: ``(height_nm, pixel_nm, scan.json, truth)``.
 
-    The surface is the grid's topography inside the print and the bare substrate (its periodic
-    continuation) around it, sampled at the AFM pixels by a cubic spline; then the background
-    (tilt, bow), scan-line offsets, scars and noise are added. ``placed``: a random rotation and
-    offset around the nominal placement (``False``: at the nominal placement, the substrate scan).
+    :func:`~silc_ros.scan.synthesize_scan` of the topography at a random pose around the nominal one
+    (``placed``; ``False``: at the nominal pose, the substrate scan), with this layer's artefacts; the
+    bare substrate around the print is a rough field of ``bare_rms_nm`` (the correlation length of the
+    printer's substrate), shifted so that its mean where the cell levels is 0 nm: the datum of the
+    AFM's heights is the one of the printer model (whose substrate has mean 0 on the grid). The
+    model's 15 nm substrate roughness is the print's own ground; around it the bare substrate is
+    taken as polished (the levelling is fitted there: a 15 nm rough ring would leave a background of
+    several nm on the print).
     """
-    pixel_um, _field = scan_field(geometry, model)
-    nominal = _centre_offset(geometry, pixel_um, model.pixels, 0.0, np.zeros(2))
-    theta = float(rng.uniform(-model.rotation_deg, model.rotation_deg)) if placed else 0.0
-    shift = rng.uniform(-model.offset_um, model.offset_um, 2) if placed else np.zeros(2)
-    offset = _centre_offset(geometry, pixel_um, model.pixels, theta, shift)
-    where = scan_in_grid_pixels((model.pixels, model.pixels), pixel_um, theta, offset, geometry)
-    pad = int(math.ceil(max(0.0, -where.min(), where[0].max() - geometry.rows, where[1].max() - geometry.cols))) + 4
-    world = np.pad(np.asarray(substrate_nm, float), pad, mode="wrap")
-    world[pad:pad + geometry.rows, pad:pad + geometry.cols] = topography_nm
-    surface = ndi.map_coordinates(world, where + pad, order=3, mode="nearest")
-    # the datum: the bare substrate around the print is at height 0 on average, as the model's substrate is
-    # on the grid (the AFM sees relative heights; levelling zeroes them on the bare substrate)
-    outside = np.ones_like(world)
-    outside[pad:pad + geometry.rows, pad:pad + geometry.cols] = 0.0
-    bare = (where[0] < -BARE_MARGIN_PX) | (where[0] > geometry.rows - 1 + BARE_MARGIN_PX) \
-        | (where[1] < -BARE_MARGIN_PX) | (where[1] > geometry.cols - 1 + BARE_MARGIN_PX)
-    if bare.any():
-        surface -= float(surface[bare].mean()) * ndi.map_coordinates(outside, where + pad, order=3, mode="nearest")
-    i, j = np.mgrid[0:model.pixels, 0:model.pixels].astype(float)
-    u, v = (j - (model.pixels - 1) / 2) * pixel_um, (i - (model.pixels - 1) / 2) * pixel_um
+    geometry = GridGeometry(config.rows, config.cols, config.pitch_um * 1e3)
+    pixel_nm = scan_field(geometry, model)
+    pixel = (pixel_nm, pixel_nm)
+    shape = (model.pixels, model.pixels)
+    pose = Pose(float(rng.uniform(-model.rotation_deg, model.rotation_deg)),
+                tuple(rng.uniform(-model.offset_um, model.offset_um, 2))) if placed else IDENTITY
     phi = float(rng.uniform(0, 2 * math.pi))
-    half = pixel_um * (model.pixels - 1) / 2
-    background = model.tilt_nm_per_um * (math.cos(phi) * u + math.sin(phi) * v) \
-        + model.bow_nm * (u ** 2 + v ** 2) / (2 * half ** 2) + float(rng.normal(0, 50.0))
-    rows = rng.normal(0.0, model.row_offset_nm, model.pixels)
-    height = surface + background + rows[:, None] + rng.normal(0.0, model.noise_nm, surface.shape)
-    scars = []
-    for _ in range(model.scars):
-        r = int(rng.integers(0, model.pixels))
-        length = int(rng.integers(model.pixels // 20, model.pixels // 4))
-        c = int(rng.integers(0, model.pixels - length))
-        height[r, c:c + length] += model.scar_nm
-        scars.append([r, c, length])
-    meta = ScanMeta(channel="", rotation_deg=0.0, offset_um=nominal, flip="none", pixel_nm=pixel_um * 1000.0)
-    truth = {"rotation_deg": theta, "offset_um": list(offset), "nominal_offset_um": list(nominal),
-             "shift_um": shift.tolist(), "tilt_nm_per_um": model.tilt_nm_per_um, "tilt_direction_rad": phi,
-             "bow_nm": model.bow_nm, "row_offsets_nm_std": model.row_offset_nm, "scars": scars,
-             "noise_nm": model.noise_nm, "pixel_nm": pixel_um * 1000.0, "pixels": model.pixels}
-    return height.astype(np.float32), pixel_um * 1000.0, meta, truth
+    tilt = (model.tilt_nm_per_um * math.sin(phi), model.tilt_nm_per_um * math.cos(phi))
+    artefacts = ScanArtefacts(tilt_nm_per_um=tilt,
+                              bow_nm=model.bow_nm, row_offset_rms_nm=model.row_offset_nm, scars=model.scars,
+                              scar_length_px=max(2, model.pixels // 10), scar_height_nm=model.scar_nm,
+                              noise_rms_nm=model.noise_nm, substrate_rms_nm=model.bare_rms_nm,
+                              substrate_correlation_um=config.substrate_correlation_px * config.pitch_um)
+    seed = int(rng.integers(2**63))
+    height = synthesize_scan(topography_nm, config.pitch_um, shape, pixel, pose, artefacts, np.random.default_rng(seed))
+    # the datum: the same bare substrate alone (drawn first from the same generator), its mean where the cell levels
+    bare_only = ScanArtefacts(substrate_rms_nm=artefacts.substrate_rms_nm,
+                              substrate_correlation_um=artefacts.substrate_correlation_um)
+    substrate = synthesize_scan(np.zeros(geometry.shape), config.pitch_um, shape, pixel, pose, bare_only,
+                                np.random.default_rng(seed))
+    outside = ~footprint_mask(geometry, pose, shape, pixel, 0.0)
+    levelled_on = ~footprint_mask(geometry, pose, shape, pixel, BARE_MARGIN_UM * 1e3)
+    datum = float(substrate[levelled_on].mean()) if levelled_on.any() else 0.0
+    height = height - datum * outside
+    meta = ScanMeta(channel="", rotation_deg=0.0, shift_um=(0.0, 0.0), flip="none")
+    truth = {"rotation_deg": pose.rotation_deg, "shift_um": list(pose.shift_um), "pixel_nm": pixel_nm,
+             "pixels": model.pixels, "artefacts": asdict(artefacts), "datum_removed_nm": datum}
+    return height.astype(np.float32), pixel_nm, meta, truth
 
 
 class VirtualLab:
@@ -163,7 +145,6 @@ class VirtualLab:
                  model: AfmModel = AfmModel(), pid: int = 0, half_written: set[int] | frozenset = frozenset()) -> None:
         self.config, self.layout, self.writer, self.extension = config, layout, writer, extension.lstrip(".")
         self.model, self.pid = model, int(pid)
-        self.geometry = GridGeometry(config.rows, config.cols, config.pitch_um)
         self.printers: dict[str, EjetPrinter] = {}
         self.logs: dict[str, list[tuple[int, int, int]]] = {}
         self.scanned: dict[str, int] = {}
@@ -235,8 +216,8 @@ class VirtualLab:
 
     def _scan(self, job_id: str, layer: int, printer: EjetPrinter, half: bool = False) -> None:
         rng = np.random.default_rng([self.config.seed, layer, 9001, int(self.config.build)])
-        height, pixel_nm, meta, truth = render_scan(printer.topography_nm, printer.substrate_nm, self.geometry,
-                                                    self.model, rng, placed=layer > 0)
+        height, pixel_nm, meta, truth = render_scan(printer.topography_nm, self.config, self.model, rng,
+                                                    placed=layer > 0)
         truth_npy = self.truth_path(job_id, layer)
         truth_npy.parent.mkdir(parents=True, exist_ok=True)
         np.save(truth_npy, printer.topography_nm)

@@ -101,7 +101,20 @@ class PrinterNode(CellNode):
         layout = ExchangeLayout(Path(v["exchange_dir"]), Path(v["qa_dir"]) if v["qa_dir"] else None)
         return ExchangePrinterJob(config, layout=layout, pipeline=scan_pipeline(v["scan_pixel_nm"] or None),
                                   scan_timeout_s=v["scan_timeout_s"], origin_um=origin, store=self.store(),
-                                  pid=self.pid, follow_maps=follow, key=self.key)
+                                  pid=self.pid, follow_maps=follow, key=self.key, run_qa=self.run_qa)
+
+    def run_qa(self, work: Any) -> None:
+        """Write a QA picture in the node's one worker thread (matplotlib takes seconds; the wait goes on)."""
+        if getattr(self, "_qa_pool", None) is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._qa_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="qa")
+
+        def guarded_work() -> None:
+            try:
+                work()
+            except Exception as exc:  # noqa: BLE001 - a picture must never take the node down
+                self.get_logger().warning(f"QA picture not written: {exc!r}")
+        self._qa_pool.submit(guarded_work)
 
     def describe(self) -> str:
         c, v = self.job.config, self.param_values
