@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import scipy.ndimage as ndi
 
 from ..model.plant import EjetPrinter, PrinterConfig
 from ..scan import GridGeometry, Pose, ScanArtefacts, footprint_mask, synthesize_scan
@@ -245,4 +246,35 @@ class VirtualLab:
         return list(self.logs[job_id])
 
 
-__all__ = ["LAB_DIR", "AfmModel", "VirtualLab", "Writer", "scan_field", "render_scan"]
+def truth(layout: ExchangeLayout, job_id: str, layer: int) -> np.ndarray:
+    """The true topography (nm) the virtual lab printed up to ``layer`` (0: the substrate)."""
+    return np.load(layout.root / LAB_DIR / check_job_id(job_id) / f"truth_{layer_name(layer)}.npy")
+
+
+def truth_figures(layout: ExchangeLayout, job_id: str, reference: Any, layers: int) -> list[Any]:
+    """The job's figures (:func:`~silc_ros.model.metrics.compute_layer_metrics`) on the lab's true topography."""
+    from ..model.metrics import compute_layer_metrics
+    return [compute_layer_metrics(reference, n, truth(layout, job_id, n - 1), truth(layout, job_id, n))
+            for n in range(1, layers + 1)]
+
+
+def inner_film(reference: Any, layer: int, margin_px: int) -> np.ndarray:
+    """The film of ``reference`` at ``layer`` without ``margin_px`` pixels at its edges and the grid's."""
+    film = np.asarray(reference.film_mask, dtype=bool)
+    if margin_px > 0:
+        film = ndi.binary_erosion(film, iterations=margin_px, border_value=0)
+    return film
+
+
+def scan_errors_nm(layout: ExchangeLayout, job_id: str, scans: dict[int, np.ndarray], reference: Any,
+                   margin_px: int) -> dict[int, float]:
+    """RMS (nm) of registered scan minus true topography inside the film (edges excluded by ``margin_px``)."""
+    out = {}
+    for n, scan in sorted(scans.items()):
+        inside = inner_film(reference, n, margin_px)
+        out[n] = float(np.sqrt(np.mean((np.asarray(scan, float) - truth(layout, job_id, n))[inside] ** 2)))
+    return out
+
+
+__all__ = ["LAB_DIR", "AfmModel", "VirtualLab", "Writer", "inner_film", "render_scan", "scan_errors_nm", "scan_field",
+           "truth", "truth_figures"]
