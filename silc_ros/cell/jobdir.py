@@ -74,6 +74,11 @@ class JobDir:
         return self.cell_dir / "error_weights.npy"
 
     @property
+    def qa_dir(self) -> Path:
+        """QA pictures of the exchange printer's registered scans (one per layer)."""
+        return self.cell_dir / "qa"
+
+    @property
     def keys_file(self) -> Path:
         return self.cell_dir / "keys.json"
 

@@ -50,6 +50,7 @@ from ...ros import interface as ri
 from ...ros.bag_record import bag_parts, merged_record  # noqa: F401 - the readers of a job directory, re-exported
 from .. import campaign as camp
 from ..deploy import add_deployment_options, deployment_environment, run_token
+from ..exchange import add_exchange_options, virtual_lab_command
 from ..options import (
     add_campaign_arguments,
     add_grid_option,
@@ -143,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MCAP chunk compression of the bag (default auto: zstd up to 512x512, none above, where "
                         "zstd costs the recorder ~50 ms per layer and saves ~40 %% of the bytes: 208 instead of "
                         "357 MB for 25 layers at 1024x1024, benchmarks/bench_cell.py)")
+    add_exchange_options(p)
     add_deployment_options(p)
     p.add_argument("--log-level", choices=("debug", "info", "warn", "error"),
                    help="ROS log level of printer and controller (default warn; kept by --resume)")
@@ -298,6 +300,8 @@ def _run(args: argparse.Namespace, job: Job, design, reference, error_weights, e
             forward(rec.stdout, "silc-cell: ", only="record: wrote", seen=("record: recording", recording))
         if args.foxglove is not None:
             _start_foxglove(cell, args.foxglove, args.namespace, job.dir, recording)
+        if args.virtual_lab:       # the simulated printer PC + AFM on the exchange directory (docs/hardware.md)
+            cell.start("lab", virtual_lab_command(args))
         for name in NODES:
             if name in hosted:
                 cell.launch(name, commands.command(name))
@@ -305,7 +309,7 @@ def _run(args: argparse.Namespace, job: Job, design, reference, error_weights, e
         write_job_once(with_reference=False)
         time.sleep(0.2)   # let the last samples reach the recorder
         cell.stop(["printer", "controller"])
-        cell.stop(["recorder", "foxglove"])
+        cell.stop(["recorder", "foxglove", "lab"])
         code = exit_code(cell.reasons, supervisor_code, serving)
         _say_outcome(args, job, cell, code, time.monotonic() - started, serving, hosted, bool(written))
         if report is not None and (bag / "metadata.yaml").exists():

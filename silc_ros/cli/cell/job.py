@@ -11,12 +11,14 @@ from ...cell.jobdir import JobDir, JobLocked
 from ...errors import InputError
 from ...ros import interface as ri
 from .. import campaign as camp
+from ..exchange import EXCHANGE_OPTIONS, validate_exchange
 from ..options import design_options, law_option_names, printer_option_names, printer_options, user_input
 
 #: Job options stored in ``DIR/cell/job.json`` and reused by ``--resume`` (they define the job).
 JOB_OPTIONS = (*law_option_names(), *printer_option_names(), "layers", "seed", "namespace", "grid", "run_to_run",
                "printer_param", "controller_param", "job_id", "state_dir",
-               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight", *camp.CAMPAIGN_OPTIONS)
+               "pattern", "keep_out", "margin_weight", "error_weights", "roughness_weight", *camp.CAMPAIGN_OPTIONS,
+               *EXCHANGE_OPTIONS)
 #: Run options (not part of the job's definition) that ``--resume`` carries over unless given again.
 RUN_OPTIONS = {"pace": 0.0, "layer_timeout": 10.0, "max_retries": 3, "max_restarts": 3, "log_level": "warn"}
 
@@ -118,6 +120,7 @@ def validate_job(args: argparse.Namespace, job_dir: JobDir | None = None, resume
         raise InputError("--max-restarts, --max-retries and --pace must be nonnegative, --layer-timeout positive")
     with user_input():
         camp.validate_campaign(args)
+    validate_exchange(args)
     rows, cols = args.grid
     with user_input(f"--grid {rows}x{cols}: "):
         config = PrinterConfig(rows=rows, cols=cols, seed=args.seed, run_to_run=args.run_to_run,

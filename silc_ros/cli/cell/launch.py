@@ -19,6 +19,7 @@ from ...laws.presets import preset_key
 from ...ros import interface as ri
 from ...ros.replay_config import law_params, param
 from .. import campaign as camp
+from ..exchange import exchange_printer_params
 from ..options import printer_options
 
 #: The nodes of a cell, in the order they start.
@@ -26,7 +27,8 @@ NODES = ("printer", "controller", "supervisor")
 #: Largest grid (pixels) whose bag ``--bag-compression auto`` compresses (a 512 x 512 map is 1 MiB).
 ZSTD_MAX_PIXELS = 512 * 512
 #: Node parameters that depend on the machine or the run, not on the job (left out of the bag's metadata).
-LOCAL_PARAMS = ("state_dir", "history_bag", "autostart", "pattern", "keep_out", "error_weights")
+LOCAL_PARAMS = ("state_dir", "history_bag", "autostart", "pattern", "keep_out", "error_weights", "exchange_dir",
+                "qa_dir")
 #: Units of the cell's grids in the Foxglove bridge.
 FOXGLOVE_UNITS = {ri.TOPOGRAPHY_SCAN: "nm", ri.TOPOGRAPHY_IMAGE: "nm", ri.PULSE_WIDTH_MAP: "us"}
 
@@ -100,6 +102,7 @@ def cell_commands(args: argparse.Namespace, job_dir: JobDir, state_dir: str, sum
     printer = ros_common + ["--log-level", args.log_level] + grid + job + managed + _param("seed", args.seed)
     for name, value in printer_options(args).items():     # the printer options of every front end
         printer += _param(name, value)
+    printer += exchange_printer_params(args, job_dir)
     for item in args.printer_param:
         printer += ["-p", item]
     controller_reference, supervisor_reference = reference_params(args, job_dir, resumed)
