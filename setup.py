@@ -28,6 +28,7 @@ setup(
             "silc-sim = silc_ros.cli.sim:main",
             "silc-rmc = silc_ros.cli.rmc:main",
             "silc-cell = silc_ros.cli.cell:main",
+            "silc-ident = silc_ros.cli.ident:main",
             "printer_node = silc_ros.ros.printer_node:main",
             "controller_node = silc_ros.ros.controller_node:main",
             "supervisor_node = silc_ros.ros.supervisor_node:main",

@@ -36,6 +36,7 @@ from ..analysis.rmc import (
 from ..analysis.worst_vertex import worst_vertex
 from ..laws.presets import preset, preset_key
 from ..model.kernels import gaussian_kernel, kernel_transfer
+from .model_option import add_model_argument, read_model
 
 EPILOG = """\
 units: kernels and bounds in nm of height per µm of input f; r_int, r_max in nm/µm and, in
@@ -99,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     layer.add_argument("--tests", default="1,2,3,4,5,6", help="seed A Table 1 presets (default 1-6)")
     layer.add_argument("--circle-points", type=int, default=64,
                        help="points on the plant-error circle |ΔH| = r_int per bin (default 64)")
+    add_model_argument(parser)
     out = parser.add_argument_group("output")
     out.add_argument("--json", type=Path, help="write every figure to this JSON file")
     out.add_argument("--plot", type=Path, help="write the figure of the mode to this PNG")
@@ -112,6 +114,9 @@ def _sigma_level(args) -> float:
 
 
 def _interval(args, level: float | None = None) -> IntervalKernel:
+    if getattr(args, "model", None) is not None:
+        from ..analysis.certificate import model_interval
+        return model_interval(read_model(args.model), str(args.model))
     if args.bounds_file is not None:
         return IntervalKernel.from_file(args.bounds_file)
     return IntervalKernel.from_sigma(gaussian_kernel(args.kernel_size), args.sigma,
@@ -165,10 +170,17 @@ def run_single(args) -> int:
     print(f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g} on a {shape[0]}x{shape[1]} grid")
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")
+    certificate = None
+    if args.model is not None:
+        from ..analysis.certificate import certify
+        certificate = certify(analysis, interval, shape, args.q, args.r,
+                              f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g}")
+        print(certificate.line)
     _write_json(args.json, {"design": {"q": args.q, "s": args.s, "r": args.r}, "grid": list(shape),
                             "interval": interval.as_dict(), "radius_norms": norms,
-                            "figures": figures, "iid_mean_square_gain": gain, "worst_vertex": vertex.as_dict()})
-    return 0
+                            "figures": figures, "iid_mean_square_gain": gain, "worst_vertex": vertex.as_dict(),
+                            **({"certificate": certificate.as_dict()} if certificate else {})})
+    return 0 if certificate is None or certificate.certified else 1
 
 
 def _overlay(spec: str) -> dict[str, tuple[float, float]]:
@@ -188,7 +200,7 @@ def _overlay(spec: str) -> dict[str, tuple[float, float]]:
 def run_map(args) -> int:
     shape = _shape(args)
     weights = log_weight_grid(args.points, *args.weight_range)
-    levels = (None,) if args.bounds_file is not None else SIGMA_LEVELS
+    levels = (None,) if args.bounds_file is not None or args.model is not None else SIGMA_LEVELS
     maps, payload = {}, {"q": args.q, "grid": list(shape), "weights": weights.tolist(), "levels": {}}
     begin = time.perf_counter()
     for level in levels:

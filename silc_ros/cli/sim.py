@@ -32,6 +32,7 @@ from ..model.metrics import LayerMetrics
 from ..model.patterns import PATTERNS, job_reference, read_error_weights
 from ..model.plant import NOISE_MODES, PrinterConfig
 from ..model.references import DEFAULT_INCREMENT_NM, Reference
+from .model_option import add_calibration_job_arguments, add_model_argument, read_model, run_calibration_job
 from .options import add_campaign_arguments, parse_grid, parse_int_list
 
 
@@ -100,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "part: heightmaps of the first, a middle and the last layer (nm), the total-error map, a "
                           "cross-section against the reference, the reference of a pattern, a 3-D view")
     out.add_argument("--quiet", action="store_true", help="no progress line per layer")
+    add_model_argument(parser)
+    add_calibration_job_arguments(parser)
     return parser
 
 
@@ -239,8 +242,12 @@ def main(argv: list[str] | None = None) -> int:
         base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
                              noise_mode=args.noise_mode, repetitive_error=args.repetitive_error,
                              spreading_per_nm=args.spreading, scan_noise_nm=args.scan_noise)
+        if args.calibration_job is not None:
+            return run_calibration_job(args, base.with_(seed=args.seed))
+        model = read_model(args.model)
+        believed = None if model is None else model.nominal_config(base)
         reference = reference_from_args(args, args.grid)
-        designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
+        designs = [build_design(o, calibration=(believed or base).calibration, reference=reference) for o in options]
         if args.builds is not None:
             if args.builds < 1:
                 raise ValueError("--builds must be at least 1")
@@ -260,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
             show = None if args.quiet else (lambda m, i, name=name: print(progress_line(name, m, i), flush=True))
             runs.setdefault(label, []).append(simulate(design, base.with_(seed=seed), args.layers,
                                                               reference=reference, progress=show,
-                                                              keep_maps=bool(args.plot) and seed == seeds[0]))
+                                                              keep_maps=bool(args.plot) and seed == seeds[0],
+                                                              design_config=believed and believed.with_(seed=seed)))
     rows = [summary_row(label, results) for label, results in runs.items()]
     print()
     print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.layers} layers, grid {args.grid[0]}x{args.grid[1]}:")

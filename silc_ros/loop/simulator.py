@@ -81,19 +81,22 @@ class SimulationResult:
 
 def simulate(design: ControllerDesign, config: PrinterConfig | None = None, layers: int = 25,
              reference: Reference | None = None, first_pulse_width_us: float | None = None,
-             keep_maps: bool = False, progress: Callable[[LayerMetrics, UpdateInfo], None] | None = None
-             ) -> SimulationResult:
+             keep_maps: bool = False, progress: Callable[[LayerMetrics, UpdateInfo], None] | None = None,
+             design_config: PrinterConfig | None = None) -> SimulationResult:
     """Print ``layers`` layers under ``design`` and return the per-layer metrics.
 
-    ``progress(metrics, update_info)`` is called after every layer.
+    ``progress(metrics, update_info)`` is called after every layer. ``design_config`` is the printer the
+    controller believes in (kernel, calibration, repetitive error for the pre-print; an identified model's
+    :meth:`~silc_ros.ident.IdentifiedModel.nominal_config`); default ``config``, the true printer's nominal one.
     """
     if layers < 1:
         raise ValueError("layers must be at least 1")
     config = config or PrinterConfig()
     reference = reference or flat_film(config.shape)
     printer = EjetPrinter(config)
-    controller = build_controller(design, config, reference, first_pulse_width_us)
+    controller = build_controller(design, design_config or config, reference, first_pulse_width_us)
     result = SimulationResult({"design": design.as_dict(), "printer": config.as_dict(), "layers": layers,
+                               **({"design_printer": design_config.as_dict()} if design_config else {}),
                                "seed": config.seed,
                                "first_pulse_width_us": float(np.mean(controller.first_pulse_width_us))})
     previous_scan = printer.scan()

@@ -266,6 +266,21 @@ class EjetPrinter:
         shape = (len(self._taps), 1, 1) if cfg.noise_mode == "layer" else (len(self._taps),) + cfg.shape
         return np.sqrt(cfg.noise_variance) * rng.standard_normal(shape) * self._taps.reshape(-1, 1, 1)
 
+    def layer_kernel(self, layer: int) -> np.ndarray:
+        """The kernel layer ``layer`` prints with on a flat film, ``h0 + Δh_l + Δh_rep`` (+ ``kernel_offset``), nm/µm.
+
+        The truth an identification is checked against (``noise_mode="layer"`` only: the other modes
+        draw one kernel per droplet); the LPV spreading of eq. (1) is what the printed kernels add to it
+        on a rough film.
+        """
+        if self.config.noise_mode != "layer":
+            raise ValueError("one kernel per layer exists only with noise_mode='layer', "
+                             f"not {self.config.noise_mode!r}")
+        taps = self._taps + self._kernel_noise(layer)[:, 0, 0] + self._repetitive
+        if self._offset is not None:
+            taps = taps + self._offset
+        return taps.reshape(self.kernel.shape)
+
     def deposit(self, input_um: np.ndarray, layer: int) -> tuple[np.ndarray, float]:
         """Height increment (nm) of printing ``input_um`` as layer ``layer`` on the current topography,
         and the model uncertainty of the layer's LPV kernels.
