@@ -158,3 +158,33 @@ def test_identify_from_a_recorded_bag_and_a_bag_without_maps(tmp_path, capsys):
     assert ident_main([str(tmp_path / "no_maps"), "-o", str(tmp_path / "n.json")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "has no pulse-width maps" in err
+
+
+def test_calibration_job_in_the_cell_is_recorded_and_identifies(ros_env, tmp_path):
+    """``silc-cell --calibration-job``: the controller node replays the plan (parameter calibration_plan), the
+    bag holds the plan's maps and the scans, silc-ident identifies from the bag; ``--model`` is checked up
+    front (a bad file: one line, exit 2)."""
+    import subprocess
+
+    from ros_cell_helpers import REPO, cell_cmd
+    from silc_ros.ros.bag_record import read_cell_bag
+
+    plan_path, bag, model = tmp_path / "plan.npz", tmp_path / "calib_bag", tmp_path / "model.json"
+    assert ident_main(["--plan", str(plan_path), "--grid", "32x32", "--random-layers", "5",
+                       "--uniform-pulses-us", "800"]) == 0
+    cmd = cell_cmd("--calibration-job", str(plan_path), "--seed", "2", "--grid", "32x32", "--bag", str(bag),
+                   "--no-report")
+    proc = subprocess.run(cmd, cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    record = read_cell_bag(bag)
+    plan = np.load(plan_path)["pulse_width_us"]
+    assert sorted(record.maps) == list(range(1, 7))
+    for layer, expected in enumerate(plan, start=1):
+        np.testing.assert_array_equal(record.maps[layer], expected)
+    assert ident_main([str(bag), "-o", str(model)]) == 0
+    assert load_model(model).layer_kernels_nm_per_um.shape[0] == 5
+    (tmp_path / "bad.json").write_text("{}")
+    bad = subprocess.run(cell_cmd("--model", str(tmp_path / "bad.json"), "--layers", "2", "--grid", "32x32",
+                                  "--bag", str(tmp_path / "x")), cwd=REPO, env=ros_env, capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "is not a silc-ros identified model file" in bad.stderr

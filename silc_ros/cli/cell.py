@@ -55,6 +55,7 @@ from ..ros.bag_record import RESUME_PREFIX, bag_parts, merged_record, save_part_
 from ..ros.replay_config import law_params, param
 from . import campaign as camp
 from .deploy import add_deployment_options, deployment_environment, run_token
+from .model_option import add_cell_arguments, cell_controller_params
 from .options import add_campaign_arguments, parse_float_list, parse_grid, parse_node_param, parse_test
 
 EXIT_FAILED, EXIT_BAD_ARGS, EXIT_INTERRUPTED = 1, 2, 130
@@ -170,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_campaign_arguments(p, "a print campaign: K builds of the same part in one run, one bag; build b (0..K-1) is "
                               "the job <id>-b<b> on a fresh substrate, the controller learns from build to build "
                               "(--b2b-*); kept by --resume (docs/ros_cell.md#print-campaigns)")
+    add_cell_arguments(p)
     return p
 
 
@@ -607,6 +609,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.job_id = ri.check_job_id(args.job_id) if args.job_id else \
                 camp.new_campaign_id() if camp.is_campaign(args) else ri.new_job_id()
             bag = part = Path(args.bag or f"out/cell-{args.job_id}")
+        cell_controller_params(args)
         apply_run_defaults(args)
         design, reference, error_weights = validate_job(args)
         job_id = args.job_id

@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["add_model_argument", "read_model", "add_calibration_job_arguments", "run_calibration_job"]
+__all__ = ["add_model_argument", "read_model", "add_calibration_job_arguments", "run_calibration_job",
+           "add_cell_arguments", "cell_controller_params"]
 
 MODEL_HELP = ("identified model file (silc-ident --output): design every law on its kernel and calibration, "
               "and run the robust-convergence analysis on its interval bounds (default: the nominal defaults)")
@@ -56,3 +57,27 @@ def run_calibration_job(args: argparse.Namespace, config) -> int:
     np.savez_compressed(out, pulse_width_us=plan.pulse_width_us, scans_nm=scans, kinds=np.array(plan.kinds))
     print(f"printed {plan.layers} calibration layers (seed {config.seed}); wrote {out}")
     return 0
+
+
+def add_cell_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--model FILE`` and ``--calibration-job PLAN.npz`` of ``silc-cell`` (passed to the controller node)."""
+    add_model_argument(parser)
+    parser.add_argument("--calibration-job", type=Path, metavar="PLAN.npz",
+                        help="print this calibration plan (silc-ident --plan) as the job: the controller replays its "
+                             "maps (parameter calibration_plan), --layers becomes the plan's; the bag then feeds "
+                             "silc-ident")
+
+
+def cell_controller_params(args: argparse.Namespace) -> None:
+    """Turn ``--model`` / ``--calibration-job`` into controller parameters (``--controller-param``, kept by
+    ``--resume``); the plan sets ``--layers``. Raises ``ValueError`` for a file that cannot be used."""
+    if getattr(args, "model", None) is not None:
+        read_model(args.model)                                  # one line now, not a node error later
+        args.controller_param.append(f"model_file:={args.model.resolve()}")
+        args.model = None
+    if getattr(args, "calibration_job", None) is not None:
+        from ..ident import load_plan
+        plan = load_plan(args.calibration_job)
+        args.controller_param.append(f"calibration_plan:={args.calibration_job.resolve()}")
+        args.layers = plan.layers
+        args.calibration_job = None

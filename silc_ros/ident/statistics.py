@@ -18,7 +18,10 @@ summarised by one relative variance ``v`` (``σ_k² = v h̄_k²``, the printer m
 2022 Sec. 2), pooled over taps with weights ``w_k ∝ (v h̄_k² + ē_k²)^-2 h̄_k⁴`` so that taps whose
 estimate is mostly estimation noise count little:
 
-    v̂ = Σ_k w_k σ_k²/h̄_k² / Σ_k w_k,   h̄_k² ≈ ĥ_k² - s_k²/R.                  (I6)
+    v̂ = Σ_k w_k σ_k²/(h̄_k² J_k) / Σ_k w_k,   h̄_k² ≈ ĥ_k² - s_k²/R,            (I6)
+
+``J_k = 1 + 4 (σ_k² + ē_k²)/(R h̄_k²)`` taking out the second-order bias of dividing by an estimated
+square (I6a).
 
 95 % confidence bound of the repeatable kernel (Satterthwaite): with the per-tap variances of the
 pooled model ``c_k = v̂ h̄_k² + ē_k²``, ``‖ĥ - h̄‖_F² / (Σ c_k / R)`` is about ``F(ν, ν_v)``,
@@ -84,7 +87,9 @@ def pooled_relative_variance(tap_variance: np.ndarray, estimation_variance: np.n
     usable = centre2 > 0
     if not usable.any():
         return 0.0, (0.0, 0.0), 1.0
-    ratio = np.where(usable, sigma2 / np.where(usable, centre2, 1.0), 0.0)
+    # 1/ĥ² overestimates 1/h̄² by its relative variance 4 Var(ĥ_k)/h̄_k² (second order): taken out (I6a)
+    jensen = 1.0 + 4.0 * (sigma2 + noise) / layers / np.where(usable, centre2, 1.0)
+    ratio = np.where(usable, sigma2 / np.where(usable, centre2, 1.0) / jensen, 0.0)
     weights = usable * centre2 ** 2 / np.maximum(centre2 * np.median(ratio[usable]) + noise, 1e-300) ** 2
     v = float(np.sum(weights * ratio) / np.sum(weights))
     for _ in range(3):                       # re-weight with the pooled value itself

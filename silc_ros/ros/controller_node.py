@@ -68,6 +68,13 @@ LAW_SPECS = (
     ParamSpec("max_scan_abs_nm", 1e6, "float", "nm",
               "largest plausible |height| in a scan (1 mm); a scan beyond it is refused, not learned from",
               live=True),
+    ParamSpec("model_file", "", "str", "path",
+              "identified model file (silc-ident --output): every law designed on its kernel and calibration, the "
+              "pre-print pulse from its gain; the grid parameters still apply ('' = the kernel/calibration "
+              "parameters)"),
+    ParamSpec("calibration_plan", "", "str", "path",
+              "calibration plan (silc-ident --plan): replay its pulse-width maps layer by layer instead of learning "
+              "(a calibration job, recorded like any job; '' = none)"),
     ParamSpec("history_bag", "", "str", "path",
               "the job's bag directory (with its resume_<k> parts): a lost or corrupt checkpoint is rebuilt "
               "from its recorded scans ('' = none)"),
@@ -138,6 +145,31 @@ def first_pulse(config: Any, reference: Reference) -> float | np.ndarray:
     return float(pulse.flat[0]) if np.all(pulse == pulse.flat[0]) else pulse
 
 
+def identified_config(values: dict[str, Any], config: Any) -> Any:
+    """``config`` with the kernel and calibration of the ``model_file`` parameter (unchanged without one)."""
+    if not values["model_file"]:
+        return config
+    from ..ident import load_model
+    try:
+        return load_model(values["model_file"]).nominal_config(config)
+    except ValueError as exc:
+        raise ParameterError(f"model_file: {exc}") from None
+
+
+def plan_law(path: str, config: Any) -> Any:
+    """The :class:`~silc_ros.laws.plan_law.PlanLaw` of a calibration plan file on this grid."""
+    from ..ident import load_plan
+    from ..laws.plan_law import PlanLaw
+    try:
+        plan = load_plan(path)
+    except ValueError as exc:
+        raise ParameterError(f"calibration_plan: {exc}") from None
+    if plan.shape != config.shape:
+        raise ParameterError(f"calibration_plan {path} is for {plan.shape[0]}x{plan.shape[1]}, the grid is "
+                             f"{config.rows}x{config.cols}")
+    return PlanLaw(plan.pulse_width_us, config.calibration)
+
+
 def digest(array: np.ndarray) -> str:
     """SHA-256 of an array's dtype, shape and bytes."""
     arr = np.ascontiguousarray(array)
@@ -189,7 +221,7 @@ class ControllerNode(CellNode):
 
     def build_job(self) -> ControllerJob:
         values = self.param_values
-        config = printer_config_from_values(values)
+        config = identified_config(values, printer_config_from_values(values))
         reference = reference_from_values(values, config.shape)
         options = design_options_from_values(values)
         design = design_from_options(options, config, reference)
@@ -212,6 +244,12 @@ class ControllerNode(CellNode):
         # standalone without a job (no supervisor manages it): follow the job of the first substrate scan
         follow = values["autostart"] and not values["job_id"]
         law = design_law(design, config) if campaign is None else campaign.law
+        if values["calibration_plan"]:
+            if campaign is not None:
+                raise ParameterError("calibration_plan replays a plan; it takes no b2b_model")
+            law = plan_law(values["calibration_plan"], config)
+            first = law.first_pulse_width_us
+            fingerprint = json.dumps({"plan": digest(law.pulse_width_us), "printer": config.as_dict()}, sort_keys=True)
         memory = None if campaign is None else BuildMemory(campaign, config, reference)
         return ControllerJob(design, config, reference, first, law, fingerprint=fingerprint,
                              store=self.store(), history=history, max_scan_abs_nm=values["max_scan_abs_nm"],
