@@ -23,11 +23,12 @@ estimate is mostly estimation noise count little:
 ``J_k = 1 + 4 (σ_k² + ē_k²)/(R h̄_k²)`` taking out the second-order bias of dividing by an estimated
 square (I6a).
 
-95 % confidence bound of the repeatable kernel (Satterthwaite): with the per-tap variances of the
-pooled model ``c_k = v̂ h̄_k² + ē_k²``, ``‖ĥ - h̄‖_F² / (Σ c_k / R)`` is about ``F(ν, ν_v)``,
-``ν = (Σ c_k)² / Σ c_k²`` and ``ν_v`` the degrees of freedom of ``v̂``,
+95 % confidence bound of the repeatable kernel: with the per-tap variances of the pooled model
+``c_k = v̂ h̄_k² + ē_k²``, ``R ‖ĥ - h̄‖_F²`` is distributed as ``Σ_k c_k z_k²`` (``z_k`` standard
+normal) over the estimate's scatter ``χ²_{ν_v}/ν_v`` (``ν_v`` the degrees of freedom of ``v̂``); β is its
+95 % quantile (fixed pseudo-random draws),
 
-    β = sqrt(F_0.95(ν, ν_v) · Σ_k c_k / R),                                     (I7)
+    β = sqrt(q_0.95(Σ_k c_k z_k² / (χ²_{ν_v}/ν_v)) / R),                          (I7)
 
 which shrinks as ``1/sqrt(R)``. Interval bounds per tap covering a fraction ``p`` of the per-layer
 kernels (prediction intervals of a new layer, Altın et al. Sec. III-A ``h̲ ≤ h ≤ h̄``):
@@ -61,20 +62,25 @@ class KernelStatistics:
 
 
 def confidence_bound(covariance: np.ndarray, layers: int, level: float = 0.95,
-                     second_dof: float | None = None) -> float:
-    """β of (I7): ``‖ĥ - h̄‖_F ≤ β`` with probability ``level`` (diagonal Satterthwaite approximation).
+                     second_dof: float | None = None, draws: int = 40000) -> float:
+    """β of (I7): ``‖ĥ - h̄‖_F ≤ β`` with probability ``level``.
 
     ``covariance`` is the per-layer covariance of the kernels (the pooled model's diagonal in
-    :func:`kernel_statistics`); ``second_dof`` the degrees of freedom of its estimate (default
-    ``(R - 1) ν``).
+    :func:`kernel_statistics`), ``second_dof`` the degrees of freedom of its estimate (default
+    ``(R - 1) ν``). The quantile of ``Σ_k c_k z_k² / (χ²_ν_v / ν_v)`` is taken from ``draws`` fixed
+    pseudo-random draws (the weighted sum's tail is heavier than Satterthwaite's ``F(ν, ν_v)`` when one
+    tap dominates, as the centre of a droplet kernel does).
     """
     diag = np.clip(np.diag(covariance), 0.0, None)
     total = float(diag.sum())
     if total <= 0 or layers < 2:
         return 0.0 if total <= 0 else float("inf")
     dof = total ** 2 / float(np.sum(diag ** 2))
-    quantile = float(scipy.stats.f.ppf(level, dof, (layers - 1) * dof if second_dof is None else second_dof))
-    return float(np.sqrt(quantile * total / layers))
+    dof_v = (layers - 1) * dof if second_dof is None else second_dof
+    rng = np.random.default_rng(0)
+    weighted = (rng.standard_normal((draws, diag.size)) ** 2) @ diag
+    scale = rng.chisquare(dof_v, draws) / dof_v
+    return float(np.sqrt(np.quantile(weighted / scale, level) / layers))
 
 
 def pooled_relative_variance(tap_variance: np.ndarray, estimation_variance: np.ndarray, centre_squared: np.ndarray,
