@@ -183,6 +183,17 @@ def test_calibration_job_in_the_cell_is_recorded_and_identifies(ros_env, tmp_pat
         np.testing.assert_array_equal(record.maps[layer], expected)
     assert ident_main([str(bag), "-o", str(model)]) == 0
     assert load_model(model).layer_kernels_nm_per_um.shape[0] == 5
+    # a job designed on the model: the controller node (parameter model_file) pre-prints with its gain and
+    # calibration, not the defaults
+    from silc_ros.loop.simulator import preprint_pulse_width_us
+    run = subprocess.run(cell_cmd("--model", str(model), "--layers", "2", "--grid", "32x32", "--seed", "2",
+                                  "--bag", str(tmp_path / "designed"), "--no-report"),
+                         cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=150)
+    assert run.returncode == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
+    believed = load_model(model).nominal_config(PrinterConfig(rows=32, cols=32))
+    first = read_cell_bag(tmp_path / "designed").maps[1]
+    np.testing.assert_allclose(first, preprint_pulse_width_us(believed), rtol=1e-6)
+    assert abs(float(first.mean()) - preprint_pulse_width_us(PrinterConfig(rows=32, cols=32))) > 1.0
     (tmp_path / "bad.json").write_text("{}")
     bad = subprocess.run(cell_cmd("--model", str(tmp_path / "bad.json"), "--layers", "2", "--grid", "32x32",
                                   "--bag", str(tmp_path / "x")), cwd=REPO, env=ros_env, capture_output=True,
