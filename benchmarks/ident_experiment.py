@@ -231,10 +231,15 @@ def part_compare(seeds, out: Path, random_layers: int = 8) -> dict:
         model = identify(layers)
         nominal = simulate(design, config, 25)
         identified = simulate(design, config, 25, design_config=model.nominal_config(config))
+        # the true repeatable kernel (nominal plus repetitive error) as the design model: what the
+        # identification estimates, without its estimation error
+        repeatable = config.with_(kernel=config.kernel * (1 + config.repetitive_error), repetitive_error=0.0)
+        true_repeatable = simulate(design, config, 25, design_config=repeatable)
         row = {"seed": seed}
         for name in ("total_error", "roughness_nm"):
-            a, b = nominal.series(name)[-1], identified.series(name)[-1]
-            row[name] = {"nominal": float(a), "identified": float(b), "ratio": float(b / a)}
+            a, b, c = (run.series(name)[-1] for run in (nominal, identified, true_repeatable))
+            row[name] = {"nominal": float(a), "identified": float(b), "ratio": float(b / a),
+                         "true_repeatable": float(c), "ratio_to_true_repeatable": float(b / c)}
         rows.append(row)
         print(json.dumps(row), flush=True)
     return {"rows": rows, "random_layers": random_layers}

@@ -159,7 +159,7 @@ def spreading_regressor(kernel: np.ndarray, input_um_map: np.ndarray, topography
 
 def fit_layer_exponent(increment_nm: np.ndarray, pulse_width_us: np.ndarray, kernel_shape: tuple[int, int],
                        reference_pulse_us: float, reference_volume_fl: float,
-                       bounds: tuple[float, float] = (0.05, 12.0), tolerance: float = 1e-5) -> float:
+                       bounds: tuple[float, float] = (0.05, 12.0), tolerance: float = 1e-4) -> float:
     """The exponent ``α`` minimising the layer's profile ``RSS(α)`` (variable projection of I2-I3)."""
     shape = increment_nm.shape
     correlator = _Correlator(kernel_shape, shape)
@@ -173,8 +173,9 @@ def fit_layer_exponent(increment_nm: np.ndarray, pulse_width_us: np.ndarray, ker
     def profile(alpha: float) -> float:
         f = scale * np.exp(log_ratio * (alpha / 3.0))
         gram, rhs = correlator.normal_equations(scipy.fft.rfft2(f), g_spec)
-        taps, _ = _solve(gram, rhs)
-        if not np.all(np.isfinite(taps)):
+        try:                                  # the rank is checked once, by fit_layer_kernel at the optimum
+            taps = scipy.linalg.cho_solve(scipy.linalg.cho_factor(gram, check_finite=False), rhs, check_finite=False)
+        except np.linalg.LinAlgError:
             return energy
         return energy - float(rhs @ taps)
 
