@@ -51,6 +51,8 @@ examples:
   silc-rmc --run-to-run --iterations 30 --seeds 0,1,2 --plot out/fig4b.png
   silc-rmc --run-to-run --plant vertex --sigma-level 3 --iterations 60 --plot out/fig4b_vertex.png
   silc-rmc --layer-stability --tests 1,2,3,4,5,6 --plot out/rho.png
+  silc-rmc --model out/model.json --s 1e-2 --r 1e-3      # certify on identified bounds (silc-ident): exit 0/1
+  silc-rmc --model out/model.json --map --plot out/map.png
 """
 
 
