@@ -273,13 +273,17 @@ def run_layer_stability(args) -> int:
     shape = _shape(args)
     kernel = gaussian_kernel(args.kernel_size)
     radii = tuple(IntervalKernel.from_sigma(kernel, args.sigma, a).r_int for a in SIGMA_LEVELS)
+    if args.model is not None:                    # the identified kernel and the r_int of its intervals
+        interval = _interval(args)
+        kernel, radii = interval.centre, (interval.r_int,)
     names = [preset_key(t) for t in args.tests.split(",") if t.strip()]
     reports, maps = [], {}
     print(f"layer-to-layer loop on ({shape[0]}x{shape[1]}), plant-error discs |ΔH| ≤ r_int(aσ) = "
           + ", ".join(f"{r:g}" for r in radii) + " nm/µm")
-    print("| test | ρ nominal (bin) | ρ at DC | layers/decade (slowest) | ρ worst 1σ | 2σ | 3σ "
+    worst = " | ".join(f"ρ worst r_int={r:.4g}" for r in radii) if args.model is not None else "ρ worst 1σ | 2σ | 3σ"
+    print(f"| test | ρ nominal (bin) | ρ at DC | layers/decade (slowest) | {worst} "
           "| stability radius nm/µm | steady total error (layers) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|" + "---|" * (6 + len(radii)))
     for name in names:
         design = preset(name)
         report = analyse_design(design, kernel, shape, radii, args.circle_points, name)
