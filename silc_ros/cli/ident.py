@@ -35,7 +35,8 @@ examples:
   silc-ident --plan out/plan.npz --grid 100x100                 # 8 random + 2 uniform layers
   silc-sim --calibration-job out/plan.npz --calibration-out out/calib.npz --seed 3
   silc-ident out/calib.npz --output out/model.json
-  silc-ident bags/calibration_job --output out/model.json      # a recorded job: maps + scans
+  silc-cell --calibration-job out/plan.npz --bag out/calib_bag   # the same job on the ROS cell, recorded
+  silc-ident out/calib_bag --output out/model.json              # a recorded job: maps + scans
   silc-ident --layer map1.npy scan0.npy scan1.npy --layer map2.npy scan1.npy scan2.npy -o model.json
   silc-rmc --model out/model.json --s 1e-2 --r 1e-3             # certified or not, with the margin
 """

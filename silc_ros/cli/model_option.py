@@ -11,8 +11,8 @@ from pathlib import Path
 __all__ = ["add_model_argument", "read_model", "add_calibration_job_arguments", "run_calibration_job",
            "add_cell_arguments", "cell_controller_params"]
 
-MODEL_HELP = ("identified model file (silc-ident --output): design every law on its kernel and calibration, "
-              "and run the robust-convergence analysis on its interval bounds (default: the nominal defaults)")
+MODEL_HELP = ("identified model file (silc-ident --output): design every law on its kernel and calibration "
+              "(silc-rmc: the robust-convergence analysis on its interval bounds); default: the nominal defaults")
 
 
 def add_model_argument(parser: argparse.ArgumentParser) -> None:
