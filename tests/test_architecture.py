@@ -30,8 +30,8 @@ DEPENDENCY_KEYS = {
     "google": "python3-protobuf", "skimage": "python3-skimage", "tifffile": "python3-tifffile",
     "gwyfile": "python3-gwyfile", "igor2": "python3-igor2",
 }
-LOCAL_TEST_MODULES = {"conftest", "doc_commands", "fault_helpers", "lifted_cost", "msg_tools_helpers", "picture_helpers",
-                      "cell_processes", "cell_probe", "cell_bags", "memory_cell", "timing"}
+LOCAL_TEST_MODULES = {"conftest", "doc_commands", "fault_helpers", "lifted_cost", "msg_tools_helpers",
+                      "picture_helpers", "cell_processes", "cell_probe", "cell_bags", "memory_cell", "timing"}
 
 
 def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:

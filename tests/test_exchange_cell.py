@@ -18,8 +18,8 @@ import threading
 import numpy as np
 import pytest
 
+from cell_processes import REPO
 from fault_helpers import CellRun, bag_missing, cell_args, error_statuses, wait_until
-from ros_cell_helpers import REPO
 
 pytestmark = pytest.mark.dds
 

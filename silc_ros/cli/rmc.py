@@ -37,6 +37,7 @@ from ..analysis.worst_vertex import worst_vertex
 from ..errors import ExitCode, InputError
 from ..laws.presets import preset, preset_key
 from ..model.kernels import gaussian_kernel, kernel_transfer
+from .model_option import add_model_argument, read_model
 from .options import TESTS, add_grid_option, add_seed_options, make_parser, parse_tests, seed_list, user_input
 
 EPILOG = """\
@@ -52,6 +53,8 @@ examples:
   silc-rmc --run-to-run --iterations 30 --seeds 0,1,2 --plot out/fig4b.png
   silc-rmc --run-to-run --plant vertex --sigma-level 3 --iterations 60 --plot out/fig4b_vertex.png
   silc-rmc --layer-stability --tests 1,2,3,4,5,6 --plot out/rho.png
+  silc-rmc --model out/model.json --s 1e-2 --r 1e-3      # certify on identified bounds (silc-ident): exit 0/1
+  silc-rmc --model out/model.json --map --plot out/map.png
 """
 
 
@@ -103,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="Table 1 tests of Afkhami et al. 2022, e.g. 1-3 or 1,4 (default 1-6)")
     layer.add_argument("--circle-points", type=int, default=64, metavar="N",
                        help="points on the plant-error circle |ΔH| = r_int per bin (default 64)")
+    add_model_argument(parser)
     out = parser.add_argument_group("output")
     out.add_argument("--json", type=Path, metavar="FILE", help="write every figure to this JSON file")
     out.add_argument("--plot", type=Path, metavar="PNG", help="write the figure of the mode to this PNG")
@@ -116,6 +120,9 @@ def _sigma_level(args) -> float:
 
 
 def _interval(args, level: float | None = None) -> IntervalKernel:
+    if getattr(args, "model", None) is not None:
+        from ..analysis.certificate import model_interval
+        return model_interval(read_model(args.model), str(args.model))
     if args.bounds_file is not None:
         return IntervalKernel.from_file(args.bounds_file)
     return IntervalKernel.from_sigma(gaussian_kernel(args.kernel_size), args.sigma,
@@ -167,10 +174,17 @@ def run_single(args) -> int:
     print(f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g} on a {shape[0]}x{shape[1]} grid")
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")
+    certificate = None
+    if args.model is not None:
+        from ..analysis.certificate import certify
+        certificate = certify(analysis, interval, shape, args.q, args.r,
+                              f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g}")
+        print(certificate.line)
     _write_json(args.json, {"design": {"q": args.q, "s": args.s, "r": args.r}, "grid": list(shape),
                             "interval": interval.as_dict(), "radius_norms": norms,
-                            "figures": figures, "iid_mean_square_gain": gain, "worst_vertex": vertex.as_dict()})
-    return 0
+                            "figures": figures, "iid_mean_square_gain": gain, "worst_vertex": vertex.as_dict(),
+                            **({"certificate": certificate.as_dict()} if certificate else {})})
+    return 0 if certificate is None or certificate.certified else 1
 
 
 def _overlay(spec: str) -> dict[str, tuple[float, float]]:
@@ -190,7 +204,7 @@ def _overlay(spec: str) -> dict[str, tuple[float, float]]:
 def run_map(args) -> int:
     shape = _shape(args)
     weights = log_weight_grid(args.points, *args.weight_range)
-    levels = (None,) if args.bounds_file is not None else SIGMA_LEVELS
+    levels = (None,) if args.bounds_file is not None or args.model is not None else SIGMA_LEVELS
     maps, payload = {}, {"q": args.q, "grid": list(shape), "weights": weights.tolist(), "levels": {}}
     begin = time.perf_counter()
     for level in levels:
@@ -261,13 +275,17 @@ def run_layer_stability(args) -> int:
     shape = _shape(args)
     kernel = gaussian_kernel(args.kernel_size)
     radii = tuple(IntervalKernel.from_sigma(kernel, args.sigma, a).r_int for a in SIGMA_LEVELS)
+    if args.model is not None:                    # the identified kernel and the r_int of its intervals
+        interval = _interval(args)
+        kernel, radii = interval.centre, (interval.r_int,)
     names = [preset_key(t) for t in args.tests]
     reports, maps = [], {}
     print(f"layer-to-layer loop on ({shape[0]}x{shape[1]}), plant-error discs |ΔH| ≤ r_int(aσ) = "
           + ", ".join(f"{r:g}" for r in radii) + " nm/µm")
-    print("| test | ρ nominal (bin) | ρ at DC | layers/decade (slowest) | ρ worst 1σ | 2σ | 3σ "
+    worst = " | ".join(f"ρ worst r_int={r:.4g}" for r in radii) if args.model is not None else "ρ worst 1σ | 2σ | 3σ"
+    print(f"| test | ρ nominal (bin) | ρ at DC | layers/decade (slowest) | {worst} "
           "| stability radius nm/µm | steady total error (layers) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|" + "---|" * (6 + len(radii)))
     for name in names:
         design = preset(name)
         report = analyse_design(design, kernel, shape, radii, args.circle_points, name)

@@ -31,6 +31,7 @@ from ..model.metrics import LayerMetrics
 from ..model.patterns import job_reference, read_error_weights
 from ..model.plant import PrinterConfig
 from ..model.references import DEFAULT_INCREMENT_NM, Reference
+from .model_option import add_calibration_job_arguments, add_model_argument, read_model, run_calibration_job
 from .options import (
     add_campaign_arguments,
     add_grid_option,
@@ -84,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "layer (nm), the total-error map, a cross-section against the reference, the reference "
                           "of a pattern, a 3-D view")
     out.add_argument("--quiet", action="store_true", help="no progress line per layer")
+    add_model_argument(parser)
+    add_calibration_job_arguments(parser)
     return parser
 
 
@@ -205,17 +208,25 @@ def build_to_build_options(args: argparse.Namespace) -> LpvBuildToBuildOptions |
                            roughness_weight=args.b2b_roughness_weight, iterations=args.b2b_iterations)
 
 
+def _printer(args: argparse.Namespace) -> PrinterConfig:
+    """The emulated printer of the command line (grid, printer options)."""
+    return PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
+                         repetitive_error=args.repetitive_error, spreading_per_nm=args.spreading,
+                         scan_noise_nm=args.scan_noise, **printer_options(args))
+
+
 def _prepare(args: argparse.Namespace):
-    """``(designs, seeds, printer, reference, learner)`` of the command line, every option checked."""
+    """``(designs, seeds, printer, reference, learner, believed printer)`` of the command line, every option
+    checked (the believed printer is the ``--model``'s, else ``None``)."""
     if args.layers < 1:
         raise InputError("--layers must be at least 1")
     options = [design_options(args, n) for n in args.compare] if args.compare else [design_options(args)]
     seeds = seed_list(args)
-    base = PrinterConfig(rows=args.grid[0], cols=args.grid[1], noise_variance=args.noise_variance,
-                         repetitive_error=args.repetitive_error, spreading_per_nm=args.spreading,
-                         scan_noise_nm=args.scan_noise, **printer_options(args))
+    base = _printer(args)
+    model = read_model(args.model)            # --model: the laws are designed on the identified printer
+    believed = None if model is None else model.nominal_config(base)
     reference = reference_from_args(args, args.grid)
-    designs = [build_design(o, calibration=base.calibration, reference=reference) for o in options]
+    designs = [build_design(o, calibration=(believed or base).calibration, reference=reference) for o in options]
     b2b = None
     if args.builds is not None:
         if args.builds < 1:
@@ -224,14 +235,16 @@ def _prepare(args: argparse.Namespace):
             raise InputError("--plot with --builds draws one campaign (one law, one seed); use "
                              "benchmarks/compare_builds.py for several")
         b2b = build_to_build_options(args)
-    return designs, seeds, base, reference, b2b
+    return designs, seeds, base, reference, b2b, believed
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         with user_input():
-            designs, seeds, base, reference, b2b = _prepare(args)
+            if args.calibration_job is not None:
+                return run_calibration_job(args, _printer(args).with_(seed=args.seed))
+            designs, seeds, base, reference, b2b, believed = _prepare(args)
     except InputError as error:
         print(f"silc-sim: error: {error}", file=sys.stderr)
         return ExitCode.BAD_INPUT
@@ -248,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
             show = None if args.quiet else (lambda m, i, name=name: print(progress_line(name, m, i), flush=True))
             runs.setdefault(label, []).append(simulate(design, base.with_(seed=seed), args.layers,
                                                               reference=reference, progress=show,
-                                                              keep_maps=bool(args.plot) and seed == seeds[0]))
+                                                              keep_maps=bool(args.plot) and seed == seeds[0],
+                                                              design_config=believed and believed.with_(seed=seed)))
     rows = [summary_row(label, results) for label, results in runs.items()]
     print()
     print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.layers} layers, grid {args.grid[0]}x{args.grid[1]}:")

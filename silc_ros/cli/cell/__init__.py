@@ -51,6 +51,7 @@ from ...ros.bag_record import bag_parts, merged_record  # noqa: F401 - the reade
 from .. import campaign as camp
 from ..deploy import add_deployment_options, deployment_environment, run_token
 from ..exchange import add_exchange_options, virtual_lab_command
+from ..model_option import add_cell_arguments, cell_controller_params
 from ..options import (
     add_campaign_arguments,
     add_grid_option,
@@ -156,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_campaign_arguments(p, "a print campaign: K builds of the same part in one run, one bag; build b (0..K-1) is "
                               "the job <id>-b<b> on a fresh substrate, the controller learns from build to build "
                               "(--b2b-*); kept by --resume (docs/ros_cell.md#print-campaigns)")
+    add_cell_arguments(p)
     return p
 
 
@@ -238,6 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if done:
             print(f"silc-cell: {done}; nothing to resume, nothing started", flush=True)
             return ExitCode.OK
+        cell_controller_params(args)          # --model / --calibration-job: controller parameters
         apply_run_defaults(args)
         design, reference, error_weights = validate_job(args, job.dir, job.resumed)
         env = dict(os.environ)
