@@ -40,6 +40,7 @@
   <test_depend>python3-mcap-ros2-support</test_depend>
   <test_depend>python3-websockets</test_depend>
   <test_depend>python3-protobuf</test_depend>
+  <test_depend>python3-pil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -28,7 +28,7 @@ DEPENDENCY_KEYS = {
     "hypothesis": "python3-hypothesis", "pytest": "python3-pytest", "rosbags": "python3-rosbags",
     "websockets": "python3-websockets", "foxglove": "python3-foxglove-sdk", "numba": "python3-numba",
     "google": "python3-protobuf", "skimage": "python3-skimage", "tifffile": "python3-tifffile",
-    "gwyfile": "python3-gwyfile", "igor2": "python3-igor2",
+    "gwyfile": "python3-gwyfile", "igor2": "python3-igor2", "PIL": "python3-pil",
 }
 LOCAL_TEST_MODULES = {"conftest", "doc_commands", "fault_helpers", "lifted_cost", "msg_tools_helpers",
                       "picture_helpers", "cell_processes", "cell_probe", "cell_bags", "memory_cell", "timing"}

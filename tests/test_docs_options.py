@@ -21,6 +21,7 @@ import re
 import sys
 
 import pytest
+
 from doc_commands import DOCS, FENCE, REPO, SPAN, TOOLS, tool_invocations
 
 ENTRY_POINTS = {

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from doc_commands import REPO, Block, blocks
 
 pytestmark = pytest.mark.dds
