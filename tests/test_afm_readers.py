@@ -117,6 +117,7 @@ def test_orientation_follows_gwyddion_for_every_instrument_format():
 
 @needs_fixtures
 @pytest.mark.parametrize("name", ["sample_0.ibw", "sample_0.jpk", "sample_0.top"])
+@pytest.mark.process
 def test_afm_info_prints_the_facts(name):
     out = _cli(str(_fixture(name)), "--json")
     assert out.returncode == 0, out.stderr
@@ -158,6 +159,7 @@ def test_nanoscope_header_scaling_is_hard_value_times_sensitivity(tmp_path):
     np.testing.assert_allclose(scan.height_nm, height, atol=1e-6)
 
 
+@pytest.mark.process
 def test_plain_grid_needs_a_stated_pixel_size(tmp_path):
     np.save(tmp_path / "g.npy", np.ones((4, 5)))
     with pytest.raises(AfmFileError, match="pixel size"):
@@ -240,6 +242,7 @@ def test_missing_height_channel_in_gwyddion_file(tmp_path):
     _assert_one_line_error(tmp_path / "phase.gwy", "no height channel")
 
 
+@pytest.mark.process
 def test_missing_reader_library_gives_one_line_and_status_3(tmp_path):
     """Without the optional extra the verb says what to install (a site dir that hides gwyfile)."""
     path = write_scan(tmp_path / "s.gwy", np.ones((8, 8)), 1.0)
