@@ -254,7 +254,7 @@ class MemoryCell:
 
     def bag_identities(self, job_id: str | None = None) -> set[tuple[str, int]]:
         """What the recorder holds of a job (default: the one job), as (kind, layer): scans, images (by
-        content), maps, per-layer diagnostics."""
+        content), maps, per-layer diagnostics and the printer's job diagnostic (``("printer_job", 0)``)."""
         job_id = job_id or self.options.job_id
         digests = {scan_image_digest(c.array): c.layer for k, c in self.bag if k == "scan" and c.job_id == job_id}
         out = set()
@@ -266,6 +266,8 @@ class MemoryCell:
             elif kind == "diagnostics" and content.name in ("printer/layer", "controller/update") \
                     and content.values.get("job") == job_id:
                 out.add((content.name.split("/")[0], int(content.values["layer"])))
+            elif kind == "diagnostics" and content.name == "printer/job" and content.values.get("job") == job_id:
+                out.add(("printer_job", 0))
         return out
 
     def simulation(self):

@@ -373,3 +373,23 @@ def test_the_wait_before_a_republication_request_follows_the_jobs_own_layer_peri
     asked = [s.text for s in stalled.said if "still missing" in s.text]
     assert len(asked) == 2 and all(text.startswith("layer 3: still missing") and "after 1.8 s" in text
                                    for text in asked), asked
+
+
+def test_the_printers_job_diagnostic_is_recorded_or_asked_for_again():
+    """The recorder misses the printer's one ``printer/job`` diagnostic (its configuration, which replays and
+    reports read from the bag): layer 0 does not complete; the re-publication request brings it again."""
+    cell = MemoryCell(layers=2, layer_timeout_s=1.0)
+    dropped = []
+
+    def drop_first_job_diag(envelope) -> str:
+        kind, content = envelope.payload if isinstance(envelope.payload, tuple) else ("command", envelope.payload)
+        if envelope.dest == "recorder" and kind == "diagnostics" and content.name == "printer/job" and not dropped:
+            dropped.append(envelope)
+            return "drop"
+        return "deliver"
+    cell.advance(30.0, drop_first_job_diag)
+    cell.run(60)
+    assert dropped and cell.finished.exit_code == 0 and cell.print_log() == [1, 2]
+    asked = [s.text for s in cell.said if "still missing" in s.text]
+    assert asked and "layer 0: still missing recorded printer job diagnostic 0" in asked[0], asked
+    assert ("printer_job", 0) in cell.bag_identities()

@@ -104,6 +104,7 @@ class PrinterJob:
         self.key = key
         self.fingerprint = config_fingerprint(config)
         self.job_fingerprint = self.fingerprint       # of the active job's printer (a campaign build's differs)
+        self.job_diag: Diag | None = None             # the active job's printer/job diagnostic (sent again on request)
         self.job_id: str | None = None
         self.layers = 0
         self.granted = 0
@@ -167,10 +168,11 @@ class PrinterJob:
             out.append(Log(INFO, f"job {job_id}: new job on a fresh substrate"))
         self.job_id, self.printer, self.last_scan, self.pending = job_id, printer, scan, None
         self.granted = 0
-        out.append(Diag(OK, DIAG_PRINTER_JOB, f"job {job_id} active at layer {printer.layer}",
-                        {"job": job_id, "layer": printer.layer, "resumed": state is not None,
-                         "seed": self.config.seed, "printer_config": self.job_fingerprint,
-                         **({"build": build} if build else {})}))
+        self.job_diag = Diag(OK, DIAG_PRINTER_JOB, f"job {job_id} active at layer {printer.layer}",
+                             {"job": job_id, "layer": printer.layer, "resumed": state is not None,
+                              "seed": self.config.seed, "printer_config": self.job_fingerprint,
+                              **({"build": build} if build else {})})
+        out.append(self.job_diag)
         if state is not None and printer.layer > 0:
             self.deferred_until = now + DEFER_LIMIT_S   # answer once the controller can hear the scan
         return True, out
@@ -205,6 +207,8 @@ class PrinterJob:
             pass                                       # restored mid-job: tick() publishes once matched
         elif newly or cmd.command in ("start", "republish"):
             out += self.publish_latest()
+            if not newly and self.job_diag is not None:
+                out.append(self.job_diag)              # a supervisor (or its recorder) may have missed it
         return out + self.try_print()
 
     def on_bad_command(self, reason: str) -> list[Output]:

@@ -50,6 +50,7 @@ from .events import CommandOut, Diag, Finished, Output, Say, StateStore, Summary
 from .messages import (
     DIAG_CONTROLLER_READY,
     DIAG_CONTROLLER_UPDATE,
+    DIAG_PRINTER_JOB,
     DIAG_PRINTER_LAYER,
     DIAG_PRINTER_READY,
     DIAG_SUPERVISOR_INPUT,
@@ -88,7 +89,7 @@ RECORDED_ROLES = ("scan", "image", "map", "diagnostics")
 UNMATCHED_KEYS = 4096
 #: How each identity of the bag's record is named in messages.
 WHAT = {"scan": "scan", "image": "image", "map": "map", "printer": "printer diagnostic",
-        "controller": "controller diagnostic"}
+        "controller": "controller diagnostic", "printer_job": "printer job diagnostic"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -208,6 +209,8 @@ class SupervisorJob:
         self.resumed_from: int | None = None
         self.last_heard: dict[str, float] = {}
         self.longest_layer_s = 0.0
+        self.first_layer = 0                 # the layer the job (re)started at: it needs the printer/job diagnostic too
+        self.job_diag_seen = False
         self.nodes = {name: _Managed() for name in options.managed}
         # what the recorder holds: samples (role, key) -> identities (kind, layer); keys it reported
         self.sample_ids: dict[tuple[str, Any], list[tuple[str, int]]] = {}
@@ -377,6 +380,9 @@ class SupervisorJob:
             if status.name in (DIAG_PRINTER_LAYER, DIAG_CONTROLLER_UPDATE) and \
                     status.values.get("job") == self.job_id and status.integer("layer") >= 0:
                 self._register("diagnostics", key, (role, status.integer("layer")))
+            elif status.name == DIAG_PRINTER_JOB and status.values.get("job") == self.job_id:
+                self.job_diag_seen = True
+                self._register("diagnostics", key, ("printer_job", 0))
         for status in collect_layer_reports(statuses, self.job_id, self.uncertainty, self.update_ms):
             if status.name in (DIAG_PRINTER_READY, DIAG_CONTROLLER_READY):
                 self.ready[status.name] = status
@@ -504,6 +510,7 @@ class SupervisorJob:
         if self.settle_until is not None and now >= self.settle_until:
             resumed = self.resumed_from is not None
             self.phase, self.retries = "running", 0
+            self.first_layer = self.layer
             self.deadline = now + self.layer_wait_s()
             self.started_at = self.last_grant = now
             return [Say(f"job {self.job_id}: printer and controller found; "
@@ -545,8 +552,12 @@ class SupervisorJob:
 
     def bag_needs(self, n: int) -> list[tuple[str, int]]:
         """What the bag must hold once layer ``n`` completes: its scan and image, the printer's and the
-        controller's diagnostics of it, and the map of the next layer (computed from its scan)."""
+        controller's diagnostics of it, and the map of the next layer (computed from its scan); the first
+        layer of a (re)start also the printer's ``printer/job`` diagnostic (its configuration, sent once at
+        activation and again on a re-publication request)."""
         needs = [("scan", n), ("image", n)]
+        if n == self.first_layer:
+            needs.append(("printer_job", 0))
         if n >= 1:
             needs += [("printer", n), ("controller", n)]
         if n < self.layers:
@@ -555,6 +566,8 @@ class SupervisorJob:
 
     def _missing(self, n: int) -> list[str]:
         missing = [] if n in self.scans else ["scan"]
+        if n == self.first_layer and not self.job_diag_seen:
+            missing.append("printer job diagnostic")
         if n >= 1 and n not in self.uncertainty:
             missing.append("printer diagnostic")
         if n >= 1 and n not in self.update_ms:
