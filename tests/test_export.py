@@ -77,6 +77,7 @@ def test_labels_grids_and_names():
 
 
 # -- npz and csv: exact round trips ---------------------------------------------------------------------------
+@pytest.mark.process
 def test_npz_keeps_layout_and_labels(bag, tmp_path):
     out = tmp_path / "scan.npz"
     assert export(bag, "--topic", SCAN, "--to", "npz", "-o", str(out)).returncode == 0
@@ -93,6 +94,7 @@ def test_npz_keeps_layout_and_labels(bag, tmp_path):
     assert img["data"].shape == (LAYERS, *SHAPE) and img["dim_labels"][0].tolist() == ["height", "width"]
 
 
+@pytest.mark.process
 def test_csv_one_row_per_pixel_with_job_and_layer(bag, tmp_path):
     out = tmp_path / "scan.csv"
     assert export(bag, "--topic", SCAN, "--to", "csv", "-o", str(out)).returncode == 0
@@ -112,6 +114,7 @@ def test_csv_one_row_per_pixel_with_job_and_layer(bag, tmp_path):
 
 
 # -- png: by content --------------------------------------------------------------------------------------------
+@pytest.mark.process
 def test_png_per_message_named_by_job_and_layer_round_trips(bag, tmp_path):
     out = tmp_path / "png"
     res = export(bag, "--topic", SCAN, "--to", "png", "--unit", "nm", "-o", str(out))
@@ -133,6 +136,7 @@ def test_png_per_message_named_by_job_and_layer_round_trips(bag, tmp_path):
     assert sizes == {(500, 600, 3)}
 
 
+@pytest.mark.process
 def test_png_of_an_image_topic_and_a_grid_of_all(bag, tmp_path):
     out = tmp_path / "img"
     assert export(bag, "--topic", IMAGE, "--to", "png", "--pitch-um", "0.5", "--range", "0", "700",
@@ -149,6 +153,7 @@ def test_png_of_an_image_topic_and_a_grid_of_all(bag, tmp_path):
     assert len(maps) == LAYERS
 
 
+@pytest.mark.process
 def test_export_refuses_clearly(bag, tmp_path):
     res = export(bag, "--topic", "/missing", "--to", "npz", "-o", str(tmp_path / "x.npz"))
     assert res.returncode == 1 and res.stderr.strip() == f"export: no messages on /missing in {bag}"

@@ -7,6 +7,8 @@ import pytest
 
 from cell_processes import node_cmd
 
+pytestmark = pytest.mark.dds   # the module fixture starts every node once (they exit before DDS)
+
 CASES = [   # (node, parameters, words the message must contain)
     ("controller_node", ["algorithm:=silc_mpc", "preset:=''", "q:=[1.0,-0.5,1.0]", "s:=[0.1,0.1]", "r:=[0.1,0.1]"],
      "weight q must be finite and nonnegative"),
