@@ -150,7 +150,8 @@ class LayerController:
             raise ValueError("scan has NaN/Inf values")
         layer = self.layer + 1
         scan_spectrum, input_spectrum = self.grid.forward(self._buffer)
-        if self.reference.layer_dependent and not self.run_to_run:
+        desired_total = self.reference.layer_dependent and not self.run_to_run    # g_d(l) given as such
+        if desired_total:
             increment, total, reference = self.grid.forward(np.stack([self.reference.increment_at(layer),
                                                                       self.reference.total_nm(layer),
                                                                       self.reference.increment_at(layer + 1)]))
@@ -164,7 +165,7 @@ class LayerController:
                                               increment, total, reference, scale, out=self._spectrum)
             next_input = self.grid.inverse(spectrum)
         else:
-            total_error = scale * total - scan_spectrum
+            total_error = (total if desired_total else scale * total) - scan_spectrum
             layer_error = increment - (scan_spectrum - self._previous_scan_spectrum)
             next_input = self.law.next_input(self.grid, input_spectrum, total_error, layer_error, reference)
         pulse, clipped = self._wire(next_input)
