@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import os
 import re
+import select
 import shlex
 import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -105,13 +105,14 @@ def finish(proc: subprocess.Popen, command: str, where: str, expected: int = 0, 
                                          f"its output:\n{output[-3000:]}")
 
 
-def wait_until_up(proc: subprocess.Popen, command: str, where: str) -> None:
+def wait_until_up(proc: subprocess.Popen, command: str, where: str, timeout_s: float = 120) -> None:
     """Until a server printed its first line (it is up), following its output, never a fixed sleep."""
-    deadline = time.monotonic() + 60
-    line = proc.stdout.readline()
-    if not line and proc.poll() is not None:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+    if not ready:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"{where}: `{command}` printed nothing within {timeout_s:g} s")
+    if not proc.stdout.readline() and proc.poll() is not None:
         pytest.fail(f"{where}: `{command}` ended before serving (exit {proc.returncode})")
-    assert time.monotonic() < deadline
 
 
 def readme_blocks() -> list[Block]:
@@ -139,24 +140,34 @@ def test_readme_block_runs(block, ros_env, tmp_path):
     for line in (c.text for c in block.commands if c.text.startswith("export ")):
         name, _, value = line[len("export "):].partition("=")
         env[name] = value
-    if block.kind == "bash":
-        for command in runnable:
-            text, where = rewrite(command.text, tmp_path), f"README.md:{command.line}"
-            proc = start(text, env)
-            if serves(text):
-                wait_until_up(proc, text, where)
-            finish(proc, text, where, interrupt=serves(text))
-        return
-    procs = []
-    for i, command in enumerate(runnable):
-        text = rewrite(command.text, tmp_path)
-        waits = re.search(r"(\s-w|--wait-for-subscribers)\s+[1-9]", text) is not None
-        if i < len(runnable) - 1 and (waits or not [line for line in command.output if line.strip()]):
-            procs.append((start(text, env), command))
-            continue
-        shown = [line for line in command.output if line.strip()]
-        expected = 1 if shown and shown[-1].startswith("FAIL:") else 0
-        finish(start(text, env), text, f"README.md:{command.line}", expected)
-    for proc, command in procs:
-        text = rewrite(command.text, tmp_path)
-        finish(proc, text, f"README.md:{command.line}", interrupt=serves(text))
+    started: list[subprocess.Popen] = []
+
+    def launch(text: str) -> subprocess.Popen:
+        started.append(start(text, env))
+        return started[-1]
+
+    try:
+        if block.kind == "bash":
+            for command in runnable:
+                text, where = rewrite(command.text, tmp_path), f"README.md:{command.line}"
+                proc = launch(text)
+                if serves(text):
+                    wait_until_up(proc, text, where)
+                finish(proc, text, where, interrupt=serves(text))
+            return
+        background = []
+        for i, command in enumerate(runnable):
+            text = rewrite(command.text, tmp_path)
+            shown = [line for line in command.output if line.strip()]
+            waits = re.search(r"(\s-w|--wait-for-subscribers)\s+[1-9]", text) is not None
+            if i < len(runnable) - 1 and (waits or not shown):
+                background.append((launch(text), text, command))
+                continue
+            finish(launch(text), text, f"README.md:{command.line}", 1 if shown and shown[-1].startswith("FAIL:") else 0)
+        for proc, text, command in background:
+            finish(proc, text, f"README.md:{command.line}", interrupt=serves(text))
+    finally:
+        for proc in started:             # a failed step leaves nothing running
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.communicate()
