@@ -11,6 +11,7 @@ OUT ?= out
 
 setup: $(STAMP)
 
+# requirements.txt pins the `afm` extra too (AFM file readers, scikit-image): make setup = pip install '.[afm]'
 $(VENV)/.deps-installed: requirements.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
@@ -46,6 +47,7 @@ bench: setup
 	$(PY) benchmarks/bench_report.py
 	$(PY) benchmarks/bench_foxglove.py
 	$(PY) benchmarks/bench_b2b.py
+	$(PY) benchmarks/bench_afm.py
 
 ## 50 consecutive cell jobs: no hang, no leaked process, flat fds and memory
 soak: setup

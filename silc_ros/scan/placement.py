@@ -8,7 +8,9 @@
 2. register that image to the expected topography (rotation within ``+- max_rotation_deg``);
 3. level the raw image again on the substrate outside the footprint at the *found* pose, grown
    by only ``margin_um`` (more substrate, none of the film's edge);
-4. register again around the found pose (rotation within +-``refine_rotation_deg``);
+4. register again around the found pose: the translation on the final levelling (and the rotation
+   within +-``refine_rotation_deg``, default 0: the first registration's rotation is kept; the second
+   levelling changes the background, not the print's direction);
 5. resample to the grid with anti-aliasing (:func:`~.resampling.resample`).
 
 The result carries what was done (background RMS, rotation, shift, correlation) as numbers and as
@@ -116,7 +118,7 @@ def _substrate(grid, pose, shape, pixel_nm, margin_nm, footprint) -> np.ndarray:
 
 def place_scan(height_nm: np.ndarray, pixel_nm: tuple[float, float], expected_nm: np.ndarray, pitch_um: float, *,
                footprint: np.ndarray | None = None, nominal: Pose = IDENTITY, max_rotation_deg: float = 2.0,
-               refine_rotation_deg: float = 0.2, search_margin_um: float = 5.0, margin_um: float = 2.0,
+               refine_rotation_deg: float = 0.0, search_margin_um: float = 5.0, margin_um: float = 2.0,
                steps: Sequence[str] = DEFAULT_STEPS, polynomial_degree: int = 2,
                anti_alias_scale: float = ANTI_ALIAS_SCALE) -> ScanPlacement:
     """Level, register and resample a raw AFM image onto the print grid.
@@ -137,7 +139,8 @@ def place_scan(height_nm: np.ndarray, pixel_nm: tuple[float, float], expected_nm
     nominal : Pose
         The nominal rotation and offset of the print in the scan (the lab's ``scan.json``).
     max_rotation_deg, refine_rotation_deg : float
-        Rotation search range of the first and second registration around ``nominal``.
+        Rotation search range of the first registration around ``nominal`` and of the second around
+        the first's result (0: translation only).
     search_margin_um, margin_um : float
         Margin around the footprint kept out of the first and of the final levelling fit.
     steps, polynomial_degree

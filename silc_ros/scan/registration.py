@@ -24,7 +24,8 @@ How:
 * ``theta`` minimises ``E``: a grid search over the allowed range (default +-2 deg) on a coarse grid
   (at most ``COARSE_CELLS`` cells a side), then ``scipy.optimize.minimize_scalar`` (bounded Brent)
   around the best, and again on the full-resolution grid (capped at ``FINE_CELLS``) in a bracket of
-  two coarse steps; the translation at the best ``theta`` is refined at ``upsample`` x sub-cell
+  the coarse result's uncertainty (two coarse cells over the grid's half width, at least
+  ``FINE_BRACKET_DEG``); the translation at the best ``theta`` is refined at ``upsample`` x sub-cell
   precision. A log-polar (Fourier-Mellin) transform was not used: at +-2 deg its angular bins would
   need a transform several times larger than the image to resolve the 0.01 deg that a 1000-cell grid
   needs (0.01 deg moves its corner by 0.1 cell), while the 1-D search costs a few dozen
@@ -47,7 +48,7 @@ from .geometry import IDENTITY, GridGeometry, Pose
 from .resampling import resample
 
 __all__ = ["Registration", "register", "pad_expected", "pearson", "COARSE_CELLS", "FINE_CELLS", "COARSE_STEP_DEG",
-           "SMOOTHING_CELLS"]
+           "SMOOTHING_CELLS", "FINE_BRACKET_DEG"]
 
 #: Both images are smoothed by a Gaussian of this many cells (of the grid matched on) before they are compared.
 SMOOTHING_CELLS = 1.0
@@ -55,6 +56,8 @@ SMOOTHING_CELLS = 1.0
 COARSE_CELLS = 128
 #: Step (deg) of the coarse grid search of the rotation (ranges up to one step go to Brent directly).
 COARSE_STEP_DEG = 0.5
+#: Smallest half-width (deg) of the bracket of the fine rotation search around the coarse optimum.
+FINE_BRACKET_DEG = 0.05
 #: Largest side (cells) of the grid of the fine rotation search and the translation.
 FINE_CELLS = 512
 
@@ -170,7 +173,9 @@ def register(scan_nm: np.ndarray, pixel_nm: tuple[float, float], expected_nm: np
     fine = coarse if fine_stride == coarse_stride else _Matcher(scan_nm, pixel_nm, reference, padded, fine_stride,
                                                                 upsample)
     if fine is not coarse and max_rotation_deg > 0:
-        step = 2.0 * max_rotation_deg / max(points - 1, 1) if points > 1 else max_rotation_deg
+        # the coarse optimum is good to about one coarse cell over the grid's half width: bracket that
+        step = min(max_rotation_deg, max(FINE_BRACKET_DEG, math.degrees(2.0 * coarse.grid.pitch_nm / (
+            grid.pitch_nm * max(grid.shape)))))
         _, pose = fine.best_rotation(max(low, pose.rotation_deg - step), min(high, pose.rotation_deg + step),
                                      pose, 1)
     fine.upsample = final_upsample
