@@ -10,6 +10,8 @@ and through a marker that every writer/reader pair must keep at the top-left.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -25,6 +27,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from msg_tools.afm import AfmFileError, read_scan, write_scan  # noqa: E402
+from msg_tools.cli import main as cli_main  # noqa: E402
 
 
 def _fixtures() -> Path | None:
@@ -48,8 +51,12 @@ def _fixture(name: str) -> Path:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "msg_tools.cli", "afm-info", *args], cwd=REPO,
-                          capture_output=True, text=True, timeout=120)
+    """``msg-tools afm-info ARGS`` in this process (its exit status, stdout, stderr); one test runs the real
+    console process (the missing-library case)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli_main(["afm-info", *args])
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 # --- the real instrument files -----------------------------------------------------------------------------
