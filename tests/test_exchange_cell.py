@@ -102,22 +102,23 @@ def test_exchange_job_with_the_virtual_lab_completes_and_replays(ros_env, tmp_pa
 
 
 def test_kills_and_a_half_written_scan_lose_nothing_and_print_nothing_twice(ros_env, tmp_path):
-    """SIGKILL the printer node after layer 1, the virtual lab after layer 2, the whole cell after layer 3
-    (then --resume); layer 2's scan arrives half-written (with DONE) and is completed 2 s later."""
+    """Layer 1's scan arrives half-written (with DONE) and is completed 3 s later (the printer is up: it is
+    the first layer); then SIGKILL of the printer node after layer 2, of the virtual lab after layer 3, of the
+    whole cell after layer 4 (then --resume)."""
     bag, exchange = tmp_path / "bag", tmp_path / "exchange"
-    lab = Lab(ros_env, exchange, 5, "--half-written", "2", "--half-written-s", "2")
+    lab = Lab(ros_env, exchange, 5, "--half-written", "1", "--half-written-s", "3")
     done: list[str] = []
 
     def on_line(run: CellRun, line: str) -> None:
         seen = run.layers_seen[-1] if run.layers_seen else 0
-        if seen >= 1 and "printer" not in done:
+        if seen >= 2 and "printer" not in done:
             done.append("printer")
             os.kill(run.pids["printer"], signal.SIGKILL)
-        elif seen >= 2 and "lab" not in done:
+        elif seen >= 3 and "lab" not in done:
             done.append("lab")
             lab.kill()
             lab.start()
-        elif seen >= 3 and "cell" not in done:
+        elif seen >= 4 and "cell" not in done:
             done.append("cell")
             threading.Thread(target=run.kill, daemon=True).start()
 
@@ -136,4 +137,4 @@ def test_kills_and_a_half_written_scan_lose_nothing_and_print_nothing_twice(ros_
     assert code == 0, f"stdout:\n{resumed.stdout}\nstderr:\n{resumed.stderr}\nlab:\n{''.join(lab.lines)}"
     assert_exchange_job(bag, exchange, LAYERS)
     errors = error_statuses(bag)
-    assert len(errors) == 1 and "layer_0002.gwy" in errors[0] and "printer/exchange" in errors[0], errors
+    assert len(errors) == 1 and "layer_0001.gwy" in errors[0] and "printer/exchange" in errors[0], errors
