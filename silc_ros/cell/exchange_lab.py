@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -81,7 +81,7 @@ def scan_field(geometry: GridGeometry, model: AfmModel) -> float:
 
 
 def render_scan(topography_nm: np.ndarray, config: PrinterConfig, model: AfmModel, rng: np.random.Generator,
-                placed: bool = True) -> tuple[np.ndarray, float, ScanMeta, dict[str, Any]]:
+                placed: bool = True, substrate_seed: int = 0) -> tuple[np.ndarray, float, ScanMeta, dict[str, Any]]:
     """An AFM image of the printed surface: ``(height_nm, pixel_nm, scan.json, truth)``.
 
     :func:`~silc_ros.scan.synthesize_scan` of the topography at a random pose around the nominal one
@@ -106,17 +106,19 @@ def render_scan(topography_nm: np.ndarray, config: PrinterConfig, model: AfmMode
                               scar_length_px=max(2, model.pixels // 10), scar_height_nm=model.scar_nm,
                               noise_rms_nm=model.noise_nm, substrate_rms_nm=model.bare_rms_nm,
                               substrate_correlation_um=config.substrate_correlation_px * config.pitch_um)
-    seed = int(rng.integers(2**63))
-    height = synthesize_scan(topography_nm, config.pitch_um, shape, pixel, pose, artefacts, np.random.default_rng(seed))
-    # the datum: the same bare substrate alone (drawn first from the same generator), its mean where the cell levels
+    # the bare substrate is the sample's: the same field (in the scan's frame) in every scan of a job
+    # (``substrate_seed``); the other artefacts are drawn afresh for every scan
+    instrument = replace(artefacts, substrate_rms_nm=0.0)
+    height = synthesize_scan(topography_nm, config.pitch_um, shape, pixel, pose, instrument, rng)
     bare_only = ScanArtefacts(substrate_rms_nm=artefacts.substrate_rms_nm,
                               substrate_correlation_um=artefacts.substrate_correlation_um)
     substrate = synthesize_scan(np.zeros(geometry.shape), config.pitch_um, shape, pixel, pose, bare_only,
-                                np.random.default_rng(seed))
+                                np.random.default_rng(substrate_seed))
     outside = ~footprint_mask(geometry, pose, shape, pixel, 0.0)
+    # the datum: the bare substrate's mean where the cell levels is 0 nm
     levelled_on = ~footprint_mask(geometry, pose, shape, pixel, BARE_MARGIN_UM * 1e3)
     datum = float(substrate[levelled_on].mean()) if levelled_on.any() else 0.0
-    height = height - datum * outside
+    height = height + (substrate - datum) * outside
     meta = ScanMeta(channel="", rotation_deg=0.0, shift_um=(0.0, 0.0), flip="none")
     truth = {"rotation_deg": pose.rotation_deg, "shift_um": list(pose.shift_um), "pixel_nm": pixel_nm,
              "pixels": model.pixels, "artefacts": asdict(artefacts), "datum_removed_nm": datum}
@@ -218,7 +220,7 @@ class VirtualLab:
     def _scan(self, job_id: str, layer: int, printer: EjetPrinter, half: bool = False) -> None:
         rng = np.random.default_rng([self.config.seed, layer, 9001, int(self.config.build)])
         height, pixel_nm, meta, truth = render_scan(printer.topography_nm, self.config, self.model, rng,
-                                                    placed=layer > 0)
+                                                    placed=layer > 0, substrate_seed=self.config.seed)
         truth_npy = self.truth_path(job_id, layer)
         truth_npy.parent.mkdir(parents=True, exist_ok=True)
         np.save(truth_npy, printer.topography_nm)
