@@ -18,7 +18,7 @@ import sys
 
 import pytest
 
-from ros_cell_helpers import REPO
+from cell_processes import REPO
 
 pytestmark = pytest.mark.dds
 
