@@ -159,7 +159,7 @@ def run_single(args) -> int:
         ("‖P‖∞ = 1/(1-‖T_o‖∞²) (eq. 10)", f"{analysis.lyapunov_norm:.6g}"),
         ("BCCB radius min (1-|T_o|)/|L_e|", f"{analysis.bccb_radius:.6g} nm/µm (exact, spatially invariant only)"),
         ("i.i.d. interval mean-square gain G", f"{gain:.4g} (< 1: bounded dither in the simulator)"),
-        ("worst BCCB member ρ(T) (docs/analysis.md eq. V1-V2)", f"{vertex.spectral_radius:.6g} at bin {vertex.bin} "
+        ("worst BCCB member ρ(T) (V1-V2)", f"{vertex.spectral_radius:.6g} at bin {vertex.bin} "
                                            f"({'diverges' if vertex.spectral_radius > 1 else 'converges'} "
                                            "on a persistent vertex kernel; exact)"),
     ]
