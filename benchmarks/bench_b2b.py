@@ -76,6 +76,8 @@ def main(argv=None):
     for name, options in (("lpv", LpvBuildToBuildOptions()), ("h0", BuildToBuildOptions())):
         begin = time.perf_counter()
         campaigns[name] = CampaignLaw(design, config, reference, args.layers, options)
+        if name == "lpv":
+            assert campaigns[name].learner.certificate is not None   # (C5): once per process, a design cost
         design_ms[name] = 1e3 * (time.perf_counter() - begin)
     plain, plain_timed = [], CpuTimed(design)
     timed = {name: CpuTimed(campaign) for name, campaign in campaigns.items()}

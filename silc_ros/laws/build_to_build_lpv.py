@@ -409,9 +409,8 @@ class LpvBuildToBuildLearner:
             if self.options.symmetric else ()
         self._certificate_inputs = (np.asarray(config.kernel, dtype=float), config.shape,
                                     self.options.kernel_interval(config, self.share))
-        self._certificate: GainCertificate | None = None
-        if self.options.step == "certified":
-            self._certificate = self.certificate     # a design-time cost, as the h0 learner's K
+        self._certificate: GainCertificate | None = None      # computed at the first close (a restart
+        #                                                         publishes its next map without waiting for it)
         shape = config.shape
         taps = len(self.model.offsets)
         self.builds_done = 0
@@ -437,7 +436,8 @@ class LpvBuildToBuildLearner:
 
     @property
     def certificate(self) -> GainCertificate:
-        """(C4)-(C5) for this learner's interval (C2), computed once per process for the same inputs (cached)."""
+        """(C4)-(C5) for this learner's interval (C2): computed when first needed (the first build's close in
+        this process) and cached per process for the same inputs."""
         if self._certificate is None:
             kernel, shape, interval = self._certificate_inputs
             self._certificate = cached_certificate(kernel.tobytes(), kernel.shape, shape, interval,
