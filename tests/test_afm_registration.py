@@ -108,6 +108,6 @@ def test_qa_picture_is_written(printed, tmp_path):
                           np.random.default_rng(3))
     placed = place_scan(raw, (120e3 / 256,) * 2, expected, 1.0)
     path = render_scan_qa(placed, raw, expected, tmp_path / "qa" / "layer_004.png", title="layer 4")
-    from PIL import Image
-    with Image.open(path) as image:
-        assert image.format == "PNG" and image.size[0] > 3 * image.size[1]
+    head = path.read_bytes()[:24]                               # PNG signature, then the IHDR chunk
+    width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and width > 3 * height > 0
