@@ -110,6 +110,5 @@ def test_silc_sim_builds_plot_draws_the_campaign(tmp_path, capsys):
                  "--plot", str(png)]) == 0
     assert f"wrote {png}" in capsys.readouterr().out
     assert read_png(png).shape[:2] == (1300, 1700)
-    with pytest.raises(SystemExit) as exit_:
-        main(["--builds", "2", "--seeds", "0-1", "--plot", str(tmp_path / "two.png")])
-    assert exit_.value.code == 2 and "draws one campaign" in capsys.readouterr().err
+    assert main(["--builds", "2", "--seeds", "0-1", "--plot", str(tmp_path / "two.png")]) == 2
+    assert "draws one campaign" in capsys.readouterr().err
