@@ -393,3 +393,44 @@ def test_the_printers_job_diagnostic_is_recorded_or_asked_for_again():
     asked = [s.text for s in cell.said if "still missing" in s.text]
     assert asked and "layer 0: still missing recorded printer job diagnostic 0" in asked[0], asked
     assert ("printer_job", 0) in cell.bag_identities()
+
+
+def test_a_slow_start_that_reads_scan_0_from_the_bag_publishes_map_1_once(tmp_path):
+    """A controller slow to start finds the job's substrate scan already recorded (no map yet): it rebuilds from
+    it, but offers no map until the scan itself arrives, which it then answers once (before the fix the restore
+    timer published map 1 and the late scan published it again: a duplicate map of layer 1 in the bag)."""
+    bag = tmp_path / "job"
+    shutil.copytree(REPO / "bags" / "test4_seed0", bag)
+    from silc_ros.ros.bag_record import read_cell_bag
+    full = read_cell_bag(bag)
+    record = bag_history(str(bag), "/")(full.job_id)
+    only_substrate = type(record)({0: record.scans[0]}, {})
+    config = PrinterConfig(rows=full.printer_config["rows"], cols=full.printer_config["cols"], seed=full.seed)
+    design = preset("test4")
+    ctl = ControllerJob(design, config, flat_film(config.shape), preprint_pulse_width_us(config),
+                        design_law(design, config), fingerprint="bag", store=FileStore(tmp_path / "state", "c"),
+                        history=lambda job: only_substrate if job == full.job_id else None)
+    ctl.on_command(JobCommand("start", full.job_id, 25), 0.0)
+    assert not only(ctl.tick(30.0, matched=True), MapOut)          # nothing offered, however long the scan takes
+    (map1,) = only(ctl.on_scan(GridMessage(full.job_id, 0, full.scans[0]), 31.0), MapOut)
+    np.testing.assert_array_equal(map1.array, full.maps[1])
+    assert not only(ctl.tick(60.0, matched=True), MapOut)
+
+
+def test_a_rebuilt_state_whose_last_map_is_recorded_offers_it_again(tmp_path):
+    """The other side of the rule: a rebuilt map the bag holds was published, and is offered after the restore."""
+    bag = tmp_path / "job"
+    shutil.copytree(REPO / "bags" / "test4_seed0", bag)
+    from silc_ros.ros.bag_record import read_cell_bag
+    full = read_cell_bag(bag)
+    record = bag_history(str(bag), "/")(full.job_id)
+    upto = type(record)({k: v for k, v in record.scans.items() if k <= 4},
+                        {k: v for k, v in record.maps.items() if k <= 5})
+    config = PrinterConfig(rows=full.printer_config["rows"], cols=full.printer_config["cols"], seed=full.seed)
+    design = preset("test4")
+    ctl = ControllerJob(design, config, flat_film(config.shape), preprint_pulse_width_us(config),
+                        design_law(design, config), fingerprint="bag", store=FileStore(tmp_path / "state", "c"),
+                        history=lambda job: upto if job == full.job_id else None)
+    ctl.on_command(JobCommand("start", full.job_id, 25), 0.0)
+    (offered,) = only(ctl.tick(30.0, matched=True), MapOut)
+    np.testing.assert_array_equal(offered.array, full.maps[5])

@@ -138,6 +138,8 @@ class ControllerJob:
         self.last_update: dict[str, Any] | None = None
         self.early_scan: GridMessage | None = None
         self.republish_at: float | None = None
+        #: Whether the last map of a state rebuilt from the bag is in the bag (was published once).
+        self.rebuilt_map_published = False
         self.last_activity = -float("inf")
         self.accepting = True
 
@@ -198,6 +200,9 @@ class ControllerJob:
             last_update = {"job": job_id, "layer": layer, "next_layer": layer + 1, "update_ms": info.update_ms,
                            "saturated_fraction": info.saturated_fraction}
         self.last_map, self.last_update = last_map, last_update
+        # a rebuilt map the bag does not hold yet was never seen: its scan may still be on its way to this
+        # controller (a slow start reads scan 0 back from the bag before DDS delivers it), so it is not offered
+        self.rebuilt_map_published = last_map[0] in record.maps
         return controller, [
             Log(INFO, f"job {job_id}: rebuilt the learning state from the bag's scans of layers 0..{controller.layer} "
                       f"({len(record.maps)} recorded maps checked)"),
@@ -233,10 +238,12 @@ class ControllerJob:
                 return False, self._refuse(f"job {job_id}", f"checkpoint {self.store.where(job_id)} was written "
                                            "with another configuration or job")
         self.last_map = self.last_update = None
-        controller = None
+        self.rebuilt_map_published = False
+        controller, restored = None, False
         if state is not None:
             try:
                 controller, more = self._restore(job_id, state)
+                restored = True
                 out += more
             except (KeyError, ValueError) as exc:
                 problem = f"checkpoint {self.store.where(job_id)} is unusable: {exc}"
@@ -252,8 +259,9 @@ class ControllerJob:
             elif self.store is not None:
                 self.job_id, self.controller = job_id, controller
                 self._checkpoint()
-        if controller.layer > 0 or self.last_map is not None:
-            # nobody re-sends a scan to a restarted controller: offer the map it last computed (idempotent)
+        if (controller.layer > 0 or self.last_map is not None) and (restored or self.rebuilt_map_published):
+            # nobody re-sends a scan to a restarted controller: offer the map it last computed (idempotent);
+            # a rebuilt map that was never published waits for its scan (or the supervisor's re-publication request)
             self.republish_at = now + REPUBLISH_AFTER_RESTORE_S
         self.job_id, self.controller = job_id, controller
         return True, out
