@@ -26,8 +26,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import numpy as np  # noqa: E402
+
 from silc_ros.cell.exchange import ExchangeLayout  # noqa: E402
-from silc_ros.cell.exchange_lab import scan_errors_nm, truth_figures  # noqa: E402
+from silc_ros.cell.exchange_lab import inner_film, scan_errors_nm, truth, truth_figures  # noqa: E402
 from silc_ros.laws.presets import preset  # noqa: E402
 from silc_ros.loop.simulator import simulate  # noqa: E402
 from silc_ros.model.patterns import job_reference  # noqa: E402
@@ -42,7 +44,8 @@ def compare(pattern: str, layers: int, grid: tuple[int, int], seed: int, work: P
     """Run both jobs; the figures and the criteria (one pattern)."""
     from silc_ros.cli.cell import merged_record
     reference = job_reference(pattern, grid)
-    sim = simulate(preset("test4"), PrinterConfig(rows=grid[0], cols=grid[1], seed=seed), layers, reference=reference)
+    sim = simulate(preset("test4"), PrinterConfig(rows=grid[0], cols=grid[1], seed=seed), layers, reference=reference,
+                   keep_maps=True)
     bag, exchange = work / f"bag_{pattern}", work / f"exchange_{pattern}"
     started = time.monotonic()
     cmd = [sys.executable, "-m", "silc_ros.cli.cell", "--backend", "exchange", "--exchange-dir", str(exchange),
@@ -68,13 +71,19 @@ def compare(pattern: str, layers: int, grid: tuple[int, int], seed: int, work: P
     errors = scan_errors_nm(layout, job, scans, reference, margin)
     by_margin = {m: max(scan_errors_nm(layout, job, scans, reference, m).values()) for m in range(0, 7)}
     sim_final, ex_final = sim.metrics[-1], figures[-1]
+    # the roughness away from the grid's border (the emulator's grid is periodic: its film has no edge there)
+    inner = inner_film(reference, layers, margin)
+    target = reference.total_nm(layers)
+    inner_rough = {"sim": float(np.std((sim.scans_nm[-1] - target)[inner])),
+                   "exchange": float(np.std((truth(layout, job, layers) - target)[inner]))}
     rel = abs(ex_final.total_error - sim_final.total_error) / sim_final.total_error
     rough_bound = sim_final.roughness_nm + errors[layers]
     return {"pattern": pattern, "layers": layers, "grid": f"{grid[0]}x{grid[1]}", "seed": seed,
             "sim_total_error": sim_final.total_error, "exchange_total_error": ex_final.total_error,
             "total_error_rel_diff": rel, "total_error_ok": rel <= TOTAL_ERROR_TOLERANCE,
             "sim_roughness_nm": sim_final.roughness_nm, "exchange_roughness_nm": ex_final.roughness_nm,
-            "roughness_bound_nm": rough_bound, "roughness_ok": ex_final.roughness_nm <= rough_bound,
+            "roughness_bound_nm": rough_bound,
+            "roughness_inside_margin_nm": inner_rough, "roughness_ok": ex_final.roughness_nm <= rough_bound,
             "scan_rms_error_nm_max": max(errors.values()), "scan_rms_error_nm_final": errors[layers],
             "scan_rms_ok": max(errors.values()) <= SCAN_RMS_NM, "margin_px": margin,
             "scan_rms_error_nm_max_by_margin_px": by_margin, "scan_rms_error_nm_by_layer": errors, "wall_s": wall}
