@@ -12,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -91,6 +92,13 @@ def compiled_kernels():
     from silc_ros.model import deposition
     deposition.warm_up()
     admm_kernels.warm_up()
+
+
+# -- hypothesis: no per-example deadline ---------------------------------------------------------------
+# A loaded 2-core machine can take seconds for an example that takes milliseconds at rest; a deadline would make
+# the property tests time tests. They stay bounded by their example counts.
+settings.register_profile("silc_ros", deadline=None)
+settings.load_profile("silc_ros")
 
 
 # -- markers and order ---------------------------------------------------------------------------------

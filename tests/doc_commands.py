@@ -15,8 +15,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
-# the installed entry points (setup.py console_scripts) and the sub-commands whose --help is their own
-TOOLS = ("silc-sim", "silc-rmc", "silc-cell", "msg-tools", "printer_node", "controller_node", "supervisor_node")
+# the installed entry points (setup.py console_scripts: name -> module) and the sub-commands whose --help is their own
+ENTRY_POINTS = dict(re.findall(r'"([\w-]+) = ([\w.]+):main"', (REPO / "setup.py").read_text()))
+TOOLS = tuple(ENTRY_POINTS)
 SUBCOMMANDS = {"silc-cell": ("replay", "ctl"), "msg-tools": "*"}
 SEPARATORS = {"|", "||", "&&", ";", "&", ">", ">>", "2>", "<"}
 

@@ -22,13 +22,8 @@ import sys
 
 import pytest
 
-from doc_commands import DOCS, FENCE, REPO, SPAN, TOOLS, tool_invocations
+from doc_commands import DOCS, ENTRY_POINTS, FENCE, REPO, SPAN, TOOLS, tool_invocations
 
-ENTRY_POINTS = {
-    "silc-sim": "silc_ros.cli.sim", "silc-rmc": "silc_ros.cli.rmc", "silc-cell": "silc_ros.cli.cell",
-    "printer_node": "silc_ros.ros.printer_node", "controller_node": "silc_ros.ros.controller_node",
-    "supervisor_node": "silc_ros.ros.supervisor_node", "msg-tools": "msg_tools.cli",
-}
 # spans whose first word is another program: their options are that program's
 FOREIGN = ("pytest", "pip", "python", "python3", "ros2", "make", "git", "colcon", "lint-imports", "ruff",
            "duplicates", "pytest-xdist", "ssh", "ip", "taskset", "nice", "perf")
@@ -46,7 +41,6 @@ def script_options() -> str:
 @functools.lru_cache(maxsize=None)
 def help_text(tool: str, sub: str = "") -> str:
     """``tool [sub] --help`` (stdout) of the entry point's ``main`` from this checkout, in this process."""
-    assert set(ENTRY_POINTS) == set(TOOLS), "doc_commands.TOOLS and the entry points here must list the same tools"
     main = importlib.import_module(ENTRY_POINTS[tool]).main
     args = [sub, "--help"] if sub else ["--help"]
     out, err = io.StringIO(), io.StringIO()

@@ -142,6 +142,7 @@ def test_info_of_a_plain_bag_has_no_parts_section(tmp_path):
     assert res.returncode == 0 and "Parts:" not in res.stdout and "Status:            complete" in res.stdout
 
 
+@pytest.mark.process
 def test_the_console_script_gives_one_line_not_a_traceback(tmp_path):
     """The same refusal through a real process (what a user sees in a terminal)."""
     res = run_cli({**os.environ}, "play", str(tmp_path / "nonexist"))

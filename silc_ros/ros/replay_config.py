@@ -154,7 +154,7 @@ def controller_parameters(record: CellRecord, bag: str | Path, law: Sequence[str
             raise ReplayConfigError(
                 f"{bag} records no controller configuration (a bag of an older silc-cell: no controller_params "
                 "in its custom_data, no cell/job.json beside it); give the law as silc-cell takes it, "
-                "e.g. --test 4, or --algorithm ho_silc --q 1,1 --s 0.03 --r 0.01")
+                "e.g. --test 4, or --law ho_silc --q 1,1 --s 0.03 --r 0.01")
         params, source = from_job, str(JobDir(bag).job_file)
     given = {item.partition(":=")[0] for item in params}
     grid = [param(name, record.printer_config[name]) for name in ("rows", "cols", "run_to_run")
