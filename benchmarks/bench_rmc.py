@@ -1,4 +1,4 @@
-"""Benchmark of the seed B Fig. 4a sweep: ``silc_ros.analysis.rmc.rmc_map`` (exact, analytic reduction) vs broadcasting.
+"""Benchmark of the Altın et al. Fig. 4a sweep: ``silc_ros.analysis.rmc.rmc_map`` (exact, analytic reduction) vs broadcasting.
 
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_rmc.py``. Prints one table row per
 (map size, grid): the median wall time over repeats of one complete map (kernel FFT, distinct
@@ -28,7 +28,7 @@ def main() -> None:
     seconds = median_seconds(lambda: rmc_map_broadcast(interval, (100, 100), weights, weights), 3)
     print(f"| rmc_map_broadcast (reference) | 201x201 | 100x100 | {seconds:.4f} |")
     print()
-    print("| worst_vertex (seed B far design, 3σ) | kernel | grid | median seconds | vertices of a brute force |")
+    print("| worst_vertex (Altın et al. far design, 3σ) | kernel | grid | median seconds | vertices of a brute force |")
     print("|---|---|---|---|---|")
     for size in (3, 5):
         interval = IntervalKernel.from_sigma(gaussian_kernel(size), 1.0, 3)

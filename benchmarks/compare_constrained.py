@@ -1,6 +1,6 @@
 """Constrained SILC-MPC against the clipped unconstrained law on patterns where the bounds bind.
 
-All laws use the weights of seed A Table 1 test 4 (SILC-MPC, N = 2, P_N = 1)
+All laws use the weights of Afkhami et al. Table 1 test 4 (SILC-MPC, N = 2, P_N = 1)
 on the default 100x100 printer (LPV spreading, layer noise, 10 % repetitive
 model error) for 25 layers and several seeds:
 

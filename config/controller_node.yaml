@@ -4,7 +4,7 @@ controller_node:
   ros__parameters:
     rows: 48                      # px, must match the printer
     cols: 48                      # px
-    preset: test4                 # seed A Table 1: SILC-MPC N=2 P_N=1
+    preset: test4                 # Afkhami et al. Table 1: SILC-MPC N=2 P_N=1
     algorithm: ""                 # '' = the preset's law; silc_mpc_constrained for the constrained variant
     increment_nm: 150.0           # nm per layer
     max_scan_abs_nm: 1000000.0    # nm; can change while running

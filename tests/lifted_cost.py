@@ -10,7 +10,7 @@ import numpy as np
 
 
 def minimise_mpc_cost(plant: np.ndarray, q, s, r, terminal, input_um, total_error, layer_error, increment):
-    """Minimiser of seed A cost (8) with the predictions of eq. (5) and eq. (13)."""
+    """Minimiser of Afkhami et al. cost (8) with the predictions of eq. (5) and eq. (13)."""
     n = len(s)
     size = plant.shape[0]
     eye = np.eye(size)

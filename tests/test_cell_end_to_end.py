@@ -100,7 +100,7 @@ def test_cell_job_bag_metrics_and_loopback(ros_env, tmp_path):
 
 
 def test_cell_run_to_run_on_a_persistent_vertex_equals_simulate(ros_env, tmp_path):
-    """Seed B's experiment in the cell: the printer node gets the vertex as ``kernel_offset``."""
+    """Altın et al.'s experiment in the cell: the printer node gets the vertex as ``kernel_offset``."""
     from silc_ros.analysis.run_to_run import persistent_vertex, run_to_run_config
     from silc_ros.laws.presets import no_silc_design
     from silc_ros.loop.simulator import preprint_pulse_width_us

@@ -1,4 +1,4 @@
-"""Controller state, the simulation loop, the reproduction of seed A's findings, and silc-sim."""
+"""Controller state, the simulation loop, the reproduction of Afkhami et al.'s findings, and silc-sim."""
 import json
 import os
 import subprocess
@@ -67,7 +67,7 @@ def test_controller_refuses_bad_scans():
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_every_preset_learns_the_repetitive_error_on_an_lti_plant(name):
     """Noise and LPV off, 10 % repetitive error: the layer error is learned; total error too unless
-    the design weights the layer error more (test 3 lets total error drift, as seed A Fig. 4b shows)."""
+    the design weights the layer error more (test 3 lets total error drift, as Afkhami et al. Fig. 4b shows)."""
     config = SMALL.with_(noise_variance=0.0, spreading_per_nm=0.0, scan_noise_nm=0.0)
     result = simulate(preset(name), config, 25)
     layer, total = result.series("layer_error"), result.series("total_error")
@@ -80,7 +80,7 @@ def test_every_preset_learns_the_repetitive_error_on_an_lti_plant(name):
 
 
 def test_seed_a_findings_hold_on_a_few_seeds():
-    """Layer-error emphasis (test 3) vs total-error emphasis (test 1), and SILC-MPC vs SILC (seed A Fig. 4)."""
+    """Layer-error emphasis (test 3) vs total-error emphasis (test 1), and SILC-MPC vs SILC (Afkhami et al. Fig. 4)."""
     def final(name, series):
         return np.mean([simulate(preset(name), SMALL.with_(seed=s), 25).series(series)[-5:].mean() for s in range(3)])
     total = {t: final(t, "total_error") for t in ("test1", "test3", "test4")}

@@ -74,7 +74,7 @@ def test_layer_can_be_reprinted_from_state_and_seed():
 
 
 def test_first_layer_is_about_130_pm_22_nm_over_seeds():
-    """Seed A Sec. 4: pre-print input gives a first layer of about 130 ± 22 nm."""
+    """Afkhami et al. Sec. 4: pre-print input gives a first layer of about 130 ± 22 nm."""
     config = PrinterConfig(rows=32, cols=32)
     pulse = np.full(config.shape, preprint_pulse_width_us(config))
     means = []

@@ -1,4 +1,4 @@
-"""RMC analysis (seed B Sec. III-VI) against brute force on tiny lifted interval matrices."""
+"""RMC analysis (Altın et al. Sec. III-VI) against brute force on tiny lifted interval matrices."""
 import itertools
 import json
 

@@ -1,4 +1,4 @@
-"""Seed B's run-to-run experiment driver and the silc-rmc CLI."""
+"""Altın et al.'s run-to-run experiment driver and the silc-rmc CLI."""
 import json
 
 import numpy as np

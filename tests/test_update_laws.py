@@ -72,7 +72,7 @@ class _Grid:
 
 
 def test_printed_off_diagonal_sign_is_not_the_minimiser(kernel, data):
-    """Seed A eq. (10) prints -H0ᵀ(...)H0 off the diagonal; the cost gives +. Show the printed one is worse."""
+    """Afkhami et al. eq. (10) prints -H0ᵀ(...)H0 off the diagonal; the cost gives +. Show the printed one is worse."""
     weights = MpcWeights(q=[0.5, 0.5, 0.5], s=[0.02, 0.02], r=[0.01, 0.01], terminal=1.0)
     transfer = kernel_transfer(kernel, SHAPE)
     power = np.abs(transfer) ** 2
@@ -104,7 +104,7 @@ def test_ho_silc_eq7_minimises_cost4(kernel, data):
 
 
 def test_no_silc_minimises_seed_b_cost(kernel, data):
-    """NO-SILC (seed B Sec. VII-B) is HO-SILC without the total-error term, on the error of the last run."""
+    """NO-SILC (Altın et al. Sec. VII-B) is HO-SILC without the total-error term, on the error of the last run."""
     q, s, r = 1.0, 0.1, 0.05
     f, _, error, _ = data
     brute = minimise_mpc_cost(lifted_plant(kernel, SHAPE), [q, 0.0], [s], [r], 0.0, f, 0 * f, error, 0 * f)[0]

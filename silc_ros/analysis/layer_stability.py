@@ -1,7 +1,7 @@
-"""Layer-to-layer closed-loop stability of HO-SILC and SILC-MPC, per spatial frequency (beyond seed B).
+"""Layer-to-layer closed-loop stability of HO-SILC and SILC-MPC, per spatial frequency (beyond Altın et al.).
 
-Seed B (Sec. VIII) leaves the layer-to-layer problem open; seed A's laws are
-all of the form (seed A eq. 6b, :mod:`silc_ros.laws.spectral_law`)
+Altın et al. (Sec. VIII) leaves the layer-to-layer problem open; Afkhami et al.'s laws are
+all of the form (Afkhami et al. eq. 6b, :mod:`silc_ros.laws.spectral_law`)
 
     F_{l+1} = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R.
 
@@ -24,7 +24,7 @@ a 2x2 companion-like matrix per frequency (the state is minimal: ``F`` and
 solve ``λ² - tr A λ + det A = 0`` with ``tr A = 1 + L_f - (L_e + L_Δe) H`` and
 ``det A = L_f - L_Δe H``. NO-SILC (``L_e = 0``) has the eigenvalues
 ``T_o = L_f - L_Δe H`` and ``1``: its layer error converges but the total error
-integrates (the drift seed A Sec. 3 describes).
+integrates (the drift Afkhami et al. Sec. 3 describes).
 
 Rates. For ``ρ(A) < 1`` the layer error ``ΔE_l`` converges to 0 and ``E_l`` to
 ``E* = ((1 - L_f) F* - L_r R)/L_e`` with ``F* = R/H`` geometrically, as

@@ -1,17 +1,17 @@
-"""Robust monotonic convergence (RMC) of first-order SILC on an interval plant, seed B Sec. III-VI.
+"""Robust monotonic convergence (RMC) of first-order SILC on an interval plant, Altın et al. Sec. III-VI.
 
-Interval plant (seed B Sec. III-A). Every droplet's kernel lies, tap by tap,
+Interval plant (Altın et al. Sec. III-A). Every droplet's kernel lies, tap by tap,
 in spatially invariant bounds ``h̲(a, b) ≤ h(a, b) ≤ h̄(a, b)`` (nm of height
 per µm of input ``f``); lifted, ``H̲ ≼ H ≼ H̄`` with ``H̲, H̄`` BCCB. The design
 plant is the centre ``H_o = (H̲ + H̄)/2`` and the uncertainty the radius
-``H_r = (H̄ - H̲)/2``. Seed B Sec. VII-A takes ``h̲, h̄ = h0 ∓ aσ`` with one
+``H_r = (H̄ - H̲)/2``. Altın et al. Sec. VII-A takes ``h̲, h̄ = h0 ∓ aσ`` with one
 per-tap standard deviation ``σ`` and ``a = 1, 2, 3``.
 
 Uncertainty size (Prop. 3): ``r_int = ‖H_r‖₁ = ‖H_r‖₂ = ‖H_r‖∞`` = the l1 norm
 of the tap radii ``Σ (h̄ - h̲)/2``.
 
 For BCCB ``L_f, L_e`` (first-order law ``F_{j+1} = L_f F_j + L_e E_j``, eq. 4),
-everything reduces to the DFT (seed B Sec. II-C, property 2: the induced
+everything reduces to the DFT (Altın et al. Sec. II-C, property 2: the induced
 2-norm of a BCCB matrix is the max modulus of its DFT):
 
 - ``T_o = L_f - L_e H_o``; nominal monotonic convergence iff ``‖T_o‖∞ < 1``;
@@ -37,7 +37,7 @@ that are real rational functions of ``H`` and ``H*`` are Hermitian, so the max
 over the half spectrum equals the max over the full one; means over the full
 spectrum use :func:`half_spectrum_weights`.
 
-Beyond seed B, :func:`bccb_stability_radius` gives the exact radius for
+Beyond Altın et al., :func:`bccb_stability_radius` gives the exact radius for
 *spatially invariant* (BCCB) complex perturbations, ``min (1 - |T_o|)/|L_e|``
 (frequency by frequency), which shows how much of eq. (11)'s conservatism comes
 from taking the two maxima at different frequencies, and
@@ -58,11 +58,11 @@ from ..model.kernels import kernel_transfer, validate_kernel
 #: Default per-tap standard deviation σ of the identified kernel, nm per µm of input.
 #: For the default 5x5 kernel (taps sum to 150 nm/µm, peak 45.5 nm/µm) this is 2.2 % of the
 #: peak tap; r_int = 25·aσ = 25, 50, 75 nm/µm (1/6, 1/3, 1/2 of the DC gain) for a = 1, 2, 3,
-#: and, as in seed B Fig. 3d, the lower bound h0 - aσ is negative only on the kernel's outer
+#: and, as in Altın et al. Fig. 3d, the lower bound h0 - aσ is negative only on the kernel's outer
 #: ring (taps below 1.3 nm/µm), the 3x3 core stays positive up to 3σ.
 DEFAULT_TAP_SIGMA_NM_PER_UM = 1.0
 
-#: The bound levels a of seed B Sec. VII-A (68.2 %, 95.4 %, 99.6 % of identified responses).
+#: The bound levels a of Altın et al. Sec. VII-A (68.2 %, 95.4 %, 99.6 % of identified responses).
 SIGMA_LEVELS = (1, 2, 3)
 
 
@@ -88,13 +88,13 @@ def spectral_norm_of_map(spectrum: np.ndarray, shape: tuple[int, int]) -> np.nda
 # -- the interval plant ------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class IntervalKernel:
-    """Spatially invariant tap bounds ``h̲ ≤ h ≤ h̄`` of the droplet kernel (nm/µm), seed B Sec. III-A.
+    """Spatially invariant tap bounds ``h̲ ≤ h ≤ h̄`` of the droplet kernel (nm/µm), Altın et al. Sec. III-A.
 
     Attributes
     ----------
     lower, upper : ndarray
         ``h̲`` and ``h̄``, odd 2-D shape, ``lower ≤ upper`` elementwise. The lower
-        bound may be negative (seed B Fig. 3d, 3σ): the bounds are a statistical
+        bound may be negative (Altın et al. Fig. 3d, 3σ): the bounds are a statistical
         statement, the printer itself never deposits negative material.
     label : str
         Where the bounds come from, e.g. ``"h0 ± 2σ, σ = 1 nm/µm"``.
@@ -121,7 +121,7 @@ class IntervalKernel:
     @classmethod
     def from_sigma(cls, kernel: np.ndarray, sigma: float = DEFAULT_TAP_SIGMA_NM_PER_UM, level: float = 1.0
                    ) -> "IntervalKernel":
-        """``h̲, h̄ = h0 ∓ aσ`` on every tap (seed B Sec. VII-A), ``a = level``."""
+        """``h̲, h̄ = h0 ∓ aσ`` on every tap (Altın et al. Sec. VII-A), ``a = level``."""
         kernel = validate_kernel(kernel, "nominal kernel h0")
         if not (np.isfinite(sigma) and sigma >= 0 and np.isfinite(level) and level >= 0):
             raise ValueError(f"sigma and level must be finite and nonnegative, got {sigma!r}, {level!r}")
@@ -152,7 +152,7 @@ class IntervalKernel:
 
     @property
     def r_int(self) -> float:
-        """``r_int = ‖H_r‖₁ = Σ h_r`` in nm/µm (seed B Prop. 3)."""
+        """``r_int = ‖H_r‖₁ = Σ h_r`` in nm/µm (Altın et al. Prop. 3)."""
         return float(self.radius.sum())
 
     @property
@@ -177,7 +177,7 @@ def radius_matrix_norms(radius: np.ndarray, shape: tuple[int, int]) -> dict[str,
 
     Computed without lifting: every column and row of a BCCB matrix holds the
     taps once, so ``‖H_r‖₁ = ‖H_r‖∞ = Σ |h_r|``; ``‖H_r‖₂ = max |H_r(u, v)|``
-    (seed B Sec. II-C, property 2). For ``h_r ≥ 0`` all three equal ``r_int``.
+    (Altın et al. Sec. II-C, property 2). For ``h_r ≥ 0`` all three equal ``r_int``.
     """
     radius = np.asarray(radius, dtype=float)
     column_sum = float(np.abs(radius).sum())
@@ -187,7 +187,7 @@ def radius_matrix_norms(radius: np.ndarray, shape: tuple[int, int]) -> dict[str,
 # -- RMC figures of one law --------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class RmcAnalysis:
-    """RMC figures of one first-order law on one interval plant (seed B Theorem 1, Sec. IV-VI).
+    """RMC figures of one first-order law on one interval plant (Altın et al. Theorem 1, Sec. IV-VI).
 
     Array attributes are on the half spectrum; scalars as documented in the module.
     """
@@ -300,7 +300,7 @@ def bccb_stability_radius(closed_loop: np.ndarray, error_filter: np.ndarray) -> 
 
 def iid_interval_mean_square_gain(closed_loop: np.ndarray, error_filter: np.ndarray, shape: tuple[int, int],
                                   halfwidth: float, taps: int) -> float:
-    """Mean-square loop gain of the simulator's interval noise (beyond seed B).
+    """Mean-square loop gain of the simulator's interval noise (beyond Altın et al.).
 
     With every droplet's taps drawn independently and uniformly in
     ``h0 ± halfwidth`` at every iteration (``PrinterConfig(noise_mode="interval")``),
@@ -327,7 +327,7 @@ def design_rmc(design: ControllerDesign, interval: IntervalKernel, shape: tuple[
     """RMC figures of a first-order design on the interval plant, with the filters the controller runs.
 
     The law is built by :meth:`ControllerDesign.build_law` on the centre kernel
-    (seed B designs on ``H_o``), so the design-cost normalisation is the
+    (Altın et al. designs on ``H_o``), so the design-cost normalisation is the
     simulator's. Only first-order laws on the layer error (NO-SILC) are covered by
     Theorem 1; higher-order laws are analysed by :mod:`silc_ros.analysis.layer_stability`.
     """
@@ -340,14 +340,14 @@ def design_rmc(design: ControllerDesign, interval: IntervalKernel, shape: tuple[
 
 
 def no_silc_rmc(interval: IntervalKernel, q: float, s: float, r: float, shape: tuple[int, int]) -> RmcAnalysis:
-    """:func:`design_rmc` for NO-SILC with weights ``q, s, r`` (seed B Sec. VII-B)."""
+    """:func:`design_rmc` for NO-SILC with weights ``q, s, r`` (Altın et al. Sec. VII-B)."""
     return design_rmc(no_silc_design(q, s, r), interval, shape)
 
 
-# -- the design-space map of seed B Fig. 4a ------------------------------------------------------
+# -- the design-space map of Altın et al. Fig. 4a ------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class RmcMap:
-    """NO-SILC RMC figures over an ``r x s`` grid of weights (seed B Fig. 4a), ``q`` fixed.
+    """NO-SILC RMC figures over an ``r x s`` grid of weights (Altın et al. Fig. 4a), ``q`` fixed.
 
     ``norm_closed_loop``, ``norm_error_filter`` (µm/nm) and ``r_max`` (nm/µm) have
     shape ``(len(r_values), len(s_values))``.
@@ -408,7 +408,7 @@ def rmc_map(interval: IntervalKernel, shape: tuple[int, int], r_values: np.ndarr
 
 def rmc_map_broadcast(interval: IntervalKernel, shape: tuple[int, int], r_values: np.ndarray,
                       s_values: np.ndarray, q: float = 1.0, chunk: int = 2 ** 22) -> RmcMap:
-    """Reference for :func:`rmc_map`: the NO-SILC filter formulas (seed B Sec. VII-B) evaluated for
+    """Reference for :func:`rmc_map`: the NO-SILC filter formulas (Altın et al. Sec. VII-B) evaluated for
     every design at every distinct modulus by broadcasting, without the closed-form reduction of
     :func:`rmc_map`, in chunks of about ``chunk`` design-frequency pairs.
     """
@@ -445,7 +445,7 @@ def _weight_grid(r_values: np.ndarray, s_values: np.ndarray) -> tuple[np.ndarray
 
 
 def log_weight_grid(points: int = 201, low: float = 1e-10, high: float = 1e10) -> np.ndarray:
-    """``points`` log-spaced weights in ``[low, high]`` (seed B Sec. VII-B sweeps 1e-10 … 1e10)."""
+    """``points`` log-spaced weights in ``[low, high]`` (Altın et al. Sec. VII-B sweeps 1e-10 … 1e10)."""
     if points < 2 or not (0 < low < high):
         raise ValueError("need points >= 2 and 0 < low < high")
     return np.logspace(np.log10(low), np.log10(high), points)
@@ -454,7 +454,7 @@ def log_weight_grid(points: int = 201, low: float = 1e-10, high: float = 1e10) -
 def plot_rmc_map(maps: dict[float, tuple[RmcMap, float]], path: str | Path,
                  designs: dict[str, tuple[float, float]] | None = None, title: str = "",
                  window: tuple[float, float] = (1e-5, 1e5)) -> Path:
-    """Seed B Fig. 4a: where Theorem 1 holds in the ``(s, r)`` plane, one boundary per bound level.
+    """Altın et al. Fig. 4a: where Theorem 1 holds in the ``(s, r)`` plane, one boundary per bound level.
 
     Parameters
     ----------
@@ -463,7 +463,7 @@ def plot_rmc_map(maps: dict[float, tuple[RmcMap, float]], path: str | Path,
     designs : dict, optional
         ``{label: (s, r)}`` designs overlaid as crosses.
     window : (float, float)
-        Axis range of both weights (seed B shows 1e-5 … 1e5).
+        Axis range of both weights (Altın et al. shows 1e-5 … 1e5).
     """
     import matplotlib
 

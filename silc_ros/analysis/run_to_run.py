@@ -1,18 +1,18 @@
-"""Seed B's run-to-run experiment (Sec. VII-C, Fig. 4b) on the emulated printer.
+"""Altın et al.'s run-to-run experiment (Sec. VII-C, Fig. 4b) on the emulated printer.
 
 Every iteration prints one layer on a fresh substrate
 (``PrinterConfig(run_to_run=True)``), every droplet's kernel drawn uniformly
 within the interval bounds ``h0 ± aσ``, independently over space and iteration
 (``noise_mode="interval"``, ``interval_halfwidth = aσ``), and the controller
 runs first-order NO-SILC on the iteration's error with the pulse widths
-saturated to the printer limits (seed B eq. 8, Prop. 2).
+saturated to the printer limits (Altın et al. eq. 8, Prop. 2).
 
 So that the printed kernel really lies within the bounds, the experiment
 turns off the model errors that would leave them: the repetitive gain error
 (``repetitive_error = 0``) and the topography-dependent spreading
 (``spreading_per_nm = 0``). The substrate roughness and the AFM scan noise stay:
 they are the iteration-invariant and iteration-varying disturbances ``d`` of
-seed B eq. (6). Designs are built exactly as the simulator builds them
+Altın et al. eq. (6). Designs are built exactly as the simulator builds them
 (:meth:`~silc_ros.laws.presets.ControllerDesign.build_law`), so the weights act on
 the cost-normalised plant.
 
@@ -31,11 +31,11 @@ Two plants (``plant=``):
 - ``"vertex"``: a persistent (iteration-invariant, BCCB) error plus i.i.d.
   variation, ``h = h_v + U(±bσ)`` with ``h_v`` the worst vertex of
   ``h0 ± (a - b)σ`` (:func:`silc_ros.analysis.worst_vertex.worst_vertex`) for a target
-  design (seed B's far design by default), so every printed kernel stays in
+  design (Altın et al.'s far design by default), so every printed kernel stays in
   ``h0 ± aσ``. One printer, the same ``h_v``, for every design. On it the
   unsaturated loop's error grows iff ``ρ(T_v) = max_k |T_o - L_e ΔH_v| > 1``
   (eq. V1), by ``ρ(T_v)`` per iteration; the table gives ``ρ(T_v)`` beside the
-  measured growth. This is the plant seed B's Theorem 1 guards against: a real
+  measured growth. This is the plant Altın et al.'s Theorem 1 guards against: a real
   printer's kernel differs from the identified ``h0`` in a repeatable way.
 """
 from __future__ import annotations
@@ -54,9 +54,9 @@ from .layer_stability import fitted_rate
 from .rmc import DEFAULT_TAP_SIGMA_NM_PER_UM, SIGMA_LEVELS, IntervalKernel, design_rmc, iid_interval_mean_square_gain
 from .worst_vertex import WorstVertex, iteration_map_moduli, worst_vertex
 
-#: Seed B Fig. 4b style design set for the default kernel and σ (q = 1): (label, s, r). At 1σ
+#: Altın et al. Fig. 4b style design set for the default kernel and σ (q = 1): (label, s, r). At 1σ
 #: (r_int = 25 nm/µm) two are well inside the RMC region, three just inside (r_max 26-53 nm/µm),
-#: three just outside (r_max 16-19 nm/µm) and the last is seed B's far-outside design (r_max 2.2).
+#: three just outside (r_max 16-19 nm/µm) and the last is Altın et al.'s far-outside design (r_max 2.2).
 DEFAULT_DESIGNS: tuple[tuple[str, float, float], ...] = (
     ("inside s=1e-1 r=1e-1", 1e-1, 1e-1),
     ("inside s=1e-2 r=1e-3", 1e-2, 1e-3),
@@ -69,11 +69,11 @@ DEFAULT_DESIGNS: tuple[tuple[str, float, float], ...] = (
     ("far s=1e-4 r=1e-2", 1e-4, 1e-2),
 )
 
-#: Seed B's far-outside design ``(s, r)`` (q = 1), Sec. VII-C.
+#: Altın et al.'s far-outside design ``(s, r)`` (q = 1), Sec. VII-C.
 FAR_DESIGN = (1e-4, 1e-2)
 
 #: The Fig. 4b set for the persistent-vertex plant, framed on the 3σ bounds (r_int = 75 nm/µm), as
-#: seed B's: three designs inside the RMC region (r_max 741, 191, 95 nm/µm), six logarithmically near
+#: Altın et al.'s: three designs inside the RMC region (r_max 741, 191, 95 nm/µm), six logarithmically near
 #: its boundary (r_max 82, 73, 53, 41, 37, 34) and the far-outside design (r_max 2.2).
 VERTEX_DESIGNS: tuple[tuple[str, float, float], ...] = (
     ("inside s=1e-1 r=1e-1", 1e-1, 1e-1),
@@ -111,7 +111,7 @@ def mode_amplitudes(result: SimulationResult, reference_increment_nm: float, bin
     """``|E_j(k)|`` per iteration at one half-spectrum bin, from the kept scans of a run-to-run simulation.
 
     ``e_j = Δg_d - (s_j - s_0)`` is the layer error the controller sees (every
-    iteration starts from the same substrate scan ``s_0``, seed B eq. 6).
+    iteration starts from the same substrate scan ``s_0``, Altın et al. eq. 6).
     """
     scans = np.asarray(result.scans_nm, dtype=float)
     errors = reference_increment_nm - (scans - result.initial_scan_nm)
@@ -287,7 +287,7 @@ def format_table(result: RunToRunResult) -> str:
 
 
 def plot_run_to_run(result: RunToRunResult, path: str | Path, title: str = "") -> Path:
-    """Seed B Fig. 4b: normalised error norm vs iteration, one line per design (seed mean, band = min..max)."""
+    """Altın et al. Fig. 4b: normalised error norm vs iteration, one line per design (seed mean, band = min..max)."""
     import matplotlib
 
     matplotlib.use("Agg")

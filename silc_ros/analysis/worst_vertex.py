@@ -1,12 +1,12 @@
 """The worst spatially invariant member of an interval plant: exact, by the zonotope's support function.
 
-Beyond seed B. Theorem 1 (``r_int ≤ r_max``) is a *sufficient* condition that
-covers every member of the interval set ``h̲ ≤ h ≤ h̄`` (seed B Sec. III-A),
+Beyond Altın et al.. Theorem 1 (``r_int ≤ r_max``) is a *sufficient* condition that
+covers every member of the interval set ``h̲ ≤ h ≤ h̄`` (Altın et al. Sec. III-A),
 spatially and iteration varying. For the members that are the same at every
 droplet and every iteration (a persistent, BCCB plant ``H = H_o + ΔH``, the
 "repetitive model error" of a real printer) the question has an exact answer.
-With a first-order law ``F_{j+1} = L_f F_j + L_e E_j`` (seed B eq. 4) the
-iteration map ``T = L_f - L_e H`` is BCCB, so (seed B Sec. II-C, property 2)
+With a first-order law ``F_{j+1} = L_f F_j + L_e E_j`` (Altın et al. eq. 4) the
+iteration map ``T = L_f - L_e H`` is BCCB, so (Altın et al. Sec. II-C, property 2)
 
     ‖T‖₂ = ρ(T) = max_k |T_o(k) - L_e(k) ΔH(k)|,     T_o = L_f - L_e H_o,     (V1)
 
@@ -25,7 +25,7 @@ the inner maximum is the vertex
 (V2) is constant on the arcs between the ``2K`` breakpoints
 ``φ = arg w_ab ± π/2`` (``K`` taps), so evaluating (V2) at each arc's midpoint
 and taking the largest ``|T(k)|`` gives the exact maximum over the whole
-interval set at bin ``k`` (attained at a vertex, as in seed B Prop. 1). The
+interval set at bin ``k`` (attained at a vertex, as in Altın et al. Prop. 1). The
 largest over bins is the exact worst-case spectral radius over all BCCB
 members, and its maximising vertex is a kernel of the set:
 ``h_v = h_o + δ``. Cost: ``O(bins · K²)`` instead of ``2^K`` vertices (about 0.05 s

@@ -134,7 +134,7 @@ class SupervisorOptions:
             if not 0 <= self.build < self.builds:
                 raise ValueError(f"build {self.build} of a campaign of {self.builds} builds")
             if self.run_to_run:
-                raise ValueError("a campaign prints whole builds; run_to_run is seed B's one-layer mode")
+                raise ValueError("a campaign prints whole builds; run_to_run is Altın et al.'s one-layer mode")
         elif self.build or self.builds:
             raise ValueError("build and builds need a campaign")
 

@@ -2,7 +2,7 @@
 
 A print campaign prints the same part (same reference ``g_d``, same number of
 layers ``L``) in builds ``k = 1, 2, ...`` on fresh substrates. Within a build the
-layer-to-layer law (HO-SILC, SILC-MPC, constrained SILC-MPC; seed A eq. 6b)
+layer-to-layer law (HO-SILC, SILC-MPC, constrained SILC-MPC; Afkhami et al. eq. 6b)
 runs unchanged; across builds this module learns, for every layer ``l``, a
 feed-forward input correction ``u_l`` (µm) that is added to the law's proposal
 *before* the bounds are applied::

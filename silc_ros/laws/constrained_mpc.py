@@ -1,9 +1,9 @@
 """Input-constrained receding-horizon SILC-MPC (bounded, nonnegative pulse widths).
 
-Seed A's conclusion names non-negativity constraints on the input as future
-work; seed B Sec. III-D lists why additive manufacturing is a constrained
+Afkhami et al.'s conclusion names non-negativity constraints on the input as future
+work; Altın et al. Sec. III-D lists why additive manufacturing is a constrained
 problem (material is only added, ``f ≥ 0``; the actuator saturates). The
-unconstrained laws clip their output (seed B eq. 8), which is optimal only
+unconstrained laws clip their output (Altın et al. eq. 8), which is optimal only
 while nothing clips. Here the bounds are part of the SILC-MPC problem:
 
     minimise  J(f_{l+1}, ..., f_{l+N})          (cost (8), see :mod:`silc_ros.laws.silc_mpc`)
@@ -423,7 +423,7 @@ class WeightedHorizonSolver:
     transfer : ndarray
         ``H0(u, v)`` (half spectrum) in the units the weights see.
     weights : MpcWeights
-        ``q, s, r, P_N`` of seed A eq. (8).
+        ``q, s, r, P_N`` of Afkhami et al. eq. (8).
     error_weight_map : ndarray
         ``W(x, y) >= 0`` on the grid.
     grid : SpectralGrid
@@ -576,7 +576,7 @@ class ConstrainedSilcMpcLaw:
         Nominal ``H0(u, v)`` on the half spectrum, as the weights see it
         (scaled to the design unit when built through :mod:`silc_ros.laws.presets`).
     weights : MpcWeights
-        ``q, s, r, P_N`` of seed A eq. (8).
+        ``q, s, r, P_N`` of Afkhami et al. eq. (8).
     input_limits_um : (float, float), optional
         ``(f_min, f_max)``; default from ``PulseCalibration()``.
     upper_bound_um : ndarray, optional
@@ -816,7 +816,7 @@ def constrained_design(weights: MpcWeights, calibration: PulseCalibration | None
     Parameters
     ----------
     weights : MpcWeights
-        ``q, s, r, P_N`` of seed A eq. (8).
+        ``q, s, r, P_N`` of Afkhami et al. eq. (8).
     calibration : PulseCalibration, optional
         Source of ``(f_min, f_max)`` (default ``PulseCalibration()``).
     upper_bound_um : ndarray, optional

@@ -8,7 +8,7 @@ same words.
 
 Rules
 -----
-* A preset (seed A Table 1, ``test1`` … ``test6``) or explicit weights
+* A preset (Afkhami et al. Table 1, ``test1`` … ``test6``) or explicit weights
   ``q, s, r`` (all three), not both; with neither, ``test4``.
 * ``algorithm`` chooses the law for explicit weights. With a preset it may
   only restate the preset's law, or ask for the constrained variant of a
@@ -48,7 +48,7 @@ def _floats(name: str, values) -> tuple[float, ...] | None:
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class DesignOptions:
-    """A user's choice of update law (dimensionless weights of seed A eq. 8; see the module docstring).
+    """A user's choice of update law (dimensionless weights of Afkhami et al. eq. 8; see the module docstring).
 
     Attributes
     ----------

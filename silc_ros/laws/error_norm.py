@@ -1,6 +1,6 @@
 """Error norm of the weighted constrained SILC-MPC: a spatial weight plus a film-roughness term.
 
-Every predicted error ``e`` of cost (8) (seed A eq. 8) is measured in
+Every predicted error ``e`` of cost (8) (Afkhami et al. eq. 8) is measured in
 
     ‖e‖²_Q = Σ_{x,y} W(x, y) e(x, y)²  +  λ_ρ Σ_{(x,y) ∈ film} (e(x, y) − ē_film)²,
     Q = diag(W) + λ_ρ C_film,     C_film = diag(1_film) − 1_film 1_filmᵀ / n_film          (R1)

@@ -1,11 +1,11 @@
-"""Higher-order SILC (HO-SILC) on layer and total error, seed A Sec. 3.1.
+"""Higher-order SILC (HO-SILC) on layer and total error, Afkhami et al. Sec. 3.1.
 
-Cost (seed A eq. 4), with ``Q_Δe = q_Δe I``, ``Q_1 = q_1 I``, ``S_1 = s_1 I``,
+Cost (Afkhami et al. eq. 4), with ``Q_Δe = q_Δe I``, ``Q_1 = q_1 I``, ``S_1 = s_1 I``,
 ``R_1 = r_1 I``:
 
     J = q_Δe |Δe_{l+1}|² + q_1 |e_{l+1}|² + s_1 |f_{l+1}|² + r_1 |f_{l+1} - f_l|²
 
-with the prediction of seed A eq. (5): the next layer sees the same
+with the prediction of Afkhami et al. eq. (5): the next layer sees the same
 disturbance as the last one, ``Δe_{l+1} = Δe_l + H0 f_l - H0 f_{l+1}`` and
 ``e_{l+1} = e_l + Δe_{l+1}``. Setting the gradient to zero gives
 ``F_{l+1} = L_f F_l + L_e E_l + L_Δe ΔE_l`` (eq. 6b) with (eq. 7)
@@ -27,7 +27,7 @@ from .spectral_law import SpectralLaw
 
 def ho_silc_filters(transfer: np.ndarray, q_layer: float, q_total: float, s: float, r: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """HO-SILC filters ``(L_f, L_e, L_Δe)`` of seed A eq. (7).
+    """HO-SILC filters ``(L_f, L_e, L_Δe)`` of Afkhami et al. eq. (7).
 
     Parameters
     ----------

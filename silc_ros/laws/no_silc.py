@@ -1,4 +1,4 @@
-"""First-order norm-optimal SILC (NO-SILC), seed B Sec. VII-B.
+"""First-order norm-optimal SILC (NO-SILC), Altın et al. Sec. VII-B.
 
 Minimises, at every iteration and spatial frequency,
 
@@ -12,7 +12,7 @@ has the filters
 
 In layer-to-layer printing the error a first-order law learns from is the
 layer error ``Δe`` (the increment the layer missed); in the run-to-run mode of
-seed B Sec. VII (one layer on a fresh substrate per iteration) it is the
+Altın et al. Sec. VII (one layer on a fresh substrate per iteration) it is the
 layer's whole error, which is the same thing.
 """
 from __future__ import annotations
@@ -38,7 +38,7 @@ def no_silc_filters(transfer: np.ndarray, q: float, s: float, r: float) -> tuple
     transfer : ndarray
         ``H0(u, v)`` (any shape; usually the ``rfft2`` half spectrum).
     q, s, r : float
-        Error, input and input-change weights (seed B Sec. VII-B).
+        Error, input and input-change weights (Altın et al. Sec. VII-B).
     """
     check_weights(q=q, s=s, r=r)
     if s + r <= 0 and np.any(transfer == 0):

@@ -1,12 +1,12 @@
-"""Controller designs: the three update laws and the presets of seed A Table 1.
+"""Controller designs: the three update laws and the presets of Afkhami et al. Table 1.
 
-Every design is stored as SILC-MPC weights (seed A Sec. 4 vectors
+Every design is stored as SILC-MPC weights (Afkhami et al. Sec. 4 vectors
 ``q = [q_Δe, q_1, ..., q_N]``, ``s = [s_1..s_N]``, ``r = [r_1..r_N]`` and ``P_N``):
 
-- ``no_silc``: first-order NO-SILC on the layer error (seed B Sec. VII-B),
+- ``no_silc``: first-order NO-SILC on the layer error (Altın et al. Sec. VII-B),
   ``q = [q, 0]``, ``s = [s]``, ``r = [r]``;
-- ``ho_silc``: HO-SILC (seed A eq. 4-7), ``q = [q_Δe, q_1]``;
-- ``silc_mpc``: SILC-MPC (seed A eq. 8-13), horizon ``N_mpc = len(s)``;
+- ``ho_silc``: HO-SILC (Afkhami et al. eq. 4-7), ``q = [q_Δe, q_1]``;
+- ``silc_mpc``: SILC-MPC (Afkhami et al. eq. 8-13), horizon ``N_mpc = len(s)``;
 - ``silc_mpc_constrained``: the same cost minimised under the input bounds
   (:class:`silc_ros.laws.constrained_mpc.ConstrainedDesign`, a subclass).
 
@@ -15,7 +15,7 @@ Units of the weights. The costs are posed in micrometres: errors ``e``,
 µm (cube root of the droplet volume in fL), so the nominal plant enters as
 ``H0 / 1000`` (µm per µm; 0.15 at DC with the default kernel). With these
 units the weights of Table 1 (‖q‖ = 1, ‖s‖ = 0.03, ‖r‖ = 0.01) balance
-tracking against input effort the way seed A describes; in nm the error
+tracking against input effort the way Afkhami et al. describes; in nm the error
 weights would be 10⁶ times larger and every law would be an unregularised
 plant inverse. :meth:`ControllerDesign.build_law` designs on ``H0`` in µm/µm
 and converts the filters back to nm errors.
@@ -85,7 +85,7 @@ def _table1(horizon: int, terminal: float) -> MpcWeights:
                       r=0.01 * np.ones(horizon) / np.sqrt(horizon), terminal=terminal)
 
 
-#: Seed A Table 1: ‖q‖ = 1, ‖s‖ = 0.03, ‖r‖ = 0.01.
+#: Afkhami et al. Table 1: ‖q‖ = 1, ‖s‖ = 0.03, ‖r‖ = 0.01.
 PRESETS: dict[str, ControllerDesign] = {
     "test1": ControllerDesign("ho_silc", MpcWeights(q=np.array([1, 5]) / np.sqrt(26), s=(0.03,), r=(0.01,)),
                               "test 1: SILC q=[1,5]/sqrt(26)"),

@@ -1,6 +1,6 @@
 """What an update law is: the interfaces the controller, the nodes and the designs rely on.
 
-Every law maps the last layer's data to the next input (seed A eq. 6b and its
+Every law maps the last layer's data to the next input (Afkhami et al. eq. 6b and its
 constrained variant)::
 
     f_{l+1} = law(F_l, E_l, ΔE_l, R)        F, E, ΔE, R: rfft2 spectra of f_l (µm), e_l, Δe_l, Δg_d (nm)

@@ -1,6 +1,6 @@
 """Receding-horizon SILC-MPC with terminal cost, solved per spatial frequency.
 
-Cost (seed A eq. 8), horizon ``N = N_mpc``, inputs ``f_1..f_N`` standing for
+Cost (Afkhami et al. eq. 8), horizon ``N = N_mpc``, inputs ``f_1..f_N`` standing for
 ``f_{l+1}..f_{l+N}``, known ``f_0 = f_l``, ``e_l``, ``Δe_l`` and the desired
 increment ``r = Δg_d``:
 
@@ -12,7 +12,7 @@ with the predictions the paper uses: eq. (5) for the ILC part,
 ``Δe_{l+1} = d - H0 f_1`` and ``e_{l+1} = e_l + d - H0 f_1`` where
 ``d = Δe_l + H0 f_l``, and eq. (13) for the MPC part,
 ``e_{l+j} = e_l + j r - H0 Σ_{n<=j} f_n``. ``q = [q_Δe, q_1, ..., q_N]``,
-``s = [s_1..s_N]``, ``r = [r_1..r_N]`` as in seed A Table 1.
+``s = [s_1..s_N]``, ``r = [r_1..r_N]`` as in Afkhami et al. Table 1.
 
 Setting the gradient to zero gives ``X f + Z u_ILC + Y = 0`` (eq. 9). Every
 block of X, Z, Y is BCCB, so per spatial frequency ``(u, v)`` this is an
@@ -45,7 +45,7 @@ spectrum: ``F_{l+1} = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R``, with
     L_e = Σ_i w_i H0* (Σ_{j>=i} q_j + P_N),
     L_r = Σ_i w_i H0* (Σ_{j>=max(i,2)} j q_j + N P_N).
 
-This is the DFT reformulation that seed A names as future work: a layer update
+This is the DFT reformulation that Afkhami et al. name as future work: a layer update
 costs a few FFTs instead of inverting an ``MN·N_mpc`` square matrix.
 """
 from __future__ import annotations
@@ -60,7 +60,7 @@ from .spectral_law import SpectralLaw
 
 @dataclass(frozen=True)
 class MpcWeights:
-    """Weights of seed A eq. (8): ``q`` (N+1 values), ``s`` and ``r`` (N each), terminal ``P_N``."""
+    """Weights of Afkhami et al. eq. (8): ``q`` (N+1 values), ``s`` and ``r`` (N each), terminal ``P_N``."""
 
     q: tuple[float, ...]
     s: tuple[float, ...]
@@ -99,7 +99,7 @@ def horizon_gains(weights: MpcWeights) -> tuple[np.ndarray, np.ndarray, np.ndarr
     - ``total_i = Σ_{j>=i} q_j + P_N``: gain of ``e_l`` in row ``i`` (``Z_{i,e}``);
     - ``reference_i = Σ_{j>=max(i,2)} j q_j + N P_N``: gain of ``r`` in row ``i`` (``Y_i``).
 
-    ``q`` is indexed as in seed A: ``q[0] = q_Δe``, ``q[j] = q_j``.
+    ``q`` is indexed as in Afkhami et al.: ``q[0] = q_Δe``, ``q[j] = q_j``.
     """
     q = np.asarray(weights.q)
     n = weights.horizon
@@ -144,7 +144,7 @@ def silc_mpc_law(transfer: np.ndarray, weights: MpcWeights) -> SpectralLaw:
     transfer : ndarray
         Nominal ``H0(u, v)`` (half spectrum).
     weights : MpcWeights
-        ``q, s, r, P_N`` of seed A eq. (8).
+        ``q, s, r, P_N`` of Afkhami et al. eq. (8).
     """
     q = np.asarray(weights.q)
     power = np.abs(transfer) ** 2

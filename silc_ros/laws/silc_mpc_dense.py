@@ -1,13 +1,13 @@
-"""Dense lifted SILC-MPC reference solver (seed A eq. 9-12), for small grids only.
+"""Dense lifted SILC-MPC reference solver (Afkhami et al. eq. 9-12), for small grids only.
 
 Builds the lifted plant matrix ``H0`` (BCCB, ``MN x MN``, row-major
-vectorisation ``V(p) = vec(pᵀ)`` as in seed B Sec. II-A) and the block
+vectorisation ``V(p) = vec(pᵀ)`` as in Altın et al. Sec. II-A) and the block
 matrices ``X`` (``MN·N x MN·N``), ``Z`` (``MN·N x 3MN``) and ``Y`` of eq. (9)
 with the blocks derived from cost (8) (see :mod:`silc_ros.laws.silc_mpc` for the
 blocks and where they differ from the printed eq. 10-12), then solves
 ``X f* = -(Z u_ILC + Y)`` with ``u_ILC = [e_l, f_l, Δe_l]``.
 
-This is what seed A computes (1.22 s to 20.9 s per layer at 100 x 100 in
+This is what Afkhami et al. computes (1.22 s to 20.9 s per layer at 100 x 100 in
 Table 1). It exists to check the per-frequency fast path; it refuses grids
 whose lifted system would not fit comfortably in memory.
 """
@@ -43,7 +43,7 @@ def check_dense_size(shape: tuple[int, int], horizon: int) -> None:
 
 
 class DenseSilcMpc:
-    """Lifted ``X, Z, Y`` of seed A eq. (9) on a small grid, solved densely.
+    """Lifted ``X, Z, Y`` of Afkhami et al. eq. (9) on a small grid, solved densely.
 
     Parameters
     ----------

@@ -3,12 +3,12 @@
 Every law of this package (NO-SILC, HO-SILC, receding-horizon SILC-MPC) is,
 on the nominal plant ``H0``, a linear map of the last layer's data:
 
-    F_{l+1}(u,v) = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R          (seed A eq. 6b)
+    F_{l+1}(u,v) = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R          (Afkhami et al. eq. 6b)
 
 with ``F, E, ΔE, R`` the 2-D DFTs of the input ``f_l`` (µm), the total error
 ``e_l`` (nm), the layer error ``Δe_l`` (nm) and the desired layer increment
 ``r = Δg_d`` (nm). ``L_r`` is zero for NO-SILC and HO-SILC; SILC-MPC's
-forward prediction of future layers (seed A eq. 13) gives it a feedforward
+forward prediction of future layers (Afkhami et al. eq. 13) gives it a feedforward
 term. Filters are stored on the ``rfft2`` half spectrum.
 
 :meth:`SpectralLaw.apply_to_scan` is the controller's path: it forms ``E_l`` and ``ΔE_l`` from the

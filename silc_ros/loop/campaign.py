@@ -101,7 +101,7 @@ class CampaignLaw:
     def __init__(self, design: ControllerDesign, config: PrinterConfig, reference: Reference, layers: int,
                  options: LpvBuildToBuildOptions | BuildToBuildOptions | None = None) -> None:
         if config.run_to_run:
-            raise ValueError("build-to-build campaigns print whole builds; run_to_run is seed B's one-layer mode")
+            raise ValueError("build-to-build campaigns print whole builds; run_to_run is Altın et al.'s one-layer mode")
         transfer = kernel_transfer(config.kernel, config.shape)
         inner = design.build_law(transfer)
         self.design = design

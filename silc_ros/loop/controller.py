@@ -1,16 +1,16 @@
 """Between-layer controller: scans in, pulse-width maps out.
 
-Holds the learning state of seed A Fig. 1 (``f_l``, the last scan and so
+Holds the learning state of Afkhami et al. Fig. 1 (``f_l``, the last scan and so
 ``e_l``, ``Δe_l``) and applies a :class:`~silc_ros.laws.spectral_law.SpectralLaw`:
 
 1. from the scan ``s_l`` and the previous scan, ``Δe_l = Δg_d - (s_l - s_{l-1})``
-   and ``e_l = g_d(l) - s_l`` (seed A eq. 3), formed in the frequency domain
+   and ``e_l = g_d(l) - s_l`` (Afkhami et al. eq. 3), formed in the frequency domain
    from one FFT of the scan (the previous scan's spectrum is kept); with a
    layer-dependent reference (``reference.layer_dependent``) ``Δg_d(l)``,
    ``g_d(l)`` and the next increment ``R = Δg_d(l+1)`` are taken every layer;
 2. ``F_{l+1} = L_f F_l + L_e E_l + L_Δe ΔE_l + L_r R`` and one inverse FFT;
 3. pulse width ``t_p = calibration⁻¹(f_{l+1})``, saturated to the printer
-   limits (seed B eq. 8) and rounded to float32 as it goes on the wire; the
+   limits (Altın et al. eq. 8) and rounded to float32 as it goes on the wire; the
    input the printer will really apply, ``f = calibration(t_p)``, becomes
    ``f_{l+1}`` for the next update.
 
@@ -71,7 +71,7 @@ class LayerController:
     first_pulse_width_us : float or ndarray
         Pulse widths of layer 1 (before anything was learned).
     run_to_run : bool
-        Seed B's run-to-run mode: every iteration is printed on the same fresh
+        Altın et al.'s run-to-run mode: every iteration is printed on the same fresh
         substrate, so the "previous scan" stays the substrate scan and the layer
         error is the whole error of the iteration.
     """

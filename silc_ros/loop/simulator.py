@@ -21,7 +21,7 @@ from ..model.plant import EjetPrinter, PrinterConfig
 from ..model.references import Reference, flat_film
 from .controller import LayerController, UpdateInfo
 
-#: Mean thickness of the first layer from "conventional pre-prints" (seed A Sec. 4), nm, for a 150 nm increment.
+#: Mean thickness of the first layer from "conventional pre-prints" (Afkhami et al. Sec. 4), nm, for a 150 nm increment.
 FIRST_LAYER_TARGET_NM = 130.0
 NOMINAL_INCREMENT_NM = 150.0
 
@@ -31,7 +31,7 @@ def preprint_pulse_width_us(config: PrinterConfig, increment_nm: float | np.ndar
     """Pulse width (scalar or map) of the first layer, from "conventional pre-prints".
 
     Pre-prints measure the true mean gain, repetitive model error included, and
-    aim at 130 nm per 150 nm of desired increment (seed A Sec. 4):
+    aim at 130 nm per 150 nm of desired increment (Afkhami et al. Sec. 4):
     ``f = (130/150) Δg_d / (Σ h0 · (1 + repetitive_error) + Σ kernel_offset)``; 0 where nothing is
     to be printed.
     """

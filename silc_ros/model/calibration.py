@@ -1,7 +1,7 @@
 """Pulse width → droplet volume → input ``f`` (cube root of volume).
 
-The e-jet printer is commanded in pulse width ``t_p`` (µs, seed A Fig. 2A);
-the SILC laws work on ``f = V^(1/3)`` (µm), seed A eq. (1). We use the
+The e-jet printer is commanded in pulse width ``t_p`` (µs, Afkhami et al. Fig. 2A);
+the SILC laws work on ``f = V^(1/3)`` (µm), Afkhami et al. eq. (1). We use the
 monotone power-law calibration
 
     V(t_p) = V_ref * (t_p / t_ref) ** alpha      [µm³ = fL],  t_p ≥ 0,
@@ -11,7 +11,7 @@ so ``f(t_p) = V_ref^(1/3) (t_p / t_ref)^(alpha/3)`` and its inverse
 The defaults (``t_ref = 1000 µs``, ``V_ref = 1 fL``, ``alpha = 1.5``) give
 ``f = 1 µm`` at 1000 µs, the pulse width of a nominal 150 nm layer on the
 default kernel. Pulse widths are limited to ``[min_us, max_us]``; the applied
-input saturates to those limits (seed B eq. 8, Prop. 2).
+input saturates to those limits (Altın et al. eq. 8, Prop. 2).
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ class PulseCalibration:
                 f"got [{self.min_pulse_us}, {self.max_pulse_us}] µs")
 
     def input_um(self, pulse_width_us: np.ndarray) -> np.ndarray:
-        """Input ``f`` = cube root of droplet volume (µm), seed A eq. (1).
+        """Input ``f`` = cube root of droplet volume (µm), Afkhami et al. eq. (1).
 
         Computed as ``V_ref^(1/3) (t_p / t_ref)^(alpha/3)``, one power instead of power + cube root
         (it runs on every layer update).
@@ -69,7 +69,7 @@ class PulseCalibration:
         return self.reference_pulse_us * _power(f / f_ref, 3.0 / self.exponent)
 
     def saturate_us(self, pulse_width_us: np.ndarray) -> np.ndarray:
-        """Clip pulse widths to the printer limits (the saturation of seed B eq. 8)."""
+        """Clip pulse widths to the printer limits (the saturation of Altın et al. eq. 8)."""
         return np.clip(pulse_width_us, self.min_pulse_us, self.max_pulse_us)
 
     @property

@@ -1,6 +1,6 @@
 """Compiled LPV deposition of one printer layer, in row blocks (the kernel behind :meth:`EjetPrinter.deposit`).
 
-Computes, for the model of :mod:`silc_ros.model.plant` (seed A eq. 1, BCCB grid of seed B Sec. II-C),
+Computes, for the model of :mod:`silc_ros.model.plant` (Afkhami et al. eq. 1, BCCB grid of Altın et al. Sec. II-C),
 
     w_k(y)   = h0_k exp(clip(-κ ρ tanh((g(y + o_k) - g(y)) / ρ), ±50))          (L1)
     h_k(y)   = w_k(y) Σ_k h0_k / Σ_k w_k(y)                                      (L2)
@@ -392,7 +392,7 @@ class LpvDeposition:
         increment : ndarray
             ``Δg`` (M x N, nm), a new array.
         uncertainty : float
-            ``mean ‖h(g) - h0‖_F / ‖h0‖_F`` (L4, seed A Fig. 4d).
+            ``mean ‖h(g) - h0‖_F / ‖h0‖_F`` (L4, Afkhami et al. Fig. 4d).
         """
         noise = np.ascontiguousarray(noise, dtype=float)
         layer = (noise, noise.shape[1:] != (1, 1), np.ascontiguousarray(repetitive, dtype=float).ravel(),

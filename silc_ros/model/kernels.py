@@ -1,14 +1,14 @@
 """Droplet impulse responses (kernels) and their 2-D DFT on the print grid.
 
 A kernel ``h(a, b)`` is the height (nm) added at pixel offset ``(a, b)`` from a
-droplet of unit input ``f = 1 µm`` (cube root of droplet volume, seed A eq. 1).
-It has odd support ``(2P+1) x (2Q+1)`` centred on the droplet, as in seed B
+droplet of unit input ``f = 1 µm`` (cube root of droplet volume, Afkhami et al. eq. 1).
+It has odd support ``(2P+1) x (2Q+1)`` centred on the droplet, as in Altın et al.
 Sec. II-A (``Z_n`` index sets).
 
-On an ``M x N`` grid with periodic boundary (the BCCB assumption of seed B
+On an ``M x N`` grid with periodic boundary (the BCCB assumption of Altın et al.
 Sec. II-C), printing is the circular convolution ``Δg = h ⊛ f`` and, with
 ``H = DFT2(h embedded at the origin)``, ``ΔG(u, v) = H(u, v) F(u, v)``
-(seed B eq. 3). We use the real FFT (``scipy.fft.rfft2``): all filters are
+(Altın et al. eq. 3). We use the real FFT (``scipy.fft.rfft2``): all filters are
 real-coefficient rational functions of ``H`` and ``conj(H)``, so Hermitian
 symmetry holds and the half spectrum suffices.
 """
@@ -64,7 +64,7 @@ def validate_kernel(kernel: np.ndarray, name: str = "kernel") -> np.ndarray:
     if not np.all(np.isfinite(kernel)):
         raise ValueError(f"{name} has non-finite taps")
     if np.any(kernel < 0):
-        raise ValueError(f"{name} has negative taps (material can only be added, seed B Sec. III-D)")
+        raise ValueError(f"{name} has negative taps (material can only be added, Altın et al. Sec. III-D)")
     if kernel.sum() <= 0:
         raise ValueError(f"{name} must have a positive sum")
     return kernel

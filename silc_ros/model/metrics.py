@@ -1,4 +1,4 @@
-"""Per-layer quality metrics (seed A Fig. 4), computed from the AFM scans.
+"""Per-layer quality metrics (Afkhami et al. Fig. 4), computed from the AFM scans.
 
 With ``s_l`` the scan after layer ``l`` (``s_0`` the substrate) and the
 reference ``Δg_d``, ``g_d(l) = l Δg_d``:
@@ -44,7 +44,7 @@ class LayerMetrics:
 
 def layer_errors(reference: Reference, layer: int, previous_scan_nm: np.ndarray, scan_nm: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """``(Δe_l, e_l)`` in nm from two consecutive scans (seed A eq. 3)."""
+    """``(Δe_l, e_l)`` in nm from two consecutive scans (Afkhami et al. eq. 3)."""
     scan = np.asarray(scan_nm, dtype=float)
     layer_error = reference.increment_at(layer) - (scan - np.asarray(previous_scan_nm, dtype=float))
     total_error = reference.total_nm(layer) - scan
@@ -62,7 +62,7 @@ def compute_layer_metrics(reference: Reference, layer: int, previous_scan_nm: np
                           run_to_run: bool = False) -> LayerMetrics:
     """All metrics of layer ``layer`` (≥ 1).
 
-    In seed B's run-to-run mode every iteration ``layer`` is one layer on the
+    In Altın et al.'s run-to-run mode every iteration ``layer`` is one layer on the
     substrate: ``previous_scan_nm`` is the substrate's and the desired total is
     one increment. The simulator, the supervisor and the bag report all call this.
     """

@@ -2,7 +2,7 @@
 
 A :class:`~silc_ros.model.references.Reference` is a per-layer increment map
 ``Δg_d(x, y)`` (nm) and a film mask; the desired height after layer ``l`` is
-``g_d(l) = l · Δg_d`` (seed A eq. 3). This module builds spatially varying
+``g_d(l) = l · Δg_d`` (Afkhami et al. eq. 3). This module builds spatially varying
 ones:
 
 - :func:`square_pad`: a centred square of ``Δg_d`` with a zero margin (the

@@ -2,40 +2,40 @@
 
 Layer ``l`` deposits, for every droplet at pixel ``(m, n)`` with input
 ``f_l(m, n)`` (µm, from the pulse width by :mod:`silc_ros.model.calibration`), the
-iteration-varying impulse response of seed A Sec. 2
+iteration-varying impulse response of Afkhami et al. Sec. 2
 
     h_l^{(m,n)} = h(g_{l-1})^{(m,n)} + Δh_l + Δh_rep,                      (eq. 1)
     Δg_l(x, y)  = Σ_{m,n} h_l^{(m,n)}(x - m, y - n) f_l(m, n)
 
-on the periodic ``M x N`` grid (BCCB assumption, seed B Sec. II-C).
+on the periodic ``M x N`` grid (BCCB assumption, Altın et al. Sec. II-C).
 
 - ``h(g)`` is linear parameter-varying in the topography printed so far:
   material spreads toward lower neighbours,
   ``h(g)^{(m,n)}(a,b) ∝ h0(a,b) exp(-κ ρ tanh((g(m+a, n+b) - g(m,n)) / ρ))``, normalised so
   that ``Σ_ab h(g)^{(m,n)}(a,b) = Σ_ab h0(a,b)`` (droplet volume conserved) and
   equal to ``h0`` on a flat surface; as the film flattens ``h(g_l) → h0``
-  (seed A Fig. 4c-d). ``κ`` is ``spreading_per_nm``; ``ρ``
+  (Afkhami et al. Fig. 4c-d). ``κ`` is ``spreading_per_nm``; ``ρ``
   (``spreading_saturation_nm``) bounds the effect of tall steps, so a droplet
   on the edge of a µm-high pad shifts at most a factor ``e^{κρ}`` of its
   weight toward the drop instead of all of it (for height differences well
   below ``ρ`` the response is the linear ``exp(-κ Δg)``).
 - ``Δh_l`` is white noise, mean 0 and variance ``noise_variance`` (0.2,
-  seed A Sec. 2) *relative to each nominal tap*: ``Δh_l(a,b) = ε(a,b) h0(a,b)``,
+  Afkhami et al. Sec. 2) *relative to each nominal tap*: ``Δh_l(a,b) = ε(a,b) h0(a,b)``,
   ``ε ~ N(0, 0.2)`` drawn afresh each layer. With ``noise_mode="layer"`` (the
-  default, seed A's one ``h_l`` per layer) one draw serves every droplet of the
+  default, Afkhami et al.'s one ``h_l`` per layer) one draw serves every droplet of the
   layer; with ``"droplet"`` every droplet gets its own draw (spatially varying
   kernel). With ``"interval"`` every droplet's kernel is drawn uniformly
   within the interval bounds ``h0 ± interval_halfwidth`` (nm/µm per tap,
-  seed B Sec. III-A: ``h̲ = h0 - aσ``, ``h̄ = h0 + aσ``), varying over space
+  Altın et al. Sec. III-A: ``h̲ = h0 - aσ``, ``h̄ = h0 + aσ``), varying over space
   and iteration; ``noise_variance`` is then unused.
-- ``Δh_rep = repetitive_error · h0`` (0.1, seed A Sec. 2) is the same every layer.
+- ``Δh_rep = repetitive_error · h0`` (0.1, Afkhami et al. Sec. 2) is the same every layer.
   ``kernel_offset`` (nm/µm, the kernel's shape, default none) adds a
   repetitive error given tap by tap, the same for every droplet and layer: for
-  example a vertex ``h0 ± aσ`` of seed B's interval set
+  example a vertex ``h0 ± aσ`` of Altın et al.'s interval set
   (:mod:`silc_ros.analysis.worst_vertex`).
 - The AFM scan is the topography plus white measurement noise of
   ``scan_noise_nm`` standard deviation, returned as float32 nm.
-- ``run_to_run=True`` is seed B's experiment (Sec. VII): every iteration
+- ``run_to_run=True`` is Altın et al.'s experiment (Sec. VII): every iteration
   prints one layer on a fresh substrate (the topography is reset to ``g_0``
   before each print), so ``layer`` counts iterations.
 - The substrate ``g_0`` is a smooth pre-layer of cured ink with small,

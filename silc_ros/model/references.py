@@ -1,8 +1,8 @@
 """Desired topography: the per-layer increment ``Δg_d`` and the film region.
 
-A flat film (seed A Sec. 4) adds ``Δg_d = 150 nm`` per layer over the film
+A flat film (Afkhami et al. Sec. 4) adds ``Δg_d = 150 nm`` per layer over the film
 region, so the desired total height after layer ``l`` is
-``g_d(l) = l · Δg_d`` (seed A eq. 3). Outside the film region nothing is to be
+``g_d(l) = l · Δg_d`` (Afkhami et al. eq. 3). Outside the film region nothing is to be
 printed (``Δg_d = 0``).
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Pictures of a job: seed A Fig. 4 panels and the part itself (heightmaps, error map, cross-section, 3-D).
+"""Pictures of a job: Afkhami et al. Fig. 4 panels and the part itself (heightmaps, error map, cross-section, 3-D).
 
 The data come in as plain arrays (metrics, scans per layer, the desired
 height, the pitch), so the cell (from its bag), the simulator (from memory)

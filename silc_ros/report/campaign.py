@@ -4,7 +4,7 @@ No matplotlib here: :class:`CampaignPictures` checks the data once and answers w
 campaign panels show: each figure against the build index (its value at the last layer,
 and its mean over the layers), the per-layer curves of every build, and the shared colour
 ranges of the first and the last build's heightmaps and total-error maps
-(``e_L = g_d(L) − s_L``, seed A eq. 3), so the improvement from build to build reads off
+(``e_L = g_d(L) − s_L``, Afkhami et al. eq. 3), so the improvement from build to build reads off
 one scale. The cell (from its bag) and the simulator (from memory) pass plain arrays.
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 No matplotlib here: :class:`PartPictures` validates the data once and answers
 what the panels show (which layers, the shared colour range, the total-error
-map ``e_L = g_d(L) − s_L`` of seed A eq. 3, the cross-section), so the same
+map ``e_L = g_d(L) − s_L`` of Afkhami et al. eq. 3, the cross-section), so the same
 choices are tested without drawing and reused by every front end (``silc-cell``
 from a bag, ``silc-sim`` from memory, later campaigns).
 
@@ -95,7 +95,7 @@ class PartPictures:
         return self.desired_nm is not None and bool(np.ptp(self.desired_nm) > 0)
 
     def error_nm(self) -> np.ndarray | None:
-        """Total-error map ``e_L = g_d(L) − s_L`` of the last layer (seed A eq. 3), nm."""
+        """Total-error map ``e_L = g_d(L) − s_L`` of the last layer (Afkhami et al. eq. 3), nm."""
         if self.desired_nm is None:
             return None
         return self.desired_nm - self.scans_nm[self.last_layer]

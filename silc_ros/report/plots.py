@@ -1,4 +1,4 @@
-"""Figures: seed A Fig. 4 panels and pictures of the part (heightmaps, error map, cross-section, 3-D view).
+"""Figures: Afkhami et al. Fig. 4 panels and pictures of the part (heightmaps, error map, cross-section, 3-D view).
 
 Every panel is drawn from plain data: per-layer :class:`LayerMetrics` and a
 :class:`~silc_ros.report.part.PartPictures` (scans, desired height, pitch).
@@ -51,7 +51,7 @@ class RenderedReport:
 
 
 def draw_fig4(axes: Sequence[Any], runs: Mapping[str, Sequence[LayerMetrics]]) -> None:
-    """The four panels of seed A Fig. 4 on ``axes`` (one line per run)."""
+    """The four panels of Afkhami et al. Fig. 4 on ``axes`` (one line per run)."""
     for ax, (field, label) in zip(axes, FIG4_PANELS):
         for name, metrics in runs.items():
             ax.plot([m.layer for m in metrics], [getattr(m, field) for m in metrics], marker=".", label=name)
@@ -70,7 +70,7 @@ def fig4_legend(fig: Any, axes: Sequence[Any], runs: Mapping[str, Sequence[Layer
 
 
 def plot_fig4(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "") -> Path:
-    """Draw the four panels of seed A Fig. 4 for one or several runs and save a PNG."""
+    """Draw the four panels of Afkhami et al. Fig. 4 for one or several runs and save a PNG."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
@@ -194,7 +194,7 @@ def _save(fig: Any, path: Path, heading: str, axes: dict[str, Any], dpi: int) ->
 
 def render_report(runs: Mapping[str, Sequence[LayerMetrics]], path: str | Path, title: str = "", *,
                   part: PartPictures | None = None, dpi: int = DPI, warning: str = "") -> RenderedReport:
-    """Draw the report PNG: seed A Fig. 4 panels, and the part's pictures when ``part`` is given.
+    """Draw the report PNG: Afkhami et al. Fig. 4 panels, and the part's pictures when ``part`` is given.
 
     Layout with a part: row 1 the Fig. 4 panels (a)-(d); row 2 the printed
     topography of the first, a middle and the last layer (one colour scale, one
