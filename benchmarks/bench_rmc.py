@@ -1,4 +1,4 @@
-"""Benchmark of the Altın et al. Fig. 4a sweep: ``silc_ros.analysis.rmc.rmc_map`` (exact, analytic reduction) vs broadcasting.
+"""Benchmark of the Fig. 4a sweep of Altın et al.: ``silc_ros.analysis.rmc.rmc_map`` (exact) vs broadcasting.
 
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_rmc.py``. Prints one table row per
 (map size, grid): the median wall time over repeats of one complete map (kernel FFT, distinct

@@ -1,1 +1,1 @@
-"""Robustness and stability analysis: Altın et al.'s RMC criterion, the worst vertex, layer-to-layer stability, run-to-run."""
+"""Robustness and stability analysis: Altın et al.'s RMC criterion, worst vertex, layer and run-to-run stability.
