@@ -395,22 +395,31 @@ def test_the_printers_job_diagnostic_is_recorded_or_asked_for_again():
     assert ("printer_job", 0) in cell.bag_identities()
 
 
-def test_a_slow_start_that_reads_scan_0_from_the_bag_publishes_map_1_once(tmp_path):
-    """A controller slow to start finds the job's substrate scan already recorded (no map yet): it rebuilds from
-    it, but offers no map until the scan itself arrives, which it then answers once (before the fix the restore
-    timer published map 1 and the late scan published it again: a duplicate map of layer 1 in the bag)."""
+
+def _controller_on_part_of_the_reference_bag(tmp_path, scans_upto: int, maps_upto: int):
+    """A fresh controller (no checkpoint) whose bag holds the scans ``0..scans_upto`` and the maps
+    ``1..maps_upto`` of the reference job (bags/test4_seed0); returns it and the whole job."""
     bag = tmp_path / "job"
     shutil.copytree(REPO / "bags" / "test4_seed0", bag)
     from silc_ros.ros.bag_record import read_cell_bag
     full = read_cell_bag(bag)
     record = bag_history(str(bag), "/")(full.job_id)
-    only_substrate = type(record)({0: record.scans[0]}, {})
+    part = type(record)({k: v for k, v in record.scans.items() if k <= scans_upto},
+                        {k: v for k, v in record.maps.items() if k <= maps_upto})
     config = PrinterConfig(rows=full.printer_config["rows"], cols=full.printer_config["cols"], seed=full.seed)
     design = preset("test4")
     ctl = ControllerJob(design, config, flat_film(config.shape), preprint_pulse_width_us(config),
                         design_law(design, config), fingerprint="bag", store=FileStore(tmp_path / "state", "c"),
-                        history=lambda job: only_substrate if job == full.job_id else None)
+                        history=lambda job: part if job == full.job_id else None)
     ctl.on_command(JobCommand("start", full.job_id, 25), 0.0)
+    return ctl, full
+
+
+def test_a_slow_start_that_reads_scan_0_from_the_bag_publishes_map_1_once(tmp_path):
+    """A controller slow to start finds the job's substrate scan already recorded (no map yet): it rebuilds from
+    it, but offers no map until the scan itself arrives, which it then answers once (before the fix the restore
+    timer published map 1 and the late scan published it again: a duplicate map of layer 1 in the bag)."""
+    ctl, full = _controller_on_part_of_the_reference_bag(tmp_path, scans_upto=0, maps_upto=0)
     assert not only(ctl.tick(30.0, matched=True), MapOut)          # nothing offered, however long the scan takes
     (map1,) = only(ctl.on_scan(GridMessage(full.job_id, 0, full.scans[0]), 31.0), MapOut)
     np.testing.assert_array_equal(map1.array, full.maps[1])
@@ -419,18 +428,6 @@ def test_a_slow_start_that_reads_scan_0_from_the_bag_publishes_map_1_once(tmp_pa
 
 def test_a_rebuilt_state_whose_last_map_is_recorded_offers_it_again(tmp_path):
     """The other side of the rule: a rebuilt map the bag holds was published, and is offered after the restore."""
-    bag = tmp_path / "job"
-    shutil.copytree(REPO / "bags" / "test4_seed0", bag)
-    from silc_ros.ros.bag_record import read_cell_bag
-    full = read_cell_bag(bag)
-    record = bag_history(str(bag), "/")(full.job_id)
-    upto = type(record)({k: v for k, v in record.scans.items() if k <= 4},
-                        {k: v for k, v in record.maps.items() if k <= 5})
-    config = PrinterConfig(rows=full.printer_config["rows"], cols=full.printer_config["cols"], seed=full.seed)
-    design = preset("test4")
-    ctl = ControllerJob(design, config, flat_film(config.shape), preprint_pulse_width_us(config),
-                        design_law(design, config), fingerprint="bag", store=FileStore(tmp_path / "state", "c"),
-                        history=lambda job: upto if job == full.job_id else None)
-    ctl.on_command(JobCommand("start", full.job_id, 25), 0.0)
+    ctl, full = _controller_on_part_of_the_reference_bag(tmp_path, scans_upto=4, maps_upto=5)
     (offered,) = only(ctl.tick(30.0, matched=True), MapOut)
     np.testing.assert_array_equal(offered.array, full.maps[5])
