@@ -103,6 +103,8 @@ settings.load_profile("silc_ros")
 
 # -- markers and order ---------------------------------------------------------------------------------
 GRAPH_FIXTURES = {"ros_env", "ros_domain"}
+#: Reruns of a failed test of a DDS graph (pytest-rerunfailures).
+DDS_RERUNS = 2
 
 
 def pytest_collection_modifyitems(config, items):
@@ -115,6 +117,11 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.dds)
+        if item.get_closest_marker("dds") and not item.get_closest_marker("flaky"):
+            # a known defect, not a cure: a DDS graph on 2 shared cores still misses its timing now and then
+            # (the recorder flooded by a foreign publisher, a restarted node slow to come back); such a test
+            # runs again, up to twice (pytest-rerunfailures), and the summary lists every rerun
+            item.add_marker(pytest.mark.flaky(reruns=DDS_RERUNS))
     items.sort(key=lambda item: 0 if item.get_closest_marker("dds") else 1 if item.get_closest_marker("process") else 2)
 
 

@@ -128,7 +128,8 @@ def test_bad_pattern_options_are_one_line_before_anything_starts(tmp_path):
     cases = {("--pattern", "nope"): "unknown pattern 'nope'",
              ("--pattern", str(tmp_path / "gone.png")): "No such file",
              ("--margin-weight", "0.2"): "need the silc_mpc_constrained law",
-             ("--pattern", "pad", "--keep-out", str(mask)): "keep-out mask (3, 3) does not match the grid (100, 100)",
+             # a mask of another size is resampled to the grid, as a pattern file: this one keeps out everything
+             ("--pattern", "pad", "--keep-out", str(mask)): "the film region is empty",
              ("--test", "2", "--pattern", "pad", "--error-weights", str(mask)): "need the silc_mpc_constrained law"}
     for args, expected in cases.items():
         bag = tmp_path / "never"

@@ -133,12 +133,12 @@ def test_info_lists_everything_of_a_split_bag(tmp_path, ros_env):
     assert "Duration:          0.140000003s" in lines
     assert "Start:             Nov 14 2023 22:13:20.123456789 (1700000000.123456789)" in lines
     assert "End:               Nov 14 2023 22:13:20.263456792 (1700000000.263456792)" in lines
-    assert "Messages:          60" in lines
-    i = lines.index("Messages:          60") + 1
-    assert lines[i:i + 6] == [
-        "Topic information: Topic: /array | Type: std_msgs/msg/Float32MultiArray | Count: 15 | "
+    assert "Messages:          45" in lines        # as Jazzy: the 15 service events are not counted
+    i = lines.index("Messages:          45") + 1
+    assert lines[i:i + 6] == [                      # as Jazzy: in the metadata's order
+        "Topic information: Topic: /chatter | Type: std_msgs/msg/String | Count: 15 | "
         "Serialization Format: cdr",
-        "                   Topic: /chatter | Type: std_msgs/msg/String | Count: 15 | "
+        "                   Topic: /array | Type: std_msgs/msg/Float32MultiArray | Count: 15 | "
         "Serialization Format: cdr",
         "                   Topic: /silent | Type: std_msgs/msg/String | Count: 0 | "
         "Serialization Format: cdr",

@@ -46,6 +46,7 @@ NOT_RUN = {
     "make test": "the test suite itself",
     "make run": "its recipe (Makefile) is the README's `silc-cell --test 4 --layers 25 ...` line, run below",
     "10.0.0.": "names other hosts' addresses; tests/test_cell_multihost.py runs the split cell",
+    "/mnt/lab/": "waits for a real printer and AFM on the lab's share; the --virtual-lab line runs the same job here",
 }
 # a command's deadline: generous for a 3-layer job on a loaded 2-core machine, never waited out when it ends
 DEADLINE_S = 300
