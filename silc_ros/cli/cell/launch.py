@@ -167,8 +167,10 @@ def check_foxglove_port(port: int) -> None:
     import socket
 
     from msg_tools.foxglove import DEFAULT_HOST
-    if not 0 < port < 65536:
-        raise InputError(f"--foxglove {port}: a port is 1..65535")
+    if not 0 <= port < 65536:
+        raise InputError(f"--foxglove {port}: a port is 1..65535 (0: any free port)")
+    if port == 0:                    # the bridge takes a free port of its own and says which
+        return
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as a server binds: TIME_WAIT is free
         try:
