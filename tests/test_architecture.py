@@ -6,6 +6,7 @@
   ``msg_tools`` never imports ``silc_ros``. A copy of the tree with ``import rclpy`` planted in the
   core breaks them (so the contract has teeth).
 * ``package.xml`` declares every third-party module the package imports.
+* The nodes of a simulated cell start without the heavy modules only the exchange backend or a picture needs.
 """
 from __future__ import annotations
 
@@ -88,3 +89,19 @@ def test_package_xml_declares_every_import(folders, tags):
     missing = {module: DEPENDENCY_KEYS.get(module, module) for module in _imported_top_level(folders)
                if DEPENDENCY_KEYS.get(module, module) not in declared}
     assert not missing, f"package.xml lacks {sorted(missing.values())} (imported as {sorted(missing)})"
+
+
+#: What the nodes of a simulated cell must start without (the exchange backend's scan pipeline, the pictures):
+#: each of these costs a node start tenths of a second of CPU, and a cell starts its nodes again on every restart.
+HEAVY_FOR_A_NODE = ("matplotlib", "skimage", "scipy.ndimage", "scipy.optimize", "msg_tools.afm")
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("module", ["silc_ros.ros.printer_node", "silc_ros.ros.controller_node",
+                                    "silc_ros.ros.supervisor_node"])
+def test_a_node_imports_only_what_a_simulated_cell_needs(module):
+    probe = (f"import sys, {module}; heavy = {HEAVY_FOR_A_NODE!r}; "
+             "print(' '.join(m for m in heavy if m in sys.modules))")
+    loaded = _run([sys.executable, "-c", probe], cwd=REPO)
+    assert loaded.returncode == 0, loaded.stderr
+    assert loaded.stdout.split() == [], f"{module} imports {loaded.stdout.strip()} at start"

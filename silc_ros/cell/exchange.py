@@ -44,6 +44,8 @@ from .messages import check_job_id
 
 #: Version tag of the layout and the manifest (``manifest.json``'s ``protocol``).
 PROTOCOL = "silc-exchange/1"
+#: Default bound of the wait for a layer's scan before one ERROR says it is late (s).
+DEFAULT_SCAN_TIMEOUT_S = 600.0
 OUTBOX, INBOX, QA = "outbox", "inbox", "qa"
 MAP_NPY, MAP_CSV, MANIFEST, READY = "map.npy", "map.csv", "manifest.json", "READY"
 SCAN_META, DONE = "scan.json", "DONE"
@@ -393,7 +395,7 @@ def deliver_scan(layout: ExchangeLayout, job_id: str, layer: int, name: str, dat
     return where / name
 
 
-__all__ = ["DONE", "FLIPS", "INBOX", "KIND_MAP", "KIND_SUBSTRATE", "MANIFEST", "MAP_CSV", "MAP_NPY", "OUTBOX",
-           "PROTOCOL", "QA", "READY", "SCAN_META", "ArrivedScan", "ExchangeError", "ExchangeLayout", "Manifest",
-           "ManifestError", "ScanFileError", "ScanMeta", "deliver_scan", "find_scan", "inbox_signature",
-           "layer_name", "map_csv", "read_sent_map", "send_layer", "sent_manifest"]
+__all__ = ["DEFAULT_SCAN_TIMEOUT_S", "DONE", "FLIPS", "INBOX", "KIND_MAP", "KIND_SUBSTRATE", "MANIFEST", "MAP_CSV",
+           "MAP_NPY", "OUTBOX", "PROTOCOL", "QA", "READY", "SCAN_META", "ArrivedScan", "ExchangeError",
+           "ExchangeLayout", "Manifest", "ManifestError", "ScanFileError", "ScanMeta", "deliver_scan", "find_scan",
+           "inbox_signature", "layer_name", "map_csv", "read_sent_map", "send_layer", "sent_manifest"]

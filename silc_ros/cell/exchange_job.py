@@ -45,6 +45,7 @@ from .auth import CellKey
 from .durable_state import scalar
 from .events import INFO, Diag, Log, Output, StateStore
 from .exchange import (
+    DEFAULT_SCAN_TIMEOUT_S,
     KIND_MAP,
     KIND_SUBSTRATE,
     ExchangeError,
@@ -63,8 +64,6 @@ from .printer_job import PrinterJob, config_fingerprint
 HEARTBEAT_S = 1.0
 #: The inbox is looked at no more often than this (s).
 POLL_S = 0.25
-#: Default bound of the wait for a layer's scan before one ERROR says it is late (s).
-DEFAULT_SCAN_TIMEOUT_S = 600.0
 #: The backend written to the state (a job cannot switch between backends midway).
 BACKEND = "exchange"
 
@@ -360,4 +359,4 @@ class ExchangePrinterJob(PrinterJob):
                 if isinstance(o, Diag) else o for o in out]
 
 
-__all__ = ["BACKEND", "DEFAULT_SCAN_TIMEOUT_S", "HEARTBEAT_S", "ExchangeCursor", "ExchangePrinterJob", "ScanWait"]
+__all__ = ["BACKEND", "HEARTBEAT_S", "ExchangeCursor", "ExchangePrinterJob", "ScanWait"]

@@ -56,7 +56,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.ndimage
 
 from .calibration import PulseCalibration
 from .kernels import gaussian_kernel, kernel_offsets, validate_kernel
@@ -212,6 +211,7 @@ class EjetPrinter:
         if cfg.substrate_roughness_nm == 0:
             return np.zeros(cfg.shape)
         white = self._rng(0, _STREAM_SUBSTRATE).standard_normal(cfg.shape)
+        import scipy.ndimage  # here, not at import: the controller and supervisor nodes never need it
         smooth = scipy.ndimage.gaussian_filter(white, cfg.substrate_correlation_px, mode="wrap")
         smooth -= smooth.mean()
         std = smooth.std()

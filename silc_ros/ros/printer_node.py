@@ -15,11 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from ..cell.events import ScanOut
-from ..cell.exchange import ExchangeLayout
-from ..cell.exchange_job import DEFAULT_SCAN_TIMEOUT_S, ExchangePrinterJob
+from ..cell.exchange import DEFAULT_SCAN_TIMEOUT_S, ExchangeLayout
 from ..cell.printer_job import PrinterJob
 from . import interface as ri
-from .afm_scans import scan_pipeline
 from .cell_node import CellNode, guarded
 from .params import (
     AUTOSTART_SPEC,
@@ -98,6 +96,10 @@ class PrinterNode(CellNode):
             raise ParameterError(f"grid_origin_um must be [x, y], got {list(origin)}")
         if v["scan_pixel_nm"] < 0:
             raise ParameterError(f"scan_pixel_nm must be >= 0, got {v['scan_pixel_nm']}")
+        # the exchange backend's scan pipeline (AFM readers, registration, QA pictures: scipy, scikit-image,
+        # matplotlib) is imported only here: a simulated printer starts without it
+        from ..cell.exchange_job import ExchangePrinterJob
+        from .afm_scans import scan_pipeline
         layout = ExchangeLayout(Path(v["exchange_dir"]), Path(v["qa_dir"]) if v["qa_dir"] else None)
         return ExchangePrinterJob(config, layout=layout, pipeline=scan_pipeline(v["scan_pixel_nm"] or None),
                                   scan_timeout_s=v["scan_timeout_s"], origin_um=origin, store=self.store(),
