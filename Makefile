@@ -32,10 +32,12 @@ run: setup
 sim: setup
 	$(VENV)/bin/silc-sim --compare 1,2,3,4,5,6 --layers 25 --seed 0 --plot $(OUT)/compare.png --json $(OUT)/compare.json
 
-# one pytest worker per CPU, a test file per worker (its module fixtures stay together); every DDS graph
-# takes a ROS_DOMAIN_ID of its own (tests/conftest.py locks them), so workers never see each other
+# TEST_WORKERS pytest workers, a test file per worker (its module fixtures stay together); every DDS graph
+# takes a ROS_DOMAIN_ID of its own (tests/conftest.py locks them), so workers never see each other.
+# Four on 2 cores: a DDS test spends much of its time waiting for its nodes, another worker fills the CPU.
+TEST_WORKERS ?= 4
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile --durations=15 tests
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 tests
 
 ## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
 test-fast: setup

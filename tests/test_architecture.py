@@ -91,16 +91,19 @@ def test_package_xml_declares_every_import(folders, tags):
     assert not missing, f"package.xml lacks {sorted(missing.values())} (imported as {sorted(missing)})"
 
 
-#: What the nodes of a simulated cell must start without (the exchange backend's scan pipeline, the pictures):
-#: each of these costs a node start tenths of a second of CPU, and a cell starts its nodes again on every restart.
+#: What the nodes of a simulated cell must start without (the exchange backend's scan pipeline, the pictures;
+#: the supervisor computes no transform and no compiled kernel): each of these costs a node start tenths of a
+#: second of CPU, and a cell starts its nodes again on every restart.
 HEAVY_FOR_A_NODE = ("matplotlib", "skimage", "scipy.ndimage", "scipy.optimize", "msg_tools.afm")
+NOT_IN_THE_SUPERVISOR = HEAVY_FOR_A_NODE + ("scipy", "numba")
 
 
 @pytest.mark.process
-@pytest.mark.parametrize("module", ["silc_ros.ros.printer_node", "silc_ros.ros.controller_node",
-                                    "silc_ros.ros.supervisor_node"])
-def test_a_node_imports_only_what_a_simulated_cell_needs(module):
-    probe = (f"import sys, {module}; heavy = {HEAVY_FOR_A_NODE!r}; "
+@pytest.mark.parametrize("module,heavy", [("silc_ros.ros.printer_node", HEAVY_FOR_A_NODE),
+                                          ("silc_ros.ros.controller_node", HEAVY_FOR_A_NODE),
+                                          ("silc_ros.ros.supervisor_node", NOT_IN_THE_SUPERVISOR)])
+def test_a_node_imports_only_what_a_simulated_cell_needs(module, heavy):
+    probe = (f"import sys, {module}; heavy = {heavy!r}; "
              "print(' '.join(m for m in heavy if m in sys.modules))")
     loaded = _run([sys.executable, "-c", probe], cwd=REPO)
     assert loaded.returncode == 0, loaded.stderr

@@ -7,8 +7,6 @@ import pytest
 
 from cell_processes import node_cmd
 
-pytestmark = pytest.mark.dds   # the module fixture starts every node once (they exit before DDS)
-
 CASES = [   # (node, parameters, words the message must contain)
     ("controller_node", ["algorithm:=silc_mpc", "preset:=''", "q:=[1.0,-0.5,1.0]", "s:=[0.1,0.1]", "r:=[0.1,0.1]"],
      "weight q must be finite and nonnegative"),
@@ -40,36 +38,47 @@ CASES = [   # (node, parameters, words the message must contain)
 ]
 
 
-@pytest.fixture(scope="module")
-def results(tmp_path_factory):
-    """Run every case at once (each node exits before touching DDS) and collect (code, stderr)."""
-    from conftest import claimed_domain, graph_env
-    with claimed_domain() as domain:   # module scope: one domain for all cases
-        yield _run_cases(graph_env(domain, tmp_path_factory.mktemp("ros_log")))
+def _ros_args(params: list[str]) -> list[str]:
+    return [a for p in params for a in ("-p", p)]
 
 
-def _run_cases(env):
-    procs = []
-    try:
-        for node, params, _ in CASES:
-            args = [a for p in params for a in ("-p", p)]
-            procs.append(subprocess.Popen(node_cmd(node.removesuffix("_node") + "_node", *args), env=env,
-                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-        return [(p.wait(timeout=120), p.communicate(timeout=30)[1]) for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+def _one_error_line(node: str, words: str, err: str) -> None:
+    lines = [line for line in err.splitlines() if "parameter error" in line]
+    assert len(lines) == 1 and lines[0].startswith(f"{node}: parameter error: ") and words in lines[0], err
 
 
 @pytest.mark.parametrize("index", range(len(CASES)), ids=[f"{c[0]}:{' '.join(c[1])}"[:60] for c in CASES])
-def test_bad_parameter_exits_2_with_a_clear_message(results, index):
-    node, _params, words = CASES[index]
-    code, err = results[index]
-    assert code == 2, (code, err)
-    lines = [line for line in err.splitlines() if "parameter error" in line]
-    assert len(lines) == 1 and lines[0].startswith(f"{node}: parameter error: ") and words in lines[0], err
+def test_bad_parameter_exits_2_with_a_clear_message(ros_domain, capfd, index):
+    """Every case through the node's own ``main`` (its entry point's code path: rcl's argument parsing, the
+    parameter declarations, the job's validation), in this process: a node process costs a second of CPU."""
+    import importlib
+    node, params, words = CASES[index]
+    main = importlib.import_module(f"silc_ros.ros.{node}").main
+    code = main(["--ros-args", "--log-level", "info", *_ros_args(params)])
+    assert code == 2, (code, capfd.readouterr().err)
+    _one_error_line(node, words, capfd.readouterr().err)
+
+
+#: One case of each node as a process of its own: the exit status a launcher sees.
+PROCESS_CASES = [next(i for i, case in enumerate(CASES) if case[0] == node)
+                 for node in ("printer_node", "controller_node", "supervisor_node")]
+
+
+def test_bad_parameter_process_exits_2_with_one_line(ros_env):
+    procs = [(CASES[i], subprocess.Popen(node_cmd(CASES[i][0], *_ros_args(CASES[i][1])), env=ros_env,
+                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+             for i in PROCESS_CASES]
+    try:
+        for (node, _params, words), proc in procs:
+            _out, err = proc.communicate(timeout=120)
+            assert proc.returncode == 2, (node, proc.returncode, err)
+            _one_error_line(node, words, err)
+            assert "Traceback" not in err, err
+    finally:
+        for _case, proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
 
 
 @pytest.mark.parametrize("text,words", [

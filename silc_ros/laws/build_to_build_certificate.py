@@ -45,7 +45,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
 
 from ..model.kernels import kernel_offsets, kernel_transfer
 
@@ -90,6 +89,7 @@ class KernelInterval:
 
 def _phases(kernel_shape: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
     """``e^{-iθ_ab(ω)}`` per tap and half-spectrum bin, as ``kernel_transfer`` defines ``H``."""
+    import scipy.fft  # at first use: silc-cell imports the campaign loop but never certifies
     u = 2.0 * np.pi * scipy.fft.fftfreq(shape[0])[:, None]
     v = 2.0 * np.pi * scipy.fft.rfftfreq(shape[1])[None, :]
     return np.stack([np.exp(-1j * (u * a + v * b)) for a, b in kernel_offsets(np.zeros(kernel_shape))])

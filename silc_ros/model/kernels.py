@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
 
 #: Default nominal layer increment (nm) produced by f = 1 µm on a flat film.
 DEFAULT_KERNEL_SUM_NM_PER_UM = 150.0
@@ -83,6 +82,7 @@ def embed_kernel(kernel: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 def kernel_transfer(kernel: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Half-spectrum DFT ``H(u, v)`` (``rfft2``) of the kernel embedded on the grid."""
+    import scipy.fft  # at first use: the supervisor and silc-cell import this module but never transform
     return scipy.fft.rfft2(embed_kernel(kernel, shape))
 
 
@@ -105,8 +105,10 @@ class SpectralGrid:
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """``rfft2`` over the last two axes (a stack of maps is transformed in one call)."""
+        import scipy.fft
         return scipy.fft.rfft2(x, axes=(-2, -1), workers=self.workers)
 
     def inverse(self, x: np.ndarray) -> np.ndarray:
         """``irfft2`` back to real ``M x N`` maps."""
+        import scipy.fft
         return scipy.fft.irfft2(x, s=self.shape, axes=(-2, -1), workers=self.workers)
