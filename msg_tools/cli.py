@@ -7,6 +7,8 @@ Each verb module registers itself with one ``add_parser(subparsers)`` line in
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from typing import Sequence
 
@@ -55,6 +57,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RosArgsError as exc:
         print(f"msg-tools: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader of the output went away (`msg-tools info BAG | head`): stop quietly, as a shell tool
+        # killed by SIGPIPE does, and keep Python from reporting the flush of the closed pipe at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":

@@ -147,3 +147,20 @@ def test_the_console_script_gives_one_line_not_a_traceback(tmp_path):
     """The same refusal through a real process (what a user sees in a terminal)."""
     res = run_cli({**os.environ}, "play", str(tmp_path / "nonexist"))
     assert_one_line_refusal(res, "play: ", "no such bag")
+
+
+@pytest.mark.process
+def test_a_reader_that_stops_early_ends_the_tool_quietly(tmp_path):
+    """``msg-tools afm-info FILE | head -0``: the reader is gone before the tool writes; no traceback, the status
+    of a shell tool ended by SIGPIPE (128 + 13)."""
+    import subprocess
+
+    import numpy as np
+
+    from msg_tools_helpers import cli_cmd
+    np.save(tmp_path / "grid.npy", np.zeros((8, 8)))
+    tool = subprocess.Popen(cli_cmd("afm-info", str(tmp_path / "grid.npy"), "--pixel-nm", "10"), cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    tool.stdout.close()                       # before the tool has imported anything: its first write fails
+    err = tool.stderr.read().decode()
+    assert tool.wait(timeout=60) == 141 and err == "", err
