@@ -37,7 +37,7 @@ def desired() -> np.ndarray:
 def test_campaign_pictures_values_follow_the_builds():
     builds = [build_metrics(b) for b in range(BUILDS)]
     pictures = CampaignPictures(builds, PartPictures(part(200.0), desired()), PartPictures(part(20.0), desired()))
-    np.testing.assert_array_equal(pictures.indices, np.arange(BUILDS))
+    np.testing.assert_array_equal(pictures.indices, np.arange(1, BUILDS + 1))     # build 1..K, as the logs count
     final_total, final_roughness, mean_layer, mean_total = pictures.panel_values()
     np.testing.assert_allclose(final_total, [0.2 / (LAYERS * (b + 1)) for b in range(BUILDS)])
     np.testing.assert_allclose(final_roughness, [40.0 / (b + 1) + LAYERS for b in range(BUILDS)])
@@ -101,6 +101,25 @@ def test_write_campaign_report_takes_plain_arrays(tmp_path):
                                 first_scans_nm=part(100.0), last_scans_nm=part(10.0), desired_nm=desired(),
                                 pitch_um=2.0, label="pad")
     assert png.exists() and read_png(png).shape[:2] == (1300, 1700)
+
+
+def test_a_report_of_an_incomplete_campaign_says_so(tmp_path):
+    """Build 2 of 3 stopped after layer 3 of 5: red "INCOMPLETE: ..." above the panels; a finished campaign has none."""
+    cut = [build_metrics(0), build_metrics(1)[:3]]
+    pictures = CampaignPictures(cut, PartPictures(part(100.0)), PartPictures(part(10.0)), planned_builds=3,
+                                planned_layers=LAYERS)
+    assert pictures.incomplete_note().startswith(f"INCOMPLETE: build 2 of 3 stopped after layer 3 of {LAYERS}")
+    whole = [build_metrics(0), build_metrics(1)]
+    assert CampaignPictures(whole, PartPictures(part(100.0)), PartPictures(part(10.0)), planned_builds=3,
+                            planned_layers=LAYERS).incomplete_note().startswith("INCOMPLETE: builds 1-2 of 3 printed")
+    reds = []
+    for name, (builds, planned) in {"aborted": (cut, 3), "done": (whole, 2)}.items():
+        png = write_campaign_report(builds, tmp_path / f"{name}.png", "campaign", first_scans_nm=part(100.0),
+                                    last_scans_nm=part(10.0), desired_nm=desired(), builds_planned=planned,
+                                    layers_planned=LAYERS)
+        top = read_png(png)[:40] * 255                          # the band above the title
+        reds.append(int(np.sum((top[..., 0] > 150) & (top[..., 1] < 60) & (top[..., 2] < 60))))
+    assert reds[0] > 200 and reds[1] == 0, reds
 
 
 def test_silc_sim_builds_plot_draws_the_campaign(tmp_path, capsys):

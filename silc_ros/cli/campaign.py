@@ -95,8 +95,8 @@ def campaign_records(bag: Path, namespace: str, campaign: str, builds: int) -> l
     return records
 
 
-def write_campaign_report(bag: Path, report: Path, namespace: str, campaign: str, builds: int, title: str,
-                          summary: Path) -> None:
+def write_campaign_report(bag: Path, report: Path, namespace: str, campaign: str, builds: int, layers: int,
+                          title: str, summary: Path) -> None:
     """The campaign's PNG report from its bag (every build's metrics; the first and the last build's part)."""
     from ..model.metrics import LayerMetrics
     from ..report import write_campaign_report as draw
@@ -120,7 +120,8 @@ def write_campaign_report(bag: Path, report: Path, namespace: str, campaign: str
                    pitch_um=float(first.printer_config.get("pitch_um", 1.0)),
                    label=f"campaign {campaign}: {len(metrics)} of {builds} builds"
                          + ("" if pattern == "flat" else f", pattern {pattern}")
-                         + f"; parts of build 0 and build {len(records) - 1} as recorded in the bag")
+                         + f"; parts of build 1 and build {len(records)} as recorded in the bag",
+                   builds_planned=builds, layers_planned=layers)
         print(f"silc-cell: campaign report ({len(metrics)} builds, from the {source}): {png}", flush=True)
     except (ValueError, OSError) as exc:     # an unreadable or empty bag (a bug in the reader is a traceback)
         print(f"silc-cell: no report: {exc}", file=sys.stderr)

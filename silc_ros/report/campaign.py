@@ -39,12 +39,17 @@ class CampaignPictures:
         The scans (and desired height) of the first and the last build (the same part).
     label : str
         What the campaign is (law, learner, seed), shown in the title.
+    planned_builds, planned_layers : int or None
+        The builds the campaign was to print and the layers of each: when the metrics end before
+        them (an aborted or interrupted campaign), :meth:`incomplete_note` says so.
     """
 
     builds: Sequence[Sequence[LayerMetrics]]
     first: PartPictures
     last: PartPictures
     label: str = ""
+    planned_builds: int | None = None
+    planned_layers: int | None = None
 
     def __post_init__(self) -> None:
         builds = [list(metrics) for metrics in self.builds]
@@ -56,8 +61,21 @@ class CampaignPictures:
 
     @property
     def indices(self) -> np.ndarray:
-        """Build indices ``0..K-1``."""
-        return np.arange(len(self.builds))
+        """Build numbers ``1..K`` as the logs and tables count them (``builds[b]`` is build ``b + 1``)."""
+        return np.arange(1, len(self.builds) + 1)
+
+    def incomplete_note(self) -> str:
+        """``"INCOMPLETE: build 2 of 3 stopped after layer 3 of 4 (...)"``, or ``""`` for a finished campaign."""
+        done = len(self.builds)
+        last_layer = max(m.layer for m in self.builds[-1])
+        if self.planned_layers is not None and last_layer < self.planned_layers:
+            stop = f"build {done} of {self.planned_builds or done} stopped after layer {last_layer} of " \
+                   f"{self.planned_layers}"
+        elif self.planned_builds is not None and done < self.planned_builds:
+            stop = f"builds 1-{done} of {self.planned_builds} printed"
+        else:
+            return ""
+        return f"INCOMPLETE: {stop} (the campaign stopped early; `silc-cell --resume` continues it)"
 
     def final(self, name: str) -> np.ndarray:
         """``name`` of the last layer of every build."""

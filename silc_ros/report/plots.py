@@ -276,7 +276,8 @@ def render_campaign_report(campaign: CampaignPictures, path: str | Path, title: 
     span = campaign.error_range_nm()
     last_build = builds[-1]
     heights, errors = [], []
-    for column, (name, part, build) in enumerate((("first", campaign.first, 0), ("last", campaign.last, last_build))):
+    for column, (name, part, build) in enumerate((("first", campaign.first, builds[0]),
+                                                  ("last", campaign.last, last_build))):
         extent, layer = part.extent_um(), part.last_layer
         ax = fig.add_subplot(grid[2, column])
         heights.append(ax.imshow(part.scans_nm[layer], cmap=HEIGHT_CMAP, vmin=low, vmax=high, extent=extent,
@@ -297,5 +298,7 @@ def render_campaign_report(campaign: CampaignPictures, path: str | Path, title: 
     if errors:
         fig.colorbar(errors[0], ax=[axes["first_error"], axes["last_error"]], label="g_d − s (nm)", shrink=0.9,
                      extend="both")
+    if warning := campaign.incomplete_note():
+        fig.text(0.01, 0.995, warning, color="#c00000", fontsize=12, fontweight="bold", ha="left", va="top")
     heading = "\n".join(text for text in (title, campaign.label) if text)
     return _save(fig, path, heading, axes, dpi)

@@ -341,7 +341,7 @@ def _say_outcome(args: argparse.Namespace, job: Job, cell: Cell, code: int, wall
 
 def _report(args: argparse.Namespace, job: Job, design, report: Path, summary_json: Path) -> None:
     if camp.is_campaign(args):
-        camp.write_campaign_report(job.dir.path, report, args.namespace, args.job_id, args.builds,
+        camp.write_campaign_report(job.dir.path, report, args.namespace, args.job_id, args.builds, args.layers,
                                    f"{design.label} + build-to-build ({args.b2b_model}), seed {args.seed}",
                                    summary_json)
     else:
