@@ -104,6 +104,16 @@ def test_plan_print_identify_certify_run(tmp_path, capsys):
                      "--json", str(tmp_path / "run.json")]) == 0
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["config"]["design_printer"]["kernel_nm_per_um"] == load_model(model).design_kernel_nm_per_um.tolist()
+    # a campaign from the model: the law and the learner designed on it; build 1 is that law alone, bit for bit
+    assert sim_main(["--model", str(model), "--grid", "48x48", "--layers", "3", "--builds", "2", "--quiet",
+                     "--json", str(tmp_path / "builds.json")]) == 0
+    (campaign,) = next(iter(json.loads((tmp_path / "builds.json").read_text())["campaigns"].values()))
+    assert campaign["config"]["design_printer"]["kernel_nm_per_um"] == run["config"]["design_printer"][
+        "kernel_nm_per_um"]
+    def figures(layers):
+        return [(m["layer_error"], m["total_error"], m["roughness_nm"]) for m in layers]
+    assert figures(campaign["builds"][0]["layers"]) == figures(run["layers"])
+    assert figures(campaign["builds"][1]["layers"]) != figures(run["layers"])
 
 
 @pytest.mark.parametrize("case, message", [

@@ -157,7 +157,7 @@ def campaign_rows(label: str, campaigns: list[CampaignResult]) -> list[dict]:
 
 
 def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, reference: Reference,
-               options: LpvBuildToBuildOptions | BuildToBuildOptions) -> int:
+               options: LpvBuildToBuildOptions | BuildToBuildOptions, believed: PrinterConfig | None = None) -> int:
     """``--builds K``: one campaign per law and seed; a table per build."""
     campaigns: dict[str, list[CampaignResult]] = {}
     for design in designs:
@@ -168,7 +168,8 @@ def run_builds(args: argparse.Namespace, designs, seeds, base: PrinterConfig, re
                 lambda b, m, i, name=name: print(progress_line(f"{name} build {b + 1}", m, i), flush=True))
             campaigns.setdefault(label, []).append(run_campaign(design, base.with_(seed=seed), args.layers, args.builds,
                                                                 reference, options, keep_maps=bool(args.plot),
-                                                                progress=show))
+                                                                progress=show,
+                                                                design_config=believed and believed.with_(seed=seed)))
     rows = [row for label, results in campaigns.items() for row in campaign_rows(label, results)]
     print()
     print(f"{len(seeds)} seed(s) {seeds[0]}..{seeds[-1]}, {args.builds} builds of {args.layers} layers, "
@@ -253,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"silc-sim: error: cannot read {error.filename}: {error.strerror}", file=sys.stderr)
         return ExitCode.BAD_INPUT
     if args.builds is not None:
-        return run_builds(args, designs, seeds, base, reference, b2b)
+        return run_builds(args, designs, seeds, base, reference, b2b, believed)
     runs: dict[str, list[SimulationResult]] = {}
     for design in designs:
         label = design.label or design.algorithm

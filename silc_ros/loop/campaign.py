@@ -152,7 +152,8 @@ def run_campaign(design: ControllerDesign, config: PrinterConfig | None = None, 
                  reference: Reference | None = None,
                  options: LpvBuildToBuildOptions | BuildToBuildOptions | None = None,
                  keep_maps: bool = False,
-                 progress: Callable[[int, LayerMetrics, UpdateInfo], None] | None = None) -> CampaignResult:
+                 progress: Callable[[int, LayerMetrics, UpdateInfo], None] | None = None,
+                 design_config: PrinterConfig | None = None) -> CampaignResult:
     """Print ``builds`` builds of ``reference`` under ``design`` with build-to-build learning.
 
     Parameters
@@ -171,6 +172,10 @@ def run_campaign(design: ControllerDesign, config: PrinterConfig | None = None, 
         Keep every build's pulse-width maps and scans.
     progress : callable, optional
         ``progress(build, metrics, update_info)`` after every layer.
+    design_config : PrinterConfig, optional
+        The printer the law and the learner believe in (kernel, calibration: an identified model's
+        :meth:`~silc_ros.ident.IdentifiedModel.nominal_config`); default ``config``'s nominal one.
+        As the controller node with ``model_file`` does.
     """
     if builds < 1:
         raise ValueError("a campaign needs at least one build")
@@ -178,13 +183,17 @@ def run_campaign(design: ControllerDesign, config: PrinterConfig | None = None, 
         raise ValueError("layers must be at least 1")
     config = config or PrinterConfig()
     reference = reference or flat_film(config.shape)
-    campaign = CampaignLaw(design, config, reference, layers, options)
+    believed = config if design_config is None else design_config
+    campaign = CampaignLaw(design, believed, reference, layers, options)
     result = CampaignResult({"design": campaign.as_dict(), "printer": config.as_dict(), "layers": layers,
-                             "builds": builds, "seed": config.seed})
+                             "builds": builds, "seed": config.seed,
+                             **({"design_printer": design_config.as_dict()} if design_config else {})})
     for offset in range(builds):
         build_config = config.with_(build=config.build + offset)
+        believed_build = believed.with_(build=believed.build + offset)
         show = None if progress is None else (lambda m, i, b=build_config.build: progress(b, m, i))
         result.builds.append(simulate(campaign, build_config, layers, reference=reference,
-                                      first_pulse_width_us=campaign.first_pulse_width_us(build_config, reference),
-                                      keep_maps=keep_maps, progress=show))
+                                      first_pulse_width_us=campaign.first_pulse_width_us(believed_build, reference),
+                                      keep_maps=keep_maps, progress=show,
+                                      design_config=None if design_config is None else believed_build))
     return result
