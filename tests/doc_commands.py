@@ -43,10 +43,23 @@ class Block:
     line: int
     kind: str
     commands: list[Command]
+    section: str = ""
+    index: int = 1
 
     @property
     def where(self) -> str:
         return f"{self.path.relative_to(REPO)}:{self.line}"
+
+    @property
+    def test_id(self) -> str:
+        """``README.md#running-a-real-cell-1``: the block's section and its place there (a test id that stays
+        put when lines are added above it)."""
+        return f"{self.path.relative_to(REPO)}#{self.section or 'top'}-{self.index}"
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
 
 
 def _join_continuations(lines: list[tuple[int, str]]) -> list[tuple[int, str]]:
@@ -82,14 +95,20 @@ def blocks(path: Path) -> list[Block]:
     """The bash and console blocks of ``path`` (see the module docstring); other fences are skipped."""
     text = path.read_text(encoding="utf-8")
     found = []
+    in_section: dict[str, int] = {}
+    prose = FENCE.sub(lambda m: "\n" * m[0].count("\n"), text)       # a shell comment is no heading
+    headings = [(n, _slug(line.lstrip("#"))) for n, line in enumerate(prose.splitlines(), start=1)
+                if re.match(r"#{1,6} ", line)]
     for match in FENCE.finditer(text):
         lang, body = match["lang"], match["body"]
         first = text[:match.start("body")].count("\n") + 1
+        section = next((slug for n, slug in reversed(headings) if n < first), "")
         lines = list(enumerate(body.splitlines(), start=first))
         if lang == "bash":
             commands = [Command(strip_comment(line), [], n) for n, line in _join_continuations(lines)
                         if strip_comment(line)]
-            found.append(Block(path, first - 1, "bash", commands))
+            in_section[section] = in_section.get(section, 0) + 1
+            found.append(Block(path, first - 1, "bash", commands, section, in_section[section]))
         elif lang in ("", "console", "shell") and any(line.startswith("$ ") for _, line in lines):
             commands: list[Command] = []
             pending: list[tuple[int, str]] = []
@@ -102,7 +121,8 @@ def blocks(path: Path) -> list[Block]:
                         pending = []
                 elif commands:
                     commands[-1].output.append(line)
-            found.append(Block(path, first - 1, "console", commands))
+            in_section[section] = in_section.get(section, 0) + 1
+            found.append(Block(path, first - 1, "console", commands, section, in_section[section]))
     return found
 
 

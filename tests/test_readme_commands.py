@@ -133,7 +133,7 @@ def test_make_run_is_the_cell_command_the_readme_shows():
     assert recipe in shown, f"`make run` runs `{recipe}`, which no README block shows"
 
 
-@pytest.mark.parametrize("block", readme_blocks(), ids=lambda b: b.where)
+@pytest.mark.parametrize("block", readme_blocks(), ids=lambda b: b.test_id)
 def test_readme_block_runs(block, ros_env, tmp_path):
     env = run_env(ros_env)
     runnable = [c for c in block.commands if not not_run(c.text) and not c.text.startswith("export ")]
