@@ -37,7 +37,7 @@ sim: setup
 # Four on 2 cores: a DDS test spends much of its time waiting for its nodes, another worker fills the CPU.
 TEST_WORKERS ?= 4
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 tests
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 -r fER tests
 
 ## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
 test-fast: setup

@@ -84,7 +84,7 @@ def assert_exchange_job(bag, exchange, layers: int) -> None:
         np.testing.assert_array_equal(np.asarray(handed, np.float32), record.maps[n])
 
 
-def test_exchange_job_with_the_virtual_lab_completes_and_replays(ros_env, tmp_path):
+def test_exchange_job_with_the_virtual_lab_completes_and_replays(ros_env, tmp_path, capsys):
     bag, exchange = tmp_path / "bag", tmp_path / "exchange"
     lab = Lab(ros_env, exchange, 3)
     try:
@@ -99,6 +99,12 @@ def test_exchange_job_with_the_virtual_lab_completes_and_replays(ros_env, tmp_pa
     replay = subprocess.run([sys.executable, "-m", "silc_ros.cli.cell", "replay", str(bag), "--node", "controller"],
                             cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=120)
     assert replay.returncode == 0, replay.stdout + replay.stderr
+    # the printer of this bag was the (virtual) lab: no fresh printer_node reprints its scans; one line says so
+    from silc_ros.cli.replay import main as replay_main
+    capsys.readouterr()
+    assert replay_main([str(bag), "--node", "printer"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "printed by a real printer (backend exchange" in err[0] and str(exchange) in err[0], err
 
 
 def test_kills_and_a_half_written_scan_lose_nothing_and_print_nothing_twice(ros_env, tmp_path):

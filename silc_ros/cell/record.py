@@ -31,6 +31,8 @@ class CellRecord:
     duplicates: int = 0
     foreign: int = 0                 # messages on the cell's topics not signed by the cell (read with its key)
     printer_config: dict = field(default_factory=dict)   # PrinterConfig.as_dict() the printer reported
+    printer_backend: str = ""        # "sim" or "exchange" (a real printer and AFM), as the printer reported it
+    exchange_dir: str = ""           # the exchange directory of an "exchange" printer
     reference: Reference | None = None    # the job's recorded reference (job_reference); None in older bags
     error_weight: np.ndarray | None = None   # the constrained law's recorded error weight W, if it had one
     custom_data: dict = field(default_factory=dict)      # the bag's metadata custom_data (job metadata)

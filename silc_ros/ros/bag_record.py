@@ -81,6 +81,8 @@ def read_cell_bag(bag: str | os.PathLike[str], namespace: str | None = None, job
                 if status.name == ri.DIAG_PRINTER_JOB and "printer_config" in status.values and \
                         not record.printer_config:
                     record.printer_config = json.loads(status.values["printer_config"])
+                    record.printer_backend = status.values.get("backend", "sim")
+                    record.exchange_dir = status.values.get("exchange_dir", "")
         else:
             try:
                 grid = ri.msg_to_grid(msg)
@@ -149,6 +151,8 @@ def merged_record(bag: str | os.PathLike[str], namespace: str | None, job_id: st
         merged.duplicates += record.duplicates
         merged.foreign += record.foreign
         merged.printer_config = merged.printer_config or record.printer_config
+        merged.printer_backend = merged.printer_backend or record.printer_backend
+        merged.exchange_dir = merged.exchange_dir or record.exchange_dir
         if merged.reference is None:
             merged.reference, merged.error_weight = record.reference, record.error_weight
         merged.custom_data = merged.custom_data or record.custom_data

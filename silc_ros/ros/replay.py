@@ -92,6 +92,10 @@ def plan_replay(bag: str | os.PathLike[str], node: str = "controller", *, namesp
                           f"{record.custom_data['campaign']}); a replay restarts one node for one lone job, and a "
                           "build's maps depend on every build before it: compare the campaign with run_campaign "
                           "(silc-sim --builds K) instead, as docs/ros_cell.md#print-campaigns shows")
+    if node == "printer" and record.printer_backend == "exchange":
+        raise ReplayError(f"{bag} was printed by a real printer (backend exchange, exchange directory "
+                          f"{record.exchange_dir or '?'}): its scans are the AFM's, which no fresh printer_node "
+                          "reprints; replay --node controller checks the controller on them")
     layers = record.layers or max(record.scans)
     try:
         if node == "controller":
