@@ -28,6 +28,7 @@ from silc_ros.scan import (  # noqa: E402
     place_scan,
     register,
     render_scan_qa,
+    resample,
     synthesize_scan,
 )
 
@@ -111,3 +112,21 @@ def test_qa_picture_is_written(printed, tmp_path):
     head = path.read_bytes()[:24]                               # PNG signature, then the IHDR chunk
     width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
     assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and width > 3 * height > 0
+
+
+@pytest.mark.parametrize("pose", [Pose(0.0, (0.0, 0.0)), Pose(1.7, (2.1, -1.3))], ids=["0deg", "1.7deg"])
+def test_a_film_to_the_grids_border_is_read_without_the_step_beside_it(pose):
+    """(R2): a flat 2.5 µm film that fills the grid, bare substrate around it; its border cells read 2.5 µm, not
+    the step's blend. The spline on the unextended image (what resampling did before) reads them tens of nm low."""
+    from scipy import ndimage
+
+    from silc_ros.scan import grid_to_scan_pixels
+    n, pixel = 40, 1.2 * 40 * 1000.0 / 256
+    film = np.full((n, n), 2500.0)
+    clean = ScanArtefacts(substrate_rms_nm=0.0, noise_rms_nm=0.0, bow_nm=0.0, row_offset_rms_nm=0.0, scars=0,
+                          tilt_nm_per_um=(0.0, 0.0))
+    image = synthesize_scan(film, 1.0, (256, 256), (pixel, pixel), pose, clean)
+    grid = GridGeometry(n, n, 1000.0)
+    np.testing.assert_allclose(resample(image, (pixel, pixel), grid, pose), film, rtol=0, atol=1e-6)
+    before = ndimage.map_coordinates(image, grid_to_scan_pixels(grid, pose, image.shape, (pixel, pixel)), order=3)
+    assert np.abs(before - film)[[0, -1], :].max() > 10.0          # the border rows, as they were read before

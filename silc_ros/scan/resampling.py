@@ -5,14 +5,28 @@ the image is first low-pass filtered with a Gaussian of standard deviation (in i
 
     sigma = scale * max(0, (spacing / pixel - 1) / 2)                                   (R1)
 
-where ``spacing`` is the grid pitch. ``scale = 1`` is scikit-image's ``transform.resize(anti_aliasing=True)``
-rule; the default ``scale = 0.5`` (:data:`ANTI_ALIAS_SCALE`) keeps 83 % of the amplitude at the grid's
-Nyquist frequency at 4.3 scan pixels per cell (``exp(-2 pi^2 sigma^2 f^2)``, 49 % with scale 1) and still
-cuts white noise by 2.9x in RMS: on a printed film (docs/afm.md) it left 0.50 nm RMS against the true
-topography where scale 1 left 0.61 nm (the cell-scale texture of the droplets is the signal). An image
-that is not downsampled (``spacing <= pixel``) is not filtered. Then it is sampled at the
-cell centres with ``scipy.ndimage.map_coordinates`` (cubic spline by default). Cells outside the
+where ``spacing`` is the grid pitch; ``scale = 1`` is scikit-image's ``transform.resize(anti_aliasing=True)``
+rule. The default is ``scale = 0`` (:data:`ANTI_ALIAS_SCALE`): no filter, the image is sampled at the cell
+centres. A cell's value is the topography at its centre (what the printer model's scan is), and the
+print's cell-scale texture and its edges are signal: at 4.3 scan pixels per cell, on a 25-layer pad
+(3.7 µm) with 2 nm of cell texture and 0.3 nm of pixel noise (docs/afm.md), ``scale = 0.5`` read the
+pad's edge cells 261 nm RMS off and its inner film 0.64 nm, ``scale = 0`` 15 nm and 0.35 nm. The
+(filtered) image is sampled at the cell centres with ``scipy.ndimage.map_coordinates`` (cubic spline
+by default). Cells outside the
 image take ``cval`` (0 nm: the levelled substrate).
+
+Before the filter, the image beyond the grid is replaced by the grid's own edge (R2): a scan pixel
+whose grid coordinates ``(u, v)`` (the inverse of G1, in cells) lie outside the rectangle of the
+outermost cell centres takes the image's value at the nearest point of that rectangle,
+
+    I'(s) = I(G1(clip(u, 0, rows - 1), clip(v, 0, cols - 1)))                          (R2)
+
+(bilinear). Without it, a film that reaches the grid's border stands beside the bare substrate as a
+step of its whole height, and the filter and the spline (whose prefilter rings at a step) mix that
+step into the border cells: a flat 2.5 µm film read 11.5 nm low on its border row and 23 nm low at its
+corners at 4.3 scan pixels per cell; after (R2) 0 nm. A closed loop prints that bias back into the
+part (docs/hardware.md). The cells themselves are sampled where they are: (R2) changes no pixel inside
+the rectangle.
 """
 from __future__ import annotations
 
@@ -21,10 +35,10 @@ from scipy import ndimage
 
 from .geometry import IDENTITY, GridGeometry, Pose, grid_to_scan_pixels
 
-__all__ = ["anti_alias_sigma", "anti_alias", "resample", "coverage", "ANTI_ALIAS_SCALE"]
+__all__ = ["anti_alias_sigma", "anti_alias", "extend_grid_edges", "resample", "coverage", "ANTI_ALIAS_SCALE"]
 
-#: Default ``scale`` of (R1).
-ANTI_ALIAS_SCALE = 0.5
+#: Default ``scale`` of (R1): no filter (see the module docstring).
+ANTI_ALIAS_SCALE = 0.0
 
 
 def anti_alias_sigma(pixel_nm: tuple[float, float], spacing_nm: float, scale: float = ANTI_ALIAS_SCALE
@@ -42,15 +56,41 @@ def anti_alias(image: np.ndarray, pixel_nm: tuple[float, float], spacing_nm: flo
     return ndimage.gaussian_filter(np.asarray(image, dtype=np.float64), sigma, mode="nearest")
 
 
+def extend_grid_edges(image: np.ndarray, pixel_nm: tuple[float, float], grid: GridGeometry,
+                      pose: Pose = IDENTITY) -> np.ndarray:
+    """(R2): ``image`` with every pixel beyond the outermost cell centres set to the grid's nearest edge value."""
+    image = np.asarray(image, dtype=np.float64)
+    rows, cols = image.shape
+    sy = (np.arange(rows) - (rows - 1) / 2.0)[:, None] * pixel_nm[0] - pose.shift_um[0] * 1e3
+    sx = (np.arange(cols) - (cols - 1) / 2.0)[None, :] * pixel_nm[1] - pose.shift_um[1] * 1e3
+    rot = pose.matrix()
+    u = (rot[0, 0] * sy + rot[1, 0] * sx) / grid.pitch_nm + (grid.rows - 1) / 2.0     # g = R^T (s - t), in cells
+    v = (rot[0, 1] * sy + rot[1, 1] * sx) / grid.pitch_nm + (grid.cols - 1) / 2.0
+    cu, cv = np.clip(u, 0.0, grid.rows - 1.0), np.clip(v, 0.0, grid.cols - 1.0)
+    beyond = (cu != u) | (cv != v)
+    if not beyond.any():
+        return image
+    gy = (cu[beyond] - (grid.rows - 1) / 2.0) * grid.pitch_nm
+    gx = (cv[beyond] - (grid.cols - 1) / 2.0) * grid.pitch_nm
+    at = [(rot[0, 0] * gy + rot[0, 1] * gx + pose.shift_um[0] * 1e3) / pixel_nm[0] + (rows - 1) / 2.0,
+          (rot[1, 0] * gy + rot[1, 1] * gx + pose.shift_um[1] * 1e3) / pixel_nm[1] + (cols - 1) / 2.0]
+    out = image.copy()
+    out[beyond] = ndimage.map_coordinates(image, at, order=1, mode="nearest")
+    return out
+
+
 def resample(image: np.ndarray, pixel_nm: tuple[float, float], grid: GridGeometry, pose: Pose = IDENTITY, *,
              order: int = 3, filtered: bool = False, cval: float = 0.0, scale: float = ANTI_ALIAS_SCALE
              ) -> np.ndarray:
     """``image`` at the cells of ``grid`` placed by ``pose`` (an ``grid.shape`` array).
 
+    The image beyond the grid is replaced by the grid's edge (R2), then filtered (R1) and sampled.
     ``filtered=True`` says ``image`` was already passed through :func:`anti_alias` for this pitch
-    (the registration reuses one filtered image for many poses).
+    (the registration reuses one filtered image for many poses, the print's edge included: it is
+    what the registration aligns); it is sampled as it is.
     """
-    source = image if filtered else anti_alias(image, pixel_nm, grid.pitch_nm, scale)
+    source = image if filtered else anti_alias(extend_grid_edges(image, pixel_nm, grid, pose), pixel_nm,
+                                                grid.pitch_nm, scale)
     coords = grid_to_scan_pixels(grid, pose, source.shape, pixel_nm)
     return ndimage.map_coordinates(source, coords, order=order, mode="constant", cval=cval,
                                    prefilter=order > 1)
