@@ -100,6 +100,9 @@ def test_plan_print_identify_certify_run(tmp_path, capsys):
     assert rmc_main(["--model", str(model), "--rows", "48", "--cols", "48", "--s", "1e-4", "--r", "1e-2"]) == 1
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert line.startswith("NOT CERTIFIED") and "raise s to ≥" in line
+    assert rmc_main(["--model", str(model), "--run-to-run"]) == 2      # not silently ignored: one line
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--run-to-run prints on the emulator's own interval plant" in err[0], err
     assert sim_main(["--model", str(model), "--grid", "48x48", "--layers", "3", "--quiet",
                      "--json", str(tmp_path / "run.json")]) == 0
     run = json.loads((tmp_path / "run.json").read_text())

@@ -238,6 +238,10 @@ def run_map(args) -> int:
 def run_run_to_run(args) -> int:
     from ..analysis.run_to_run import format_table, plot_run_to_run, run_experiment
 
+    if args.model is not None:
+        raise InputError("--model designs and certifies on an identified printer (the criterion, --map, "
+                         "--layer-stability); --run-to-run prints on the emulator's own interval plant, which "
+                         "an identified model does not describe (docs/identification.md)")
     seeds = tuple(seed_list(args, [0, 1, 2]))
     if args.iterations < 2 or not seeds:
         raise InputError("need --iterations >= 2 and at least one seed")
