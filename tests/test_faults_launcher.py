@@ -12,12 +12,14 @@ import time
 
 import pytest
 
-from cell_processes import REPO, cell_cmd, descendants
+from cell_processes import REPO, cell_cmd, ctl_while_running, descendants
 from fault_helpers import LAYER_TIMEOUT_S, CellRun, assert_job_equals_simulation, cell_args, wait_until
 from msg_tools.bag_reader import find_mcap_file, has_footer
 from msg_tools_helpers import cli_cmd
 
 LAYERS = 8
+#: The pace that holds a job between its layers while a test starts other cells against it (s).
+HOLD_PACE_S = 60.0
 FAULT_INJECT = REPO / "tests" / "fault_inject"
 
 
@@ -87,13 +89,18 @@ def test_one_cell_per_job_directory(ros_env, tmp_path):
     second: list[subprocess.CompletedProcess] = []
 
     def on_line(run: CellRun, line: str) -> None:
-        if not second and run.layers_seen:
+        # once started, the job waits HOLD_PACE_S for each layer: the two starts below are refused while it
+        # surely runs however slow they are to start; then the job is let go (ctl pace 0)
+        if not second and "printer and controller found; starting" in line:
             for args in (["--resume", str(bag)], cell_args(bag, LAYERS, 8, "--force")):
                 second.append(subprocess.run(cell_cmd(*args), cwd=REPO, env=ros_env, capture_output=True,
                                              text=True, timeout=60))
+            let_go.append(ctl_while_running(ros_env, lambda: run.proc.poll() is None, "pace", "0"))
 
-    run = CellRun(ros_env, *cell_args(bag, LAYERS, 8, "--pace", "0.2"), on_line=on_line)
-    assert run.wait(timeout=150) == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
+    let_go: list[subprocess.CompletedProcess] = []
+    run = CellRun(ros_env, *cell_args(bag, LAYERS, 8, "--pace", str(HOLD_PACE_S)), on_line=on_line)
+    assert run.wait(timeout=150 + LAYERS * HOLD_PACE_S) == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
+    assert let_go and let_go[0].returncode == 0, let_go[0].stdout + let_go[0].stderr if let_go else "no ctl pace"
     assert len(second) == 2
     for res in second:         # refused with one line naming the running cell, nothing touched
         assert res.returncode == 2, res.stdout + res.stderr
