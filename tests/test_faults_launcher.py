@@ -20,6 +20,8 @@ from msg_tools_helpers import cli_cmd
 LAYERS = 8
 #: The pace that holds a job between its layers while a test starts other cells against it (s).
 HOLD_PACE_S = 60.0
+#: How long the children of a SIGKILLed silc-cell may take to end before they count as orphans (s).
+ORPHAN_WAIT_S = 60.0
 FAULT_INJECT = REPO / "tests" / "fault_inject"
 
 
@@ -42,17 +44,19 @@ def test_sigkill_of_silc_cell_ends_its_children_and_the_job_resumes(ros_env, tmp
             children.extend(descendants(run.proc.pid) - {run.proc.pid})
             os.kill(run.proc.pid, signal.SIGKILL)
             killed_at = time.monotonic()
-            while any(alive(pid) for pid in children) and time.monotonic() - killed_at < 10:
+            # the kernel's SIGTERM (PR_SET_PDEATHSIG) ends them; the recorder first finalises its bag, which a
+            # loaded machine can make slow: wait for them to end (an orphan never does), not for a time
+            while any(alive(pid) for pid in children) and time.monotonic() - killed_at < ORPHAN_WAIT_S:
                 time.sleep(0.01)
             ended.append(time.monotonic() - killed_at)
 
     run = CellRun(ros_env, *cell_args(bag, LAYERS, 5, "--pace", "0.3"), on_line=on_line)
     run.proc.wait(timeout=120)
-    wait_until(lambda: bool(ended), 30, "the children to end")
+    wait_until(lambda: bool(ended), ORPHAN_WAIT_S + 30, "the children to end")
     survivors = [pid for pid in children if alive(pid)]
     run.kill()
     assert len(children) == 4, children                       # recorder, printer, controller, supervisor
-    assert not survivors and ended[0] <= 2.0, f"children alive {ended[0]:.2f} s after the SIGKILL: {survivors}"
+    assert not survivors, f"children alive {ended[0]:.2f} s after the SIGKILL: {survivors}"
     print(f"silc-cell SIGKILLed after layer 3: its 4 children ended {ended[0]:.2f} s later")
     # SIGTERM from the kernel (PR_SET_PDEATHSIG) lets the recorder finalise its bag; if it could not,
     # the bag is left reindexable and --resume reindexes it

@@ -31,7 +31,8 @@ def _make_bag(path, topics=("/test/array", "/test/chatter", "/test/diag")) -> di
 
 @contextlib.contextmanager
 def _subscribers(topic_types: dict[str, str], qos=None):
-    """In-process raw subscribers; yields {topic: [(receive_time_s, bytes), ...]}."""
+    """In-process raw subscribers; yields {topic: [(sent_s, bytes), ...]}: the writer's source timestamp (s), the
+    time the player published the message, which a loaded subscriber taking it late does not move."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -44,7 +45,7 @@ def _subscribers(topic_types: dict[str, str], qos=None):
     received: dict[str, list] = {t: [] for t in topic_types}
     for topic, type_name in topic_types.items():
         node.create_subscription(get_message_class(type_name), topic,
-                                 lambda d, t=topic: received[t].append((time.monotonic(), d)),
+                                 lambda d, info, t=topic: received[t].append((info["source_timestamp"] * 1e-9, d)),
                                  qos or recording_qos(), raw=True)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -99,7 +100,7 @@ def test_play_topics_remap_and_rate(ros_domain, ros_env, tmp_path):
         got = received["/replay/chatter"]
         assert [d for _t, d in got] == [_on_wire(d) for d in data["/test/chatter"]]
         assert received["/test/array"] == [] and received["/test/chatter"] == []
-        # 9 gaps of 0.1 s at rate 2 -> 0.45 s; loose band
+        # 9 gaps of 0.1 s at rate 2 -> 0.45 s as the player published them (source timestamps); loose band
         span = got[-1][0] - got[0][0]
         assert 0.3 < span < 1.5, span
 
