@@ -101,7 +101,7 @@ def run_case(name: str, repeats: int) -> list[tuple[str, tuple[float, float]]]:
     rows.append(("register 2 (translation)", median_wall_and_cpu_seconds(
         lambda: register(final.height_nm, pixel, expected, grid, nominal=reg1.pose, max_rotation_deg=0.0),
         repeats)))
-    rows.append(("resample (anti-aliased, cubic)", median_wall_and_cpu_seconds(
+    rows.append(("resample (grid edge R2, cubic)", median_wall_and_cpu_seconds(
         lambda: resample(final.height_nm, pixel, grid, reg2.pose), repeats)))
     placed = place_scan(height, pixel, expected, case["pitch_um"])
     total = median_wall_and_cpu_seconds(lambda: place_scan(height, pixel, expected, case["pitch_um"]), repeats)
