@@ -115,8 +115,8 @@ def test_a_report_of_an_incomplete_campaign_says_so(tmp_path):
     reds = []
     for name, (builds, planned) in {"aborted": (cut, 3), "done": (whole, 2)}.items():
         png = write_campaign_report(builds, tmp_path / f"{name}.png", "campaign", first_scans_nm=part(100.0),
-                                    last_scans_nm=part(10.0), desired_nm=desired(), builds_planned=planned,
-                                    layers_planned=LAYERS)
+                                    last_scans_nm=part(10.0), desired_nm=desired(), planned_builds=planned,
+                                    planned_layers=LAYERS)
         top = read_png(png)[:40] * 255                          # the band above the title
         reds.append(int(np.sum((top[..., 0] > 150) & (top[..., 1] < 60) & (top[..., 2] < 60))))
     assert reds[0] > 200 and reds[1] == 0, reds

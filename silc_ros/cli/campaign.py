@@ -121,7 +121,7 @@ def write_campaign_report(bag: Path, report: Path, namespace: str, campaign: str
                    label=f"campaign {campaign}: {len(metrics)} of {builds} builds"
                          + ("" if pattern == "flat" else f", pattern {pattern}")
                          + f"; parts of build 1 and build {len(records)} as recorded in the bag",
-                   builds_planned=builds, layers_planned=layers)
+                   planned_builds=builds, planned_layers=layers)
         print(f"silc-cell: campaign report ({len(metrics)} builds, from the {source}): {png}", flush=True)
     except (ValueError, OSError) as exc:     # an unreadable or empty bag (a bug in the reader is a traceback)
         print(f"silc-cell: no report: {exc}", file=sys.stderr)

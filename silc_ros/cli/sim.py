@@ -198,7 +198,7 @@ def plot_campaign(args: argparse.Namespace, campaign: tuple[str, list[CampaignRe
                           f"{label} + build-to-build ({args.b2b_model}), seed {result.config['seed']}",
                           first_scans_nm=scans(result.builds[0]), last_scans_nm=scans(result.builds[-1]),
                           desired_nm=reference.total_nm(args.layers), pitch_um=base.pitch_um,
-                          builds_planned=args.builds, layers_planned=args.layers,
+                          planned_builds=args.builds, planned_layers=args.layers,
                           label=f"silc-sim: {args.builds} builds of {args.layers} layers"
                                 + ("" if args.pattern == "flat" else f", pattern {args.pattern}"))
     print(f"wrote {args.plot}")

@@ -68,8 +68,8 @@ def incomplete_note(runs: Mapping[str, Sequence[LayerMetrics]], layers: int | No
 def write_campaign_report(builds: Sequence[Sequence[LayerMetrics]], png: str | os.PathLike[str], title: str = "", *,
                           first_scans_nm: Mapping[int, np.ndarray], last_scans_nm: Mapping[int, np.ndarray],
                           desired_nm: np.ndarray | None = None, last_desired_nm: np.ndarray | None = None,
-                          pitch_um: float = 1.0, label: str = "", builds_planned: int | None = None,
-                          layers_planned: int | None = None) -> Path:
+                          pitch_um: float = 1.0, label: str = "", planned_builds: int | None = None,
+                          planned_layers: int | None = None) -> Path:
     """Write the PNG report of a print campaign and return its path.
 
     Parameters
@@ -88,7 +88,7 @@ def write_campaign_report(builds: Sequence[Sequence[LayerMetrics]], png: str | o
         Pixel pitch (µm) of the map axes.
     label
         What the campaign is, under the title.
-    builds_planned, layers_planned
+    planned_builds, planned_layers
         The builds the campaign was to print and the layers of each. When the metrics end before
         them (an aborted or interrupted campaign), the report says so in red under its title:
         "INCOMPLETE: build k of K stopped after layer l of L".
@@ -101,6 +101,6 @@ def write_campaign_report(builds: Sequence[Sequence[LayerMetrics]], png: str | o
 
     last_desired_nm = desired_nm if last_desired_nm is None else last_desired_nm
     pictures = CampaignPictures(builds, PartPictures(first_scans_nm, desired_nm, pitch_um),
-                                PartPictures(last_scans_nm, last_desired_nm, pitch_um), label, builds_planned,
-                                layers_planned)
+                                PartPictures(last_scans_nm, last_desired_nm, pitch_um), label, planned_builds,
+                                planned_layers)
     return render_campaign_report(pictures, png, title).path
