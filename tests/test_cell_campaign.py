@@ -58,19 +58,19 @@ def assert_campaign_equals(cell: MemoryCell, headless) -> None:
 
 # -- identities ----------------------------------------------------------------------------------
 def test_build_job_ids_and_their_limits():
-    assert build_job_id("camp", 0) == "camp-b0"
-    assert build_job_id("camp", 12) == "camp-b12"
+    assert build_job_id("camp", 0) == "camp-b1"          # job ids count builds from 1, as logs and reports do
+    assert build_job_id("camp", 12) == "camp-b13"
     with pytest.raises(ValueError, match="integer >= 0"):
         build_job_id("camp", -1)
-    with pytest.raises(ValueError, match="too long"):
-        check_campaign("c" * 62, 10)          # 'ccc…-b9' is 65 characters
-    assert check_campaign("c" * 61, 10) == "c" * 61
+    with pytest.raises(ValueError, match="too long for the job id of its build 10"):
+        check_campaign("c" * 61, 10)          # 'ccc…-b10' is 65 characters
+    assert check_campaign("c" * 61, 9) == "c" * 61
     with pytest.raises(ValueError, match="at least one build"):
         check_campaign("camp", 0)
 
 
 def test_campaign_fields_of_a_job_command_round_trip_and_are_signed():
-    cmd = JobCommand("grant", "camp-b1", 4, 2, 7, campaign="camp", build=1, builds=3)
+    cmd = JobCommand("grant", "camp-b2", 4, 2, 7, campaign="camp", build=1, builds=3)
     assert parse_command(cmd.to_json()) == cmd
     key = CellKey.from_hex(new_token())
     signed = key.sign_command(cmd)
@@ -82,7 +82,7 @@ def test_campaign_fields_of_a_job_command_round_trip_and_are_signed():
     assert set(lone.fields()) == {"command", "job_id", "layers", "grant", "seq", "increment_nm", "run_to_run"}
     for bad in ({"build": 3, "builds": 3}, {"build": 1, "builds": 0}, {"campaign": "bad;id", "builds": 1}):
         with pytest.raises(ValueError):
-            JobCommand("start", "camp-b0", 4, **{"campaign": "camp", **bad})
+            JobCommand("start", "camp-b1", 4, **{"campaign": "camp", **bad})
     with pytest.raises(ValueError, match="need a campaign"):
         JobCommand("start", "job-1", 4, build=1, builds=2)
 
@@ -111,16 +111,16 @@ def test_a_campaign_in_memory_is_run_campaign_bit_for_bit(headless):
     summary = cell.summaries[-1]
     assert summary.outcome == "done"
     assert (summary.summary["completed_builds"], summary.summary["completed_layers"]) == (BUILDS, BUILDS * LAYERS)
-    assert summary.summary["jobs"] == ["camp-b0", "camp-b1", "camp-b2"]
+    assert summary.summary["jobs"] == ["camp-b1", "camp-b2", "camp-b3"]
     assert [s["job_id"] for s in summary.summary["build_summaries"]] == summary.summary["jobs"]
     # only the last build's done ends the campaign; the supervisor's summaries in between say "running"
     assert [s.outcome for s in cell.summaries] == ["running", "running", "done"]
     lines = [s.text for s in cell.said]
-    assert "campaign camp: build 1/3 done (job camp-b0); starting build 2/3 (job camp-b1)" in lines
+    assert "campaign camp: build 1/3 done (job camp-b1); starting build 2/3 (job camp-b2)" in lines
     assert any(line.startswith("build 3/3 layer   3/3") for line in lines)
     commands = [c for c in cell.commands if c.command == "start" and c.seq == 1]
     assert [(c.job_id, c.campaign, c.build, c.builds) for c in commands] == \
-        [(f"camp-b{b}", "camp", b, BUILDS) for b in range(BUILDS)]
+        [(f"camp-b{b + 1}", "camp", b, BUILDS) for b in range(BUILDS)]
 
 
 @pytest.mark.parametrize("role", ["controller", "supervisor", "printer"])
@@ -139,19 +139,19 @@ def test_a_role_killed_after_any_layer_of_any_build_continues_the_same_campaign(
 
 def test_status_names_the_build_and_the_campaign():
     cell = MemoryCell(layers=LAYERS, builds=BUILDS, job_id="camp")
-    while not (cell.supervisor.current.job_id == "camp-b1" and cell.supervisor.metrics):
+    while not (cell.supervisor.current.job_id == "camp-b2" and cell.supervisor.metrics):
         step(cell)
     status = cell.supervisor.status(cell.now)
     assert (status["job_id"], status["campaign"], status["build"], status["builds"], status["completed_builds"]) \
-        == ("camp-b1", "camp", 1, BUILDS, 1)
+        == ("camp-b2", "camp", 1, BUILDS, 1)
 
 
 def test_a_restarted_campaign_supervisor_continues_with_the_first_build_not_done(headless):
     cell = MemoryCell(layers=LAYERS, builds=BUILDS, job_id="camp")
-    while cell.supervisor.current.job_id != "camp-b2":
+    while cell.supervisor.current.job_id != "camp-b3":
         step(cell)
     cell.kill("supervisor")
-    assert cell.supervisor.current.job_id == "camp-b2"        # builds 0 and 1 found done in their durable state
+    assert cell.supervisor.current.job_id == "camp-b3"        # builds 1 and 2 found done in their durable state
     assert "(resumed: builds 1..2 done)" in cell.said[-2].text or any(
         "resumed: builds 1..2 done" in s.text for s in cell.said)
     cell.run(300)
@@ -170,7 +170,7 @@ def test_a_campaign_already_done_ends_at_once():
 
 def test_a_failed_build_ends_the_campaign_and_the_next_start_continues_it(headless):
     cell = MemoryCell(layers=LAYERS, builds=BUILDS, job_id="camp", layer_timeout_s=1.0, max_retries=1)
-    while not (cell.supervisor.current.job_id == "camp-b1" and len(cell.supervisor.metrics) == 2):
+    while not (cell.supervisor.current.job_id == "camp-b2" and len(cell.supervisor.metrics) == 2):
         step(cell)
     cell.queue = [e for e in cell.queue if e.dest != "printer"]    # the printer is gone: nothing reaches it
     blocked = cell.post
@@ -197,15 +197,15 @@ def test_the_controller_refuses_what_is_not_its_campaign():
     lone = ctl.on_command(JobCommand("start", "job-1", LAYERS), 0.0)
     assert any("takes only the builds of a campaign" in d.message for d in lone if isinstance(d, Diag)
                and d.name == DIAG_CONTROLLER_INPUT and d.level >= ERROR)
-    other = ctl.on_command(JobCommand("start", "camp-b0", LAYERS + 1, campaign="camp", build=0, builds=3), 0.0)
+    other = ctl.on_command(JobCommand("start", "camp-b1", LAYERS + 1, campaign="camp", build=0, builds=3), 0.0)
     assert any("b2b_layers" in d.message for d in only(other, Diag))
     # build 1 before build 0 is done: no memory to start from
-    early = ctl.on_command(JobCommand("start", "camp-b1", LAYERS, campaign="camp", build=1, builds=3), 0.0)
-    assert any("no checkpoint of job camp-b0" in d.message for d in only(early, Diag)), only(early, Diag)
+    early = ctl.on_command(JobCommand("start", "camp-b2", LAYERS, campaign="camp", build=1, builds=3), 0.0)
+    assert any("no checkpoint of job camp-b1" in d.message for d in only(early, Diag)), only(early, Diag)
     assert ctl.job_id is None
     # and a controller without a learner refuses a campaign's build
     plain = MemoryCell(layers=LAYERS).controller
-    out = plain.on_command(JobCommand("start", "camp-b0", LAYERS, campaign="camp", build=0, builds=3), 0.0)
+    out = plain.on_command(JobCommand("start", "camp-b1", LAYERS, campaign="camp", build=0, builds=3), 0.0)
     assert any("no build-to-build learner" in d.message for d in only(out, Diag))
 
 
@@ -227,7 +227,7 @@ def test_a_lost_checkpoint_of_a_build_is_rebuilt_from_its_record_and_the_previou
     cell.history = cell.recorded_history
     while not (cell.supervisor.build == 1 and len(cell.supervisor.metrics) == 2):
         step(cell)
-    del cell.stores["controller"].states["camp-b1"]
+    del cell.stores["controller"].states["camp-b2"]
     cell.kill("controller")
     cell.run(300)
     assert any("rebuilt the learning state from the bag" in log.text for role, log in cell.logs
@@ -245,5 +245,5 @@ def test_the_h0_learner_campaign_with_a_controller_killed_mid_build_is_run_campa
         step(cell)
     assert cell.kills["controller"] == 1
     assert_campaign_equals(cell, expected)
-    state = cell.stores["controller"].load("camp-b2")
+    state = cell.stores["controller"].load("camp-b3")
     assert "b2b_estimate" in state and int(state["b2b_builds_done"]) == BUILDS     # the h0 learner's memory

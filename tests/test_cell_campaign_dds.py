@@ -150,7 +150,7 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tm
         campaign = json.loads((bag / "cell" / "job.json").read_text())["job_id"]
         lines = dict(line.split(": ", 1) for line in status.stdout.splitlines())
         assert lines["campaign"] == campaign and lines["state"] == "paused", status.stdout
-        build = int(lines["job_id"].rsplit("-b", 1)[1])
+        build = int(lines["job_id"].rsplit("-b", 1)[1]) - 1      # job ids count builds from 1
         assert lines["job_id"] == build_job_id(campaign, build) and build >= 1, status.stdout
         assert lines["build"] == f"{build} (build {build + 1} of 3, {build} done)", status.stdout
         run.proc.send_signal(signal.SIGINT)
@@ -170,7 +170,7 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tm
                           timeout=60)
     assert info.returncode == 0
     assert f"campaign: {campaign}" in info.stdout and "builds: 3" in info.stdout, info.stdout
-    assert f"jobs: {campaign}-b0,{campaign}-b1,{campaign}-b2" in info.stdout
+    assert f"jobs: {campaign}-b1,{campaign}-b2,{campaign}-b3" in info.stdout
     # a replay restarts one node for one lone job: a campaign is refused with the reason (nothing started)
     replay = subprocess.run(cell_cmd("replay", str(bag)), cwd=REPO, env=ros_env, capture_output=True, text=True,
                             timeout=60)
@@ -182,7 +182,7 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tm
     (["--builds", "2", "--run-to-run"], "--run-to-run is the one-layer experiment of Altın et al."),
     (["--b2b-iterations", "5"], "--b2b-iterations need a campaign (--builds K)"),
     (["--builds", "2", "--b2b-model", "h0", "--b2b-iterations", "3"], "--b2b-iterations needs --b2b-model lpv"),
-    (["--builds", "100", "--job-id", "c" * 61], "is too long for the job id of its build 99"),
+    (["--builds", "100", "--job-id", "c" * 61], "is too long for the job id of its build 100"),
     (["--builds", "2", "--b2b-gain", "1.5"], "gain of the LPV learner must be in (0, 1]"),
 ])
 def test_bad_campaign_options_are_one_line_and_exit_2(args, message, tmp_path, capsys):

@@ -3,8 +3,9 @@
 A campaign ``c`` of ``K`` builds is ``K`` jobs, one per build, each with the whole
 exactly-once machinery of a lone job (its own durable state, print log, bag gate):
 
-* **identity**: build ``b`` (``b = 0..K-1``, the printer's ``PrinterConfig.build``) is
-  the job :func:`build_job_id` ``c-b<b>``; its job commands carry ``campaign``,
+* **identity**: build index ``b`` (``b = 0..K-1``, the printer's ``PrinterConfig.build``),
+  build ``b + 1`` of ``K`` as logs, tables and reports number them, is the job
+  :func:`build_job_id` ``c-b<b+1>``; its job commands carry ``campaign``,
   ``build`` and ``builds`` (signed with the rest), so every map and scan names its
   build through its job id and the bag's commands say which build a job is;
 * **the printer** prints the job of build ``b`` on ``config.with_(build=b)``: a fresh
@@ -23,7 +24,7 @@ exactly-once machinery of a lone job (its own durable state, print log, bag gate
 
 Job state machine of a campaign (each build is a lone job's machine)::
 
-    build 0: discovery -> running -> done --(stop b0, start b1)--> build 1: discovery -> ... -> done
+    build 0: discovery -> running -> done --(stop c-b1, start c-b2)--> build 1: discovery -> ... -> done
     any build: failed / aborted / interrupted ends the campaign (resumable: the next start continues that build)
 """
 from __future__ import annotations
@@ -46,10 +47,13 @@ BUILD_SUFFIX = "-b"
 
 
 def build_job_id(campaign: str, build: int) -> str:
-    """The job id of build ``build`` (0-based) of ``campaign``: ``<campaign>-b<build>``."""
+    """The job id of build ``build`` (0-based index) of ``campaign``: ``<campaign>-b<build + 1>``.
+
+    Job ids number the builds from 1, as logs, tables and reports do: build index 0 is ``<campaign>-b1``.
+    """
     if isinstance(build, bool) or not isinstance(build, (int, np.integer)) or build < 0:
         raise ValueError(f"a build index is an integer >= 0, got {build!r}")
-    return check_job_id(f"{check_job_id(campaign)}{BUILD_SUFFIX}{int(build)}")
+    return check_job_id(f"{check_job_id(campaign)}{BUILD_SUFFIX}{int(build) + 1}")
 
 
 def check_campaign(campaign: str, builds: int) -> str:
@@ -60,8 +64,8 @@ def check_campaign(campaign: str, builds: int) -> str:
     try:
         build_job_id(campaign, builds - 1)
     except ValueError:
-        raise ValueError(f"campaign id {campaign!r} is too long for the job id of its build {builds - 1} "
-                         f"('{campaign}{BUILD_SUFFIX}{builds - 1}' must have at most 64 characters)") from None
+        raise ValueError(f"campaign id {campaign!r} is too long for the job id of its build {builds} "
+                         f"('{campaign}{BUILD_SUFFIX}{builds}' must have at most 64 characters)") from None
     return campaign
 
 
@@ -122,20 +126,20 @@ def previous_build_state(memory: BuildMemory, store: StateStore | None, campaign
     previous = build_job_id(campaign, build - 1)
     if store is None:
         if memory.builds_done != build:
-            raise ValueError(f"campaign {campaign}: build {build} needs the memory of builds 0..{build - 1}; this "
+            raise ValueError(f"campaign {campaign}: build {build + 1} needs the memory of builds 1..{build}; this "
                              f"controller holds {memory.builds_done} build(s) and keeps no checkpoints (state_dir)")
         return memory.state()
     state = store.load(previous)
     if state is None:
-        raise ValueError(f"campaign {campaign}: build {build} starts from the memory of build {build - 1}, but there "
+        raise ValueError(f"campaign {campaign}: build {build + 1} starts from the memory of build {build}, but there "
                          f"is no checkpoint of job {previous} ({store.where(previous)})")
     config = state.get("config_json")
     if config is None or str(config.item() if np.ndim(config) == 0 else config) != fingerprint:
-        raise ValueError(f"campaign {campaign}: the checkpoint {store.where(previous)} of build {build - 1} was "
+        raise ValueError(f"campaign {campaign}: the checkpoint {store.where(previous)} of build {build} was "
                          "written with another configuration")
     done = state.get("b2b_builds_done")
     if done is None or int(done) != build:
-        raise ValueError(f"campaign {campaign}: the checkpoint {store.where(previous)} of build {build - 1} holds "
+        raise ValueError(f"campaign {campaign}: the checkpoint {store.where(previous)} of build {build} holds "
                          f"the memory of {'no' if done is None else int(done)} finished build(s), not {build}")
     return state
 
@@ -156,7 +160,7 @@ class CampaignSupervisor:
     now : float
         Current time.
     store, namespace, key
-        As :class:`SupervisorJob`; each build keeps its own durable state (``<campaign>-b<b>``).
+        As :class:`SupervisorJob`; each build keeps its own durable state (``<campaign>-b<b+1>``).
 
     Notes
     -----

@@ -2,7 +2,7 @@
 
 A campaign is one ``silc-cell`` run, one job directory and one bag (with its
 ``resume_<k>`` parts): the supervisor (``builds:=K``) sequences the builds, build
-``b`` being the job ``<campaign>-b<b>`` (:func:`silc_ros.cell.campaign.build_job_id`),
+``k`` (1..K) being the job ``<campaign>-b<k>`` (:func:`silc_ros.cell.campaign.build_job_id`),
 the controller (``b2b_model``, ``b2b_layers``, ``b2b_*`` weights) learns from build
 to build, the printer prints build ``b`` on a fresh substrate (the build comes with
 the job command). The bag's ``custom_data`` names the campaign (``campaign``,

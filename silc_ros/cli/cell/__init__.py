@@ -154,8 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "8765; layout: share/silc_ros/config/foxglove_layout.json, or <bag>/cell/ for this cell). "
                         "The job starts once the bridge is subscribed to every cell topic, so every layer reaches "
                         "it; a bridge that exits (port taken) stops the job")
-    add_campaign_arguments(p, "a print campaign: K builds of the same part in one run, one bag; build b (0..K-1) is "
-                              "the job <id>-b<b> on a fresh substrate, the controller learns from build to build "
+    add_campaign_arguments(p, "a print campaign: K builds of the same part in one run, one bag; build k (1..K) is "
+                              "the job <id>-b<k> on a fresh substrate, the controller learns from build to build "
                               "(--b2b-*); kept by --resume (docs/ros_cell.md#print-campaigns)")
     add_cell_arguments(p)
     return p

@@ -146,7 +146,7 @@ def job_custom_data(args: argparse.Namespace, design, commands: CellCommands) ->
             "printer_params": _node_params_text(commands.printer),
             "controller_params": _node_params_text(commands.controller),
             "silc_ros_version": package_version}
-    if camp.is_campaign(args):         # a campaign's jobs are its builds: <id>-b0 ..
+    if camp.is_campaign(args):         # a campaign's jobs are its builds: <id>-b1 ..
         del data["job_id"]
         data = {**camp.custom_data(args), **data}
     return [arg for key, value in data.items() for arg in ("--custom-data", f"{key}={value}")]
