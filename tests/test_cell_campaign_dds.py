@@ -4,9 +4,9 @@
   supervisor each SIGKILLed at layers of builds 1 and 2 (the controller once right at the end of
   build 1) and restarted by the cell; then the maps, scans and metrics of every build in the bag
   equal the headless ``run_campaign`` of the same campaign.
-* The flat film, 3 builds of 4 layers: ``silc-cell ctl pause`` / ``status`` in build 1, SIGINT, and
-  ``silc-cell --resume``; again ``run_campaign``'s builds, ``msg-tools info`` shows the campaign and
-  the report is the campaign's.
+* The flat film, 3 builds of 4 layers: ``~/pause`` (an in-process client) and ``silc-cell ctl status``
+  in build 2 (or later), SIGINT, and ``silc-cell --resume``; again ``run_campaign``'s builds,
+  ``msg-tools info`` shows the campaign and the report is the campaign's.
 * Bad campaign options: one line, exit 2, nothing started.
 """
 from __future__ import annotations
@@ -136,15 +136,48 @@ def test_campaign_with_kills_of_every_node_in_builds_1_and_2_equals_run_campaign
     assert (summary["outcome"], summary["completed_builds"], summary["completed_layers"]) == ("done", 3, 12)
 
 
-def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, tmp_path):
+def pause_when(progress: Progress, point: tuple[int, int], alive) -> str:
+    """Call the supervisor's ``~/pause`` (std_srvs/Trigger) as soon as ``progress`` reaches ``point``.
+
+    The client is an rclpy node in this process that discovers the service while the cell works towards
+    ``point``, so the call goes out within milliseconds of the progress line. A fresh ``silc-cell ctl``
+    process (what ``test_cell_control`` runs) needs seconds to start and discover on a loaded machine,
+    by which time a short campaign may have ended.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("campaign_test_pause", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        client = node.create_client(Trigger, "/supervisor_node/pause")
+        reached = lambda: bool(progress.seen) and progress.seen[-1] >= point
+        while alive() and not (reached() and client.service_is_ready()):
+            executor.spin_once(timeout_sec=0.02)
+        assert alive(), f"the campaign ended before it could be paused at {point}: {progress.seen}"
+        future = client.call_async(Trigger.Request())
+        while alive() and not future.done():
+            executor.spin_once(timeout_sec=0.02)
+        assert future.done(), "the supervisor never answered ~/pause"
+        answer = future.result()
+        assert answer.success, answer.message
+        return answer.message
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, ros_domain, tmp_path):
     bag = tmp_path / "flat"
     progress = Progress()
     run = CellRun(ros_env, *campaign_args(bag, 3, 4, 8, "--pace", "1.0"), on_line=progress.on_line)
     try:
-        progress.wait_for((0, 4))          # pause after build 0: it lands in build 1 (or later under load)
         alive = lambda: run.proc.poll() is None
-        paused = ctl_while_running(ros_env, alive, "pause")
-        assert paused.returncode == 0 and "pausing" in paused.stdout, paused
+        paused = pause_when(progress, (0, 4), alive)       # after build 0: it lands in build 1 (or later)
+        assert "pausing" in paused, paused
         status = ctl_while_running(ros_env, alive, "status")
         assert status.returncode == 0, status
         campaign = json.loads((bag / "cell" / "job.json").read_text())["job_id"]
