@@ -131,13 +131,14 @@ def summary_row(label: str, runs: list[SimulationResult]) -> dict:
 
 
 def format_table(rows: list[dict]) -> str:
+    """The rows as a text table: ``run`` left-aligned, the figures right-aligned under their names."""
     columns = list(rows[0])
-    header = " | ".join(f"{c:>12s}" if c != "run" else f"{c:<34s}" for c in columns)
-    lines = [header, "-" * len(header)]
-    for row in rows:
-        cells = [f"{row['run']:<34s}"] + [f"{row[c]:12.5g}" for c in columns[1:]]
-        lines.append(" | ".join(cells))
-    return "\n".join(lines)
+    cells = [[str(row["run"])] + [f"{row[c]:.5g}" for c in columns[1:]] for row in rows]
+    widths = [max(len(name), *(len(line[i]) for line in cells)) for i, name in enumerate(columns)]
+    def line(values):
+        return " | ".join(v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(values, widths)))
+    header = line(columns)
+    return "\n".join([header, "-" * len(header), *(line(values) for values in cells)])
 
 
 def campaign_rows(label: str, campaigns: list[CampaignResult]) -> list[dict]:
