@@ -2,7 +2,7 @@
 
 :class:`VirtualLab` does what a lab does with the cell's outbox: for every layer with ``READY``
 (in order, per job) it checks the manifest and the map's sha256, prints the map with the
-simulated printer (:class:`~silc_ros.model.plant.EjetPrinter`, the configuration and seed a
+simulated printer (:class:`~silc_ros.model.plant.EjetPrinter`, the configuration and the seed that a
 simulated job would use), and writes what an AFM writes: a height image at AFM resolution
 (:func:`render_scan`: a field of view larger than the print, ``pixels x pixels``) with a known
 tilt, bow, row-to-row offsets, scars, noise, a rotation (up to ±``rotation_deg``) and an offset,

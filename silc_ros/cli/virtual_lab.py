@@ -1,7 +1,7 @@
 """``silc-virtual-lab``: the printer PC and the AFM of a lab, simulated, on the other side of the exchange directory.
 
 Watches ``DIR/outbox`` for layers with ``READY``, prints each map with the simulated printer (the
-configuration and seed a simulated ``silc-cell`` job uses), and writes each scan as a real
+configuration and the seed that a simulated ``silc-cell`` job uses), and writes each scan as a real
 instrument file at AFM resolution with a known tilt, bow, scan-line offsets, scars, rotation and
 offset (``DIR/inbox/<job>/layer_NNNN/scan.<format>``, ``scan.json``, ``DONE``). What it printed is
 kept in ``DIR/virtual_lab/`` (state, print log, the true topography of every layer). Killed and
