@@ -1,14 +1,21 @@
 """QoS used by the recorder and its rosbag2 (metadata version 9) representation.
 
-The recorder subscribes **reliable, volatile, keep-last depth 100**:
+The recorder subscribes to a topic, as ``ros2 bag record`` does (rosbag2's
+``adapt_request_to_offers``), with a QoS adapted to the publishers present when it
+subscribes:
 
-* reliable, because the cell's publishers are reliable and a reliable reader
-  gets every sample a reliable writer sends (a best-effort reader would also
-  match, but may silently drop samples under load);
-* volatile, because a recorder only wants what is published while it runs and
-  a volatile reader matches both volatile and transient-local writers;
-* keep-last 100, so a burst of messages that arrives while the recorder is busy
-  writing a chunk is buffered by the middleware instead of being overwritten.
+* **reliable** when every publisher is reliable (a reliable reader gets every sample a
+  reliable writer sends), else best-effort, which matches them all;
+* **transient-local** when every publisher is transient-local, so the samples such
+  publishers keep for late joiners (a latched ``/tf_static``, a job's commands) are
+  recorded by a recorder started after them; else volatile (a mixed set gets rosbag2's
+  warning: the latched samples are not retrieved);
+* keep-last **100** (or the deepest transient-local publisher's depth, if deeper), so a
+  burst that arrives while the recorder is busy writing a chunk is buffered by the
+  middleware instead of being overwritten.
+
+With no publisher known yet (a topic seen only through a subscriber) it is reliable,
+volatile, keep-last 100.
 """
 from __future__ import annotations
 
@@ -28,14 +35,26 @@ RECORD_DEPTH = 100
 _INFINITE_TIME = {"sec": 9223372036, "nsec": 854775807}
 
 
-def recording_qos() -> QoSProfile:
-    """QoS profile of the recorder's subscriptions (see module docstring)."""
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=RECORD_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
-    )
+def recording_qos(offered: list[dict[str, Any]] | None = None, notice: Any = None) -> QoSProfile:
+    """QoS of the recorder's subscription to a topic whose publishers offer ``offered`` (module docstring).
+
+    ``notice(text)`` gets rosbag2's warnings for publishers that disagree (some reliable, some
+    transient-local).
+    """
+    offered = offered or []
+    profile = adapted_qos(offered, depth=RECORD_DEPTH)
+    if notice is not None:
+        for key, strong, weak, lost in (("reliability", "reliable", "best_effort", "Some messages from reliable "
+                                         "publishers could be dropped."),
+                                        ("durability", "transient_local", "volatile", "Previously-published "
+                                         "latched messages will not be retrieved.")):
+            values = [str(p.get(key, "")).lower() for p in offered]
+            if 0 < values.count(strong) < len(values):
+                notice(f"Some, but not all, publishers are offering {key} {strong}. Falling back to {weak} "
+                       f"as it will connect to all publishers. {lost}")
+    if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+        profile.depth = max([profile.depth, *(int(p.get("depth", 0) or 0) for p in offered)])
+    return profile
 
 
 def adapted_qos(offered: list[dict[str, Any]] | None = None, depth: int = RECORD_DEPTH) -> QoSProfile:

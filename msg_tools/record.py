@@ -186,8 +186,9 @@ class Recorder:
             if self.status is not None:      # written or held until its QoS is known: in the recorder's hands
                 self.status.wrote(topic, info)
 
-        self._subscriptions[topic] = self.node.create_subscription(
-            msg_class, topic, on_message, recording_qos(), raw=True)
+        qos = recording_qos(offered_qos_profiles(self.node, topic),
+                            notice=lambda text: print(f"record: {topic}: {text}", file=sys.stderr, flush=True))
+        self._subscriptions[topic] = self.node.create_subscription(msg_class, topic, on_message, qos, raw=True)
         self.register(topic)
         print(f"record: subscribed to {topic} [{type_name}]", flush=True)
 
@@ -252,11 +253,14 @@ def add_parser(subparsers: Any) -> None:
         "record", help="record topics into a rosbag2 MCAP bag directory",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Subscribe to topics (raw, reliable, volatile, keep-last 100) and write every\n"
-            "serialized message into DIR/metadata.yaml + DIR/<DIR>_0.mcap, readable by\n"
-            "rosbag2, rosbags and the mcap tools. Stop with Ctrl-C or SIGTERM (the bag is\n"
-            "finalised, exit code 0). After SIGKILL the file is readable up to its last\n"
-            "complete chunk; run `msg-tools reindex DIR` to complete it.\n\n"
+            "Subscribe to topics (raw, keep-last 100) and write every serialized message\n"
+            "into DIR/metadata.yaml + DIR/<DIR>_0.mcap, readable by rosbag2, rosbags and\n"
+            "the mcap tools. As `ros2 bag record`, each subscription is reliable if all\n"
+            "its publishers are, and transient-local if all of them are (so a latched\n"
+            "topic such as /tf_static is recorded even when its publisher started first).\n"
+            "Stop with Ctrl-C or SIGTERM (the bag is finalised, exit code 0). After\n"
+            "SIGKILL the file is readable up to its last complete chunk; run\n"
+            "`msg-tools reindex DIR` to complete it.\n\n"
             "Like `ros2 bag record`, --max-bag-size / --max-bag-duration split the bag into\n"
             "DIR/<DIR>_0.mcap, <DIR>_1.mcap, ... (all listed in metadata.yaml), and\n"
             "--custom-data KEY=VALUE (repeatable) is written to metadata.yaml's custom_data."),

@@ -104,3 +104,20 @@ def probe(namespace: str = "") -> Iterator[Probe]:
         yield p
     finally:
         p.close()
+
+
+@contextlib.contextmanager
+def plain_node(name: str) -> Iterator[tuple[Any, Any]]:
+    """``(node, executor)``: an rclpy node of its own context in this process (the ROS_DOMAIN_ID of the test)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node(name, context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        yield node, executor
+    finally:
+        rclpy.shutdown(context=context)

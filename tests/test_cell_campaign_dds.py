@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from cell_bags import read_with_rosbags
+from cell_probe import plain_node
 from cell_processes import REPO, cell_cmd, ctl_while_running
 from fault_helpers import GRID, LAYER_TIMEOUT_S, CellRun, error_statuses
 from msg_tools_helpers import cli_cmd
@@ -144,16 +145,9 @@ def pause_when(progress: Progress, point: tuple[int, int], alive) -> str:
     process (what ``test_cell_control`` runs) needs seconds to start and discover on a loaded machine,
     by which time a short campaign may have ended.
     """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = rclpy.create_node("campaign_test_pause", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+    with plain_node("campaign_test_pause") as (node, executor):
         client = node.create_client(Trigger, "/supervisor_node/pause")
         reached = lambda: bool(progress.seen) and progress.seen[-1] >= point
         while alive() and not (reached() and client.service_is_ready()):
@@ -164,10 +158,8 @@ def pause_when(progress: Progress, point: tuple[int, int], alive) -> str:
             executor.spin_once(timeout_sec=0.02)
         assert future.done(), "the supervisor never answered ~/pause"
         answer = future.result()
-        assert answer.success, answer.message
-        return answer.message
-    finally:
-        rclpy.shutdown(context=context)
+    assert answer.success, answer.message
+    return answer.message
 
 
 def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, ros_domain, tmp_path):

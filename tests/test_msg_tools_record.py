@@ -12,6 +12,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from cell_probe import plain_node
 from msg_tools.bag_reader import deserialize, open_bag_summary, read_bag
 from msg_tools_helpers import TOPICS, cli_cmd, expected_array, expected_image, helper_cmd, procs, run_cli  # noqa: F401
 
@@ -196,3 +197,49 @@ def test_record_captures_qos_of_a_publisher_matched_late(procs, ros_env, tmp_pat
     with Rosbag2Reader(bag) as reader:          # pairs metadata.yaml and channels by their QoS
         assert [raw for _c, _t, raw in reader.messages()] == [m.data for m in read_bag(bag)]
         assert reader.message_count == 3
+
+
+def test_record_takes_what_transient_local_publishers_kept_as_ros2_bag_record_does(procs, ros_env, ros_domain,
+                                                                                    tmp_path):
+    """A latched topic published before the recorder started is recorded; a mixed set falls back with a warning.
+
+    As rosbag2's ``adapt_request_to_offers``: every publisher of ``/latched`` is transient-local, so the
+    recorder asks for transient-local and gets the three samples its publisher kept (a ``/tf_static``);
+    ``/mixed`` has a transient-local and a volatile publisher, so the recorder falls back to volatile,
+    says so, and records only what is published after it subscribed.
+    """
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    with plain_node("latched_publishers") as (node, executor):
+        latched = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        volatile = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+        kept = node.create_publisher(String, "/latched", latched)
+        mixed_kept = node.create_publisher(String, "/mixed", latched)
+        mixed_live = node.create_publisher(String, "/mixed", volatile)
+        for i in range(3):
+            kept.publish(String(data=f"latched {i}"))
+        mixed_kept.publish(String(data="before the recorder"))
+
+        bag = tmp_path / "latched"
+        rec = procs.start(cli_cmd("record", "-o", str(bag), "/latched", "/mixed"), ros_env)
+        for topic in ("/latched", "/mixed"):
+            procs.wait_for_line(rec, f"record: subscribed to {topic}", timeout=30)
+        for pub in (kept, mixed_kept, mixed_live):     # matched: the recorder's reader is known to each writer
+            while pub.get_subscription_count() < 1:
+                executor.spin_once(timeout_sec=0.05)
+        mixed_live.publish(String(data="after the recorder"))
+        for pub in (kept, mixed_kept, mixed_live):     # every sample it is owed is acknowledged by the recorder
+            assert pub.wait_for_all_acked(Duration(seconds=20))
+        rc, out, err = procs.stop(rec, signal.SIGINT)
+    assert rc == 0, out + err
+    assert "/mixed: Some, but not all, publishers are offering durability transient_local" in err, err
+    assert "/latched: Some" not in err, err
+    with AnyReader([bag]) as reader:                   # rosbags, an independent reader
+        got = {}
+        for connection, _t, raw in reader.messages():
+            got.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype).data)
+    assert got == {"/latched": ["latched 0", "latched 1", "latched 2"], "/mixed": ["after the recorder"]}, got
