@@ -54,10 +54,14 @@ class ParamSpec:
     choices: tuple = ()
     live: bool = False
 
+    def choices_text(self) -> str:
+        """The allowed values as a person reads them: ``'', lpv, h0`` (the empty string quoted)."""
+        return ", ".join("''" if choice == "" else str(choice) for choice in self.choices)
+
     def describe(self) -> str:
         default = "unset" if self.default is None else repr(self.default)
         unit = f", {self.unit}" if self.unit else ""
-        choices = f"; one of {', '.join(map(str, self.choices))}" if self.choices else ""
+        choices = f"; one of {self.choices_text()}" if self.choices else ""
         live = "; can change while running" if self.live else ""
         return f"  {self.name} ({self.kind}{unit}, default {default}): {self.help}{choices}{live}"
 
@@ -108,7 +112,7 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
     except (TypeError, ValueError):
         raise ParameterError(f"parameter {name} must be of type {spec.kind}, got {value!r}") from None
     if spec.choices and result not in spec.choices:
-        raise ParameterError(f"parameter {name} must be one of {', '.join(map(str, spec.choices))}, got {result!r}")
+        raise ParameterError(f"parameter {name} must be one of {spec.choices_text()}, got {result!r}")
     return result
 
 
