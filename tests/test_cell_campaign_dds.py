@@ -177,7 +177,7 @@ def test_campaign_paused_interrupted_and_resumed_equals_run_campaign(ros_env, ro
         assert lines["campaign"] == campaign and lines["state"] == "paused", status.stdout
         build = int(lines["job_id"].rsplit("-b", 1)[1]) - 1      # job ids count builds from 1
         assert lines["job_id"] == build_job_id(campaign, build) and build >= 1, status.stdout
-        assert lines["build"] == f"{build} (build {build + 1} of 3, {build} done)", status.stdout
+        assert lines["build"] == f"{build + 1} of 3 ({build} done)", status.stdout
         run.proc.send_signal(signal.SIGINT)
         code = run.wait(timeout=60)
     finally:

@@ -165,7 +165,7 @@ class ControllerJob:
         controller = self._controller(self.first_pulse_width_us)
         if self.memory is not None:
             if (str(scalar(state, "campaign")), int(scalar(state, "build"))) != (self.campaign, self.build):
-                raise ValueError(f"it is the checkpoint of build {int(scalar(state, 'build'))} of campaign "
+                raise ValueError(f"it is the checkpoint of build {int(scalar(state, 'build')) + 1} of campaign "
                                  f"{str(scalar(state, 'campaign'))!r}")
             self.memory.restore(state)
         controller.restore(int(scalar(state, "layer")), state["input_um"], state["previous_scan_nm"])
@@ -217,8 +217,8 @@ class ControllerJob:
         if (self.memory is not None) != bool(campaign):
             return False, self._refuse(f"job {job_id}", "this controller learns across builds (b2b_model) and takes "
                                        "only the builds of a campaign, from job_command" if self.memory is not None
-                                       else f"it is build {build} of campaign {campaign}, and this controller has no "
-                                       "build-to-build learner (b2b_model)")
+                                       else f"it is build {build + 1} of campaign {campaign}, and this controller has "
+                                       "no build-to-build learner (b2b_model)")
         self.campaign, self.build = campaign, build
         try:
             return self._activate(job_id, now)

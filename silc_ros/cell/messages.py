@@ -158,7 +158,8 @@ class JobCommand:
         if self.campaign:
             check_job_id(self.campaign)
             if not self.build < self.builds:
-                raise ValueError(f"build {self.build} of a campaign of {self.builds} builds (need build < builds)")
+                raise ValueError(f"build index {self.build} of a campaign of {self.builds} builds "
+                                 "(need build < builds)")
         elif self.build or self.builds:
             raise ValueError("build and builds need a campaign")
 

@@ -132,7 +132,7 @@ class SupervisorOptions:
         if self.campaign:
             check_job_id(self.campaign)
             if not 0 <= self.build < self.builds:
-                raise ValueError(f"build {self.build} of a campaign of {self.builds} builds")
+                raise ValueError(f"build index {self.build} of a campaign of {self.builds} builds (0-based)")
             if self.run_to_run:
                 raise ValueError("a campaign prints whole builds; run_to_run is Altın et al.'s one-layer mode")
         elif self.build or self.builds:

@@ -59,9 +59,9 @@ def ctl_main(argv: Sequence[str]) -> int:
     if args.verb == "status" and ok:
         status = json.loads(message)
         nodes = ", ".join(f"{k} {v}" for k, v in status.pop("nodes", {}).items())
-        if status.get("campaign"):       # a build of a campaign: its index, and which of how many it is
-            status["build"] = f"{status['build']} (build {status['build'] + 1} of {status.pop('builds')}, " \
-                              f"{status.pop('completed_builds', 0)} done)"
+        if status.get("campaign"):       # a build of a campaign, counted from 1 as everywhere a person reads
+            status["build"] = f"{status['build'] + 1} of {status.pop('builds')} " \
+                              f"({status.pop('completed_builds', 0)} done)"
         for key, value in status.items():
             if value not in ("", None):
                 print(f"{key}: {value}")
