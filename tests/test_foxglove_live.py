@@ -246,7 +246,7 @@ def test_large_payloads_do_not_starve_small_topics(procs, ros_domain, ros_env): 
     the DDS transport's limit, not the bridge's.)"""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Float32MultiArray, String
 
     from msg_tools.arrays import numpy_to_float32_multiarray
@@ -287,14 +287,22 @@ def test_large_payloads_do_not_starve_small_topics(procs, ros_domain, ros_env): 
         deadline = time.monotonic() + 60
         while sum(p != WARM_UP for p in capture.payloads("/small")) < small_count and time.monotonic() < deadline:
             time.sleep(0.1)
-        time.sleep(2.0 / rate + 0.5)            # the mailbox's last (newest) message is due within 1/rate
+
+        def newest_arrived(topic: str) -> bool:    # the mailbox forwards its last (newest) message too
+            payloads = capture.payloads(topic)
+            if not payloads:
+                return False
+            if topic == "/big":
+                return deserialize_message(payloads[-1], Float32MultiArray).data[0] == sent_big - 1
+            cells, _ = decode_grid(base64.b64decode(capture.channels["/big/grid"]["schema"]), payloads[-1])
+            return bool(np.all(cells == sent_big - 1))
+        while not (newest_arrived("/big") and newest_arrived("/big/grid")) and time.monotonic() < deadline + 60:
+            time.sleep(0.1)
     finally:
         stop.set()
         thread.join(timeout=30)
         node.destroy_node()
         rclpy.shutdown(context=context)
-    from rclpy.serialization import deserialize_message
-
     received = [deserialize_message(p, String).data for p in capture.payloads("/small")]
     assert [text for text in received if text != "warm-up"] == [str(i) for i in range(small_count)]
     bigs = [m for p in capture.payloads("/big") if (m := deserialize_message(p, Float32MultiArray)).data[0] >= 0]
