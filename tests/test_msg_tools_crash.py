@@ -39,7 +39,17 @@ def test_sigkill_then_reindex(procs, ros_env, tmp_path):
     pub = procs.start(helper_cmd("publish", "--forever", "--rate", "50", "--wait-subs", "2",
                                  "--topics", "/test/array"), ros_env)
     procs.wait_for_line(pub, "publisher: start", timeout=30)
-    time.sleep(2.6)  # > 2 time-based flushes of the default-chunk recorder, many 4 KiB chunks
+    minimum = {small: 40, timed: 20}      # many 4 KiB chunks; two or more time-based flushes of the default chunk
+    deadline = time.monotonic() + 120     # progress, not seconds: a loaded machine flushes later
+
+    def readable_so_far(bag) -> int:      # the live file: its complete chunks (none yet is 0)
+        try:
+            return _stream_count(next(bag.glob("*.mcap")))
+        except (StopIteration, AssertionError):
+            return 0
+    while not all(readable_so_far(bag) >= count for bag, count in minimum.items()):
+        assert time.monotonic() < deadline, {bag.name: list(bag.glob("*")) for bag in minimum}
+        time.sleep(0.2)
     live = run_cli(ros_env, "reindex", str(small))  # a live recording is never rewritten under the recorder
     assert live.returncode == 1 and "still being recorded" in live.stderr, live
     assert len(live.stderr.strip().splitlines()) == 1 and "Traceback" not in live.stderr
@@ -49,7 +59,7 @@ def test_sigkill_then_reindex(procs, ros_env, tmp_path):
         rec.wait(timeout=10)
     procs.stop(pub, signal.SIGINT)
 
-    for bag, min_messages in ((small, 40), (timed, 20)):
+    for bag, min_messages in minimum.items():
         mcap_file = next(bag.glob("*.mcap"))
         readable = _stream_count(mcap_file)
         assert readable >= min_messages, (bag, readable)
