@@ -17,11 +17,16 @@ $(VENV)/.deps-installed: requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
+# compiles every numba kernel of the silc_ros that python imports here, or loads it from its on-disk cache
+WARM_UP := from silc_ros.model import deposition; from silc_ros.laws import admm_kernels, spectral_kernels; \
+	from silc_ros.loop import update_kernels; deposition.warm_up(); admm_kernels.warm_up(); \
+	spectral_kernels.warm_up(); update_kernels.warm_up()
+
 # the last step compiles the numba kernels of the installed package once, into its cache (nodes only load them)
 $(STAMP): $(VENV)/.deps-installed $(SOURCES)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
 	rm -rf build *.egg-info
-	cd / && $(CURDIR)/$(PY) -c "from silc_ros.model import deposition; from silc_ros.laws import admm_kernels, spectral_kernels; from silc_ros.loop import update_kernels; deposition.warm_up(); admm_kernels.warm_up(); spectral_kernels.warm_up(); update_kernels.warm_up()"
+	cd / && $(CURDIR)/$(PY) -c "$(WARM_UP)"
 	touch $@
 
 ## main job: the 25-layer cell job (SILC-MPC test 4), bag + PNG report in $(OUT)/
@@ -36,11 +41,16 @@ sim: setup
 # takes a ROS_DOMAIN_ID of its own (tests/conftest.py locks them), so workers never see each other.
 # Four on 2 cores: a DDS test spends much of its time waiting for its nodes, another worker fills the CPU.
 TEST_WORKERS ?= 4
+# The tests run from the repo root, so they and the processes they start import the source tree, whose numba
+# cache a fresh clone lacks: it is filled once here (about 7 s, 1 s when filled), not by every process that
+# starts before the first one has written it (each compiling for several seconds of CPU).
 test: setup
+	$(PY) -c "$(WARM_UP)"
 	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 -r fER tests
 
 ## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
 test-fast: setup
+	$(PY) -c "$(WARM_UP)"
 	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m "not dds and not process" tests
 
 ## speed and memory benchmarks (tables + ratios; not tests)
