@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 from cell_probe import probe
 from cell_processes import REPO, node_cmd, procs  # noqa: F401
@@ -12,6 +13,12 @@ from fault_helpers import CellRun, cell_args
 def lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "msg_tools.cli", "lifecycle", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=90)
+
+
+def lifecycle_says(env: dict, expected: str, *args: str) -> None:
+    """``msg-tools lifecycle ARGS`` prints ``expected``; else the assertion shows what it did print and why."""
+    done = lifecycle(env, *args)
+    assert done.stdout.strip() == expected, f"lifecycle {' '.join(args)}: {done}"
 
 
 def set_parameter(p, node: str, name: str, value):
@@ -39,27 +46,29 @@ def get_parameters(p, node: str, names: list[str]) -> list:
 def test_lifecycle_verbs_and_live_parameters(procs, ros_domain, ros_env):  # noqa: F811
     printer = procs.start(node_cmd("printer_node", "--params-file", str(REPO / "config" / "printer_node.yaml"),
                                    "-p", "autostart:=false"), ros_env)
-    assert lifecycle(ros_env, "get", "/printer_node").stdout.strip() == "unconfigured [1]"
-    assert "/printer_node" in lifecycle(ros_env, "nodes", "--wait", "8").stdout.split()   # a loaded box: slow discovery
+    lifecycle_says(ros_env, "unconfigured [1]", "get", "/printer_node")
+    deadline = time.monotonic() + 90          # a fresh process discovers the graph anew: as long as that takes
+    while "/printer_node" not in (listing := lifecycle(ros_env, "nodes", "--wait", "2")).stdout.split():
+        assert time.monotonic() < deadline, f"lifecycle nodes never listed /printer_node: {listing}"
     listed = lifecycle(ros_env, "list", "/printer_node").stdout
     assert "- configure [1]\n\tStart: unconfigured\n\tGoal: configuring" in listed
     with probe() as p:
         # unconfigured: a fixed parameter may still change (it is used at the next configure)
         assert get_parameters(p, "printer_node", ["rows", "cols", "seed"]) == [48, 48, 3]   # from config/
         assert set_parameter(p, "printer_node", "seed", 4) == (True, "")
-        assert lifecycle(ros_env, "set", "/printer_node", "configure").stdout.strip() == "Transitioning successful"
-        assert lifecycle(ros_env, "get", "printer_node").stdout.strip() == "inactive [2]"
+        lifecycle_says(ros_env, "Transitioning successful", "set", "/printer_node", "configure")
+        lifecycle_says(ros_env, "inactive [2]", "get", "printer_node")
         ok, reason = set_parameter(p, "printer_node", "seed", 5)
         assert not ok and reason == "parameter seed cannot change while printer_node is inactive (cleanup first)"
         assert set_parameter(p, "printer_node", "log_level", "debug") == (True, "")
         ok, reason = set_parameter(p, "printer_node", "log_level", "loud")
         assert not ok and "must be one of" in reason
-        assert lifecycle(ros_env, "set", "printer_node", "activate").stdout.strip() == "Transitioning successful"
+        lifecycle_says(ros_env, "Transitioning successful", "set", "printer_node", "activate")
         p.wait_ready("printer")                       # active: it announces itself and takes jobs
         bad = lifecycle(ros_env, "set", "printer_node", "configure")
         assert bad.returncode == 1 and "Unknown transition requested" in bad.stdout and "- deactivate [4]" in bad.stdout
-        assert lifecycle(ros_env, "set", "printer_node", "deactivate").stdout.strip() == "Transitioning successful"
-        assert lifecycle(ros_env, "set", "printer_node", "cleanup").stdout.strip() == "Transitioning successful"
+        lifecycle_says(ros_env, "Transitioning successful", "set", "printer_node", "deactivate")
+        lifecycle_says(ros_env, "Transitioning successful", "set", "printer_node", "cleanup")
         assert get_parameters(p, "printer_node", ["seed"]) == [4]
     assert printer.poll() is None
     _code, _out, err = procs.stop(printer)
