@@ -108,3 +108,15 @@ def test_a_node_imports_only_what_a_simulated_cell_needs(module, heavy):
     loaded = _run([sys.executable, "-c", probe], cwd=REPO)
     assert loaded.returncode == 0, loaded.stderr
     assert loaded.stdout.split() == [], f"{module} imports {loaded.stdout.strip()} at start"
+
+
+@pytest.mark.process
+def test_checking_a_jobs_options_designs_its_law_without_numba(tmp_path):
+    """``silc-cell`` designs the job's law to check its options (``validate_job``) but runs no update: the
+    compiled loops (numba, about a second of CPU per process) are loaded by the controller that runs them."""
+    probe = ("import sys; from silc_ros.cli.cell import apply_run_defaults, build_parser, validate_job; "
+             f"args = build_parser().parse_args(['--test', '4', '--grid', '24x24', '--bag', {str(tmp_path / 'b')!r}]); "
+             "apply_run_defaults(args); validate_job(args, None, False); print('numba' in sys.modules)")
+    loaded = _run([sys.executable, "-c", probe], cwd=REPO)
+    assert loaded.returncode == 0, loaded.stderr
+    assert loaded.stdout.strip() == "False", "checking a job's options loaded numba"

@@ -51,8 +51,8 @@ class SpectralLaw:
         object.__setattr__(self, "_compiled_filters", None if not compiled else (
             np.ascontiguousarray(self.input_filter, dtype=np.float64),
             *(_contiguous(f) for f in filters[1:])))
-        if compiled:      # load (or compile) the loop when the law is designed, not when a layer waits for it
-            _kernels()
+        # the compiled loop is loaded by warm_up() (a LayerController calls it when it is built), else at the
+        # first update: a process that only designs a law (silc-cell checking a job's options) never loads numba
 
     def with_error_units(self, error_unit_nm: float) -> "SpectralLaw":
         """The same law fed with errors in nm when it was designed for errors in units of ``error_unit_nm``.
@@ -136,8 +136,14 @@ _LOOP: list = [None]
 
 def _kernels():
     """:mod:`~silc_ros.laws.spectral_kernels`, imported and warmed up on first use (numba is not imported
-    with this module: command lines that build no law start without it)."""
+    with this module: command lines that run no update start without it)."""
     from . import spectral_kernels
     spectral_kernels.warm_up()
     _LOOP[0] = spectral_kernels.layer_spectrum
     return spectral_kernels
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled loop of :meth:`SpectralLaw.next_input` now, not when a layer waits for it."""
+    if _LOOP[0] is None:
+        _kernels()

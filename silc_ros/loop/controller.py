@@ -39,10 +39,13 @@ from ..model.references import Reference
 
 
 def _update_kernels():
-    """:mod:`~silc_ros.loop.update_kernels`, imported and warmed up when the first controller is built
-    (numba is not imported with this module)."""
+    """:mod:`~silc_ros.loop.update_kernels`, imported and warmed up when the first controller is built, with the
+    linear laws' compiled loop (:func:`~silc_ros.laws.spectral_law.warm_up`); numba is not imported with
+    this module."""
+    from ..laws import spectral_law
     from . import update_kernels
     update_kernels.warm_up()
+    spectral_law.warm_up()
     return update_kernels
 
 
