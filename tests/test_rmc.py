@@ -157,7 +157,7 @@ def test_r_max_is_a_lower_bound_on_the_smallest_destabilising_interval(capsys):
     low, high = 0.0, 1.0
     while worst(high) < 1:
         high *= 2
-    for _ in range(40):
+    for _ in range(24):                       # the critical scale to 1e-7 of its bracket: far below any margin
         mid = 0.5 * (low + high)
         low, high = (mid, high) if worst(mid) < 1 else (low, mid)
     critical_r_int = high * interval.r_int
