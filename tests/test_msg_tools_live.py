@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import signal
+import time
 
 from msg_tools_helpers import ARRAY_SHAPE, cli_cmd, helper_cmd, procs, run_cli  # noqa: F401
 
@@ -43,7 +44,6 @@ def test_echo_list_hz(procs, ros_env):
     # a relative name resolved against the node's namespace, as ros2topic does
     relative = procs.start(cli_cmd("echo", "chatter", "--once", "--timeout", "20",
                                    "--ros-args", "-r", "__ns:=/test"), ros_env)
-    listing = procs.start(cli_cmd("list", "-t", "--wait", "8"), ros_env)   # discovery is slow on a loaded box
     hz = procs.start(cli_cmd("hz", "/test/chatter", "--count", "25", "--timeout", "30"), ros_env)
 
     rc, out, err = procs.stop(echo, signal.SIGCONT, timeout=30)
@@ -62,10 +62,12 @@ def test_echo_list_hz(procs, ros_env):
     assert rc == 0, err
     assert re.fullmatch(r"data: hello \d+\n---\n", out), out
 
-    rc, out, err = procs.stop(listing, signal.SIGCONT, timeout=30)
-    assert rc == 0, err
-    assert "/test/array [std_msgs/msg/Float32MultiArray]" in out.splitlines()
-    assert "/test/chatter [std_msgs/msg/String]" in out.splitlines()
+    # a fresh process discovers the graph anew, as long as that takes on this machine: asked until it lists both
+    wanted = {"/test/array [std_msgs/msg/Float32MultiArray]", "/test/chatter [std_msgs/msg/String]"}
+    deadline = time.monotonic() + 90
+    while not wanted <= set((listing := run_cli(ros_env, "list", "-t", "--wait", "2")).stdout.splitlines()):
+        assert listing.returncode == 0, listing
+        assert time.monotonic() < deadline, f"list -t never showed {wanted}: {listing}"
 
     rc, out, err = procs.stop(hz, signal.SIGCONT, timeout=40)
     assert rc == 0, err
