@@ -11,8 +11,12 @@ from fault_helpers import CellRun, cell_args
 
 
 def lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "msg_tools.cli", "lifecycle", *args], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=90)
+    """``msg-tools lifecycle ARGS``; ``get``/``set``/``list`` wait up to 60 s for the node's services and answer
+    (they return as soon as it answers: a node starting on a loaded machine can take longer than the
+    tool's default 10 s, and ``configure`` loads the printer's compiled kernels)."""
+    waits = ["--timeout", "60"] if args[0] in ("get", "set", "list") else []
+    return subprocess.run([sys.executable, "-m", "msg_tools.cli", "lifecycle", *args, *waits], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=120)
 
 
 def lifecycle_says(env: dict, expected: str, *args: str) -> None:
