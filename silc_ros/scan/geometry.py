@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["Pose", "GridGeometry", "grid_to_scan_pixels", "footprint_mask", "IDENTITY"]
+__all__ = ["Pose", "GridGeometry", "grid_to_scan_pixels", "grid_nm_to_scan_pixels", "scan_pixels_to_grid_nm",
+           "footprint_mask", "IDENTITY"]
 
 
 @dataclass(frozen=True)
@@ -73,16 +74,31 @@ class GridGeometry:
         return GridGeometry(max(2, -(-self.rows // stride)), max(2, -(-self.cols // stride)), self.pitch_nm * stride)
 
 
+def grid_nm_to_scan_pixels(gy: np.ndarray, gx: np.ndarray, pose: Pose, scan_shape: tuple[int, int],
+                           pixel_nm: tuple[float, float]) -> list[np.ndarray]:
+    """(G1) for points ``(gy, gx)`` (nm from the grid's centre): their fractional scan ``[row, col]``."""
+    rot = pose.matrix()
+    sy = rot[0, 0] * gy + rot[0, 1] * gx + pose.shift_um[0] * 1e3
+    sx = rot[1, 0] * gy + rot[1, 1] * gx + pose.shift_um[1] * 1e3
+    return [sy / pixel_nm[0] + (scan_shape[0] - 1) / 2.0, sx / pixel_nm[1] + (scan_shape[1] - 1) / 2.0]
+
+
+def scan_pixels_to_grid_nm(scan_shape: tuple[int, int], pixel_nm: tuple[float, float],
+                           pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of (G1), ``g = R^T (s - t)``: ``(gy, gx)`` (nm from the grid's centre) of every scan pixel."""
+    rows, cols = scan_shape
+    sy = (np.arange(rows) - (rows - 1) / 2.0)[:, None] * pixel_nm[0] - pose.shift_um[0] * 1e3
+    sx = (np.arange(cols) - (cols - 1) / 2.0)[None, :] * pixel_nm[1] - pose.shift_um[1] * 1e3
+    rot = pose.matrix()
+    return rot[0, 0] * sy + rot[1, 0] * sx, rot[0, 1] * sy + rot[1, 1] * sx
+
+
 def grid_to_scan_pixels(grid: GridGeometry, pose: Pose, scan_shape: tuple[int, int],
                         pixel_nm: tuple[float, float]) -> np.ndarray:
     """(G1) for every cell: array ``(2, rows, cols)`` of fractional scan ``(row, col)`` coordinates."""
     gy = (np.arange(grid.rows) - (grid.rows - 1) / 2.0) * grid.pitch_nm
     gx = (np.arange(grid.cols) - (grid.cols - 1) / 2.0) * grid.pitch_nm
-    rot = pose.matrix()
-    ty, tx = pose.shift_um[0] * 1e3, pose.shift_um[1] * 1e3
-    sy = rot[0, 0] * gy[:, None] + rot[0, 1] * gx[None, :] + ty
-    sx = rot[1, 0] * gy[:, None] + rot[1, 1] * gx[None, :] + tx
-    return np.stack([sy / pixel_nm[0] + (scan_shape[0] - 1) / 2.0, sx / pixel_nm[1] + (scan_shape[1] - 1) / 2.0])
+    return np.stack(grid_nm_to_scan_pixels(gy[:, None], gx[None, :], pose, scan_shape, pixel_nm))
 
 
 def footprint_mask(grid: GridGeometry, pose: Pose, scan_shape: tuple[int, int], pixel_nm: tuple[float, float],
@@ -92,12 +108,7 @@ def footprint_mask(grid: GridGeometry, pose: Pose, scan_shape: tuple[int, int], 
     The inverse of (G1), ``g = R^T (s - t)``, puts every scan pixel on the grid; a pixel belongs to
     the footprint when it falls in a printed cell (each cell grown by ``margin_nm``).
     """
-    rows, cols = scan_shape
-    sy = (np.arange(rows) - (rows - 1) / 2.0) * pixel_nm[0] - pose.shift_um[0] * 1e3
-    sx = (np.arange(cols) - (cols - 1) / 2.0) * pixel_nm[1] - pose.shift_um[1] * 1e3
-    rot = pose.matrix()
-    gy = rot[0, 0] * sy[:, None] + rot[1, 0] * sx[None, :]
-    gx = rot[0, 1] * sy[:, None] + rot[1, 1] * sx[None, :]
+    gy, gx = scan_pixels_to_grid_nm(scan_shape, pixel_nm, pose)
     half_y = grid.rows * grid.pitch_nm / 2.0
     half_x = grid.cols * grid.pitch_nm / 2.0
     inside = (np.abs(gy) <= half_y + margin_nm) & (np.abs(gx) <= half_x + margin_nm)

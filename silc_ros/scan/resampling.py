@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .geometry import IDENTITY, GridGeometry, Pose, grid_to_scan_pixels
+from .geometry import IDENTITY, GridGeometry, Pose, grid_nm_to_scan_pixels, grid_to_scan_pixels, scan_pixels_to_grid_nm
 
 __all__ = ["anti_alias_sigma", "anti_alias", "extend_grid_edges", "resample", "coverage", "ANTI_ALIAS_SCALE"]
 
@@ -60,20 +60,15 @@ def extend_grid_edges(image: np.ndarray, pixel_nm: tuple[float, float], grid: Gr
                       pose: Pose = IDENTITY) -> np.ndarray:
     """(R2): ``image`` with every pixel beyond the outermost cell centres set to the grid's nearest edge value."""
     image = np.asarray(image, dtype=np.float64)
-    rows, cols = image.shape
-    sy = (np.arange(rows) - (rows - 1) / 2.0)[:, None] * pixel_nm[0] - pose.shift_um[0] * 1e3
-    sx = (np.arange(cols) - (cols - 1) / 2.0)[None, :] * pixel_nm[1] - pose.shift_um[1] * 1e3
-    rot = pose.matrix()
-    u = (rot[0, 0] * sy + rot[1, 0] * sx) / grid.pitch_nm + (grid.rows - 1) / 2.0     # g = R^T (s - t), in cells
-    v = (rot[0, 1] * sy + rot[1, 1] * sx) / grid.pitch_nm + (grid.cols - 1) / 2.0
+    gy, gx = scan_pixels_to_grid_nm(image.shape, pixel_nm, pose)
+    u = gy / grid.pitch_nm + (grid.rows - 1) / 2.0        # in cells
+    v = gx / grid.pitch_nm + (grid.cols - 1) / 2.0
     cu, cv = np.clip(u, 0.0, grid.rows - 1.0), np.clip(v, 0.0, grid.cols - 1.0)
     beyond = (cu != u) | (cv != v)
     if not beyond.any():
         return image
-    gy = (cu[beyond] - (grid.rows - 1) / 2.0) * grid.pitch_nm
-    gx = (cv[beyond] - (grid.cols - 1) / 2.0) * grid.pitch_nm
-    at = [(rot[0, 0] * gy + rot[0, 1] * gx + pose.shift_um[0] * 1e3) / pixel_nm[0] + (rows - 1) / 2.0,
-          (rot[1, 0] * gy + rot[1, 1] * gx + pose.shift_um[1] * 1e3) / pixel_nm[1] + (cols - 1) / 2.0]
+    at = grid_nm_to_scan_pixels((cu[beyond] - (grid.rows - 1) / 2.0) * grid.pitch_nm,
+                                (cv[beyond] - (grid.cols - 1) / 2.0) * grid.pitch_nm, pose, image.shape, pixel_nm)
     out = image.copy()
     out[beyond] = ndimage.map_coordinates(image, at, order=1, mode="nearest")
     return out

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .geometry import IDENTITY, GridGeometry, Pose
+from .geometry import IDENTITY, GridGeometry, Pose, scan_pixels_to_grid_nm
 
 __all__ = ["ScanArtefacts", "synthesize_scan", "scan_pixel_grid"]
 
@@ -59,11 +59,8 @@ def synthesize_scan(topography_nm: np.ndarray, pitch_um: float, shape: tuple[int
     artefacts = ScanArtefacts() if artefacts is None else artefacts
     topo = np.asarray(topography_nm, dtype=np.float64)
     grid = GridGeometry(topo.shape[0], topo.shape[1], float(pitch_um) * 1e3)
-    y, x = scan_pixel_grid(shape, pixel_nm)
-    rot = pose.matrix()
-    dy, dx = y - pose.shift_um[0] * 1e3, x - pose.shift_um[1] * 1e3
-    gy = rot[0, 0] * dy + rot[1, 0] * dx
-    gx = rot[0, 1] * dy + rot[1, 1] * dx
+    y, x = scan_pixel_grid(shape, pixel_nm)                    # the tilt and bow below are in the scan's frame
+    gy, gx = scan_pixels_to_grid_nm(shape, pixel_nm, pose)
     row = gy / grid.pitch_nm + (grid.rows - 1) / 2.0
     col = gx / grid.pitch_nm + (grid.cols - 1) / 2.0
     # the fraction of each pixel that lies on the grid (a linear ramp one pixel wide across the boundary): an
