@@ -229,7 +229,8 @@ def run_record(options: RecordOptions) -> int:
             if options.status_topic:
                 key = os.environ.get(options.status_key_env, "") if options.status_key_env else ""
                 recorder.status = RecordStatus(node, options.status_topic, key.encode() if key else None)
-                node.create_timer(max(STATUS_PERIOD_S * 2, 0.05), recorder.status.flush)
+                if STATUS_PERIOD_S > 0:         # else every write sends its status at once: nothing to flush
+                    node.create_timer(STATUS_PERIOD_S * 2, recorder.status.flush)
             what = "all topics" if options.all_topics else " ".join(options.topics)
             print(f"record: recording {what} to {writer.mcap_path} "
                   f"(compression {options.compression})", flush=True)
