@@ -46,7 +46,7 @@ TEST_WORKERS ?= 4
 # starts before the first one has written it (each compiling for several seconds of CPU).
 test: setup
 	$(PY) -c "$(WARM_UP)"
-	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 -r fER tests
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 -r fER --rerun-show-tracebacks tests
 
 ## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
 test-fast: setup
