@@ -64,6 +64,7 @@ bench: setup
 	$(PY) benchmarks/bench_foxglove.py
 	$(PY) benchmarks/bench_b2b.py
 	$(PY) benchmarks/bench_afm.py
+	$(PY) benchmarks/bench_idle_nodes.py
 
 ## 50 consecutive cell jobs: no hang, no leaked process, flat fds and memory
 soak: setup
