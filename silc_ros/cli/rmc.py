@@ -168,7 +168,7 @@ def run_single(args) -> int:
         ("i.i.d. interval mean-square gain G", f"{gain:.4g} (< 1: bounded dither in the simulator)"),
         ("worst BCCB member ρ(T) (V1-V2)", f"{vertex.spectral_radius:.6g} at bin {vertex.bin} "
                                            f"({'diverges' if vertex.spectral_radius > 1 else 'converges'} "
-                                           "on a persistent vertex kernel; exact)"),
+                                           "on a persistent vertex kernel; exact; V1-V2: docs/analysis.md)"),
     ]
     width = max(len(name) for name, _ in rows)
     print(f"NO-SILC q={args.q:g} s={args.s:g} r={args.r:g} on a {shape[0]}x{shape[1]} grid")
