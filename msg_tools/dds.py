@@ -24,10 +24,10 @@ one host talk over UDP too). The multi-host profiles are generated
 (:func:`profile_xml`) into ``<tmp>/silc-dds/<digest>.xml`` and selected through
 ``FASTDDS_DEFAULT_PROFILES_FILE``; ``msg-tools dds-profile`` prints the one in force.
 
-Every profile carries the settings for 4 MB maps and scans: a shared-memory segment
-that holds several of them in flight (:data:`SHM_SEGMENT_BYTES`), a UDP receive
-buffer of :data:`UDP_RECEIVE_BUFFER_BYTES`, and a reliable writers' heartbeat every
-:data:`HEARTBEAT_PERIOD_NS` ns (Fast DDS defaults: 512 KiB, the OS's, 3 s: a lost
+Every profile sends Fast DDS's own log lines to stderr (:data:`LOG_XML`), and carries the
+settings for 4 MB maps and scans: a shared-memory segment that holds several of them in flight
+(:data:`SHM_SEGMENT_BYTES`), a UDP receive buffer of :data:`UDP_RECEIVE_BUFFER_BYTES`, and a
+reliable writers' heartbeat every :data:`HEARTBEAT_PERIOD_NS` ns (Fast DDS defaults: 512 KiB, the OS's, 3 s: a lost
 fragment of a large sample then stalled a layer for 3 s).
 
 Opt-out: ``SILC_DDS_LOOPBACK=0`` leaves the environment exactly as it is; a
@@ -71,6 +71,16 @@ UDP_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 HEARTBEAT_PERIOD_NS = 100_000_000
 #: Participant ids probed on every initial peer (Fast DDS default 4: too few for a cell plus tools).
 MAX_INITIAL_PEERS_RANGE = 32
+#: Fast DDS's log: every entry to stderr (its default consumer writes them to stdout, between a tool's own lines,
+#: e.g. a shared-memory port it could not lock and replaced). Read by Fast DDS 2.14 from the profile file that
+#: ``FASTRTPS_DEFAULT_PROFILES_FILE`` names.
+LOG_XML = ("  <log>\n"
+           "    <use_default>FALSE</use_default>\n"
+           "    <consumer>\n"
+           "      <class>StdoutErrConsumer</class>\n"
+           "      <property><name>stderr_threshold</name><value>Log::Kind::Info</value></property>\n"
+           "    </consumer>\n"
+           "  </log>\n")
 
 
 def _false(value: str | None) -> bool:
@@ -265,14 +275,8 @@ def profile_xml(setup: DdsSetup) -> str:
         peers = "".join(f"          {_locator(p)}\n" for p in targets)
         peers = f"        <initialPeersList>\n{peers}        </initialPeersList>\n"
     period_s, period_ns = divmod(HEARTBEAT_PERIOD_NS, 1_000_000_000)
-    return (
-        '<?xml version="1.0" encoding="UTF-8" ?>\n'
-        "<!--\n"
-        f"  Fast DDS profile of silc_ros / msg_tools ({setup.mode}): {what};\n"
-        f"  {shm}, no builtin transports, no multicast socket. Made by msg_tools/dds.py (profile_xml);\n"
-        "  see README \"Deployment\" for how it is selected.\n"
-        "-->\n"
-        '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+    profiles = (
+        "<profiles>\n"
         f"  <transport_descriptors>\n{''.join(transports)}  </transport_descriptors>\n"
         '  <participant profile_name="silc_participant" is_default_profile="true">\n'
         "    <rtps>\n"
@@ -292,6 +296,17 @@ def profile_xml(setup: DdsSetup) -> str:
         "    </times>\n"
         "  </data_writer>\n"
         "</profiles>\n")
+    return (
+        '<?xml version="1.0" encoding="UTF-8" ?>\n'
+        "<!--\n"
+        f"  Fast DDS profile of silc_ros / msg_tools ({setup.mode}): {what};\n"
+        f"  {shm}, no builtin transports, no multicast socket; Fast DDS's own log lines on stderr.\n"
+        "  Made by msg_tools/dds.py (profile_xml); see README \"Deployment\" for how it is selected.\n"
+        "-->\n"
+        '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+        f"{LOG_XML}"
+        + "".join(f"  {line}\n" for line in profiles.splitlines())
+        + "</dds>\n")
 
 
 def loopback_profile_path() -> str:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -26,22 +25,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 HELPER = Path(__file__).resolve()
-
-#: A line of Fast DDS's own logger (its default consumer writes to stdout, ANSI colours and all), e.g.
-#: ``2026-12-22 12:10:29.514 [RTPS_TRANSPORT_SHM Error] Failed init_port fastrtps_port7011: open_and_lock_file
-#: failed -> Function open_port_internal``: the middleware's, in any process that joins DDS (ros2cli's tools too).
-_ANSI = r"(?:\x1b\[[0-9;]*m)*"
-DDS_LOG_LINE = re.compile(rf"^{_ANSI}\d{{4}}-\d\d-\d\d \d\d:\d\d:\d\d\.\d+ {_ANSI}\[{_ANSI}[A-Z_]+{_ANSI} "
-                          rf"(?:Error|Warning|Info)\]")
-
-
-def without_dds_log(text: str) -> str:
-    """``text`` without the lines of Fast DDS's logger: what the tool itself printed.
-
-    Compare a tool's stdout with this: on a machine whose earlier processes were killed, Fast DDS can log
-    a shared-memory port it failed to lock (and then uses another) between the tool's own lines.
-    """
-    return "".join(line for line in text.splitlines(keepends=True) if not DDS_LOG_LINE.match(line))
 
 TOPICS = {
     "/test/array": "std_msgs/msg/Float32MultiArray",

@@ -132,3 +132,26 @@ def test_the_discovery_servers_own_profile_listens_and_sends_on_its_address():
     assert _texts(root, ".//p:interfaceWhiteList/p:address") == ["10.9.0.3"]
     anywhere = dds.profile_xml(dds.DdsSetup("serve", dds.ANY, servers=(dds.DiscoveryServer(0, dds.ANY),)))
     assert "interfaceWhiteList" not in anywhere
+
+
+@pytest.mark.process
+def test_fast_dds_logs_on_stderr_and_leaves_stdout_to_the_tool():
+    """Fast DDS's default log consumer writes to stdout; under the project's profile its lines go to stderr.
+
+    A real participant on ROS domain 240 makes Fast DDS log "Calculated port number is too high". (The SHM
+    variant of such a line, "Failed init_port ...: open_and_lock_file failed", once landed between the lines
+    of a ``msg-tools lifecycle set`` in a test.) With the profile opted out, the same line is on stdout.
+    """
+    code = "import rclpy\nprint('tool output', flush=True)\nrclpy.init()\nrclpy.create_node('x')"
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("ROS_", "SILC_DDS", "FASTDDS", "FASTRTPS"))}
+    ours = dict(base, ROS_DOMAIN_ID="240")
+    dds.apply_dds_profile(ours)
+    done = subprocess.run([sys.executable, "-c", code], env=ours, capture_output=True, text=True, timeout=60)
+    logged = "getMulticastPort"           # the function Fast DDS's logger names at the end of that line
+    assert logged in done.stderr and "port number is too high" in done.stderr, done
+    assert logged not in done.stdout and done.stdout.startswith("tool output\n"), done
+    plain = subprocess.run([sys.executable, "-c", code], env=dict(base, ROS_DOMAIN_ID="240"),
+                           capture_output=True, text=True, timeout=60)
+    assert logged in plain.stdout, plain        # what the project's profile changes
+    root = ET.fromstring(Path(dds.loopback_profile_path()).read_text())
+    assert _texts(root, "p:log/p:consumer/p:class") == ["StdoutErrConsumer"]

@@ -16,34 +16,13 @@ from hypothesis import strategies as st
 
 from msg_tools.convert import message_to_yaml
 from msg_tools.pub import PubUsageError, build_message
-from msg_tools_helpers import DDS_LOG_LINE, cli_cmd, procs, run_cli, without_dds_log  # noqa: F401
+from msg_tools_helpers import cli_cmd, procs, run_cli  # noqa: F401
 
 DIAG_VALUES = ("{header: {frame_id: f}, status: [{level: !!binary Ag==, name: 'a: b', "
                "values: [{key: k, value: '1'}]}]}")
 DIAG_GOLDEN = ("header:\n  stamp:\n    sec: 0\n    nanosec: 0\n  frame_id: f\nstatus:\n"
                "- level: \"\\x02\"\n  name: 'a: b'\n  message: ''\n  hardware_id: ''\n"
                "  values:\n  - key: k\n    value: '1'\n---\n")
-
-
-@pytest.mark.process
-def test_what_fast_dds_logs_on_stdout_is_told_apart_from_a_tools_output(ros_env):
-    """The comparisons above drop Fast DDS's own log lines (``without_dds_log``); here a real one: a process
-    on ROS domain 240 makes Fast DDS log "Calculated port number is too high" on stdout."""
-    import subprocess
-    import sys
-    code = "import rclpy\nprint('before', flush=True)\nrclpy.init()\nrclpy.create_node('x')"
-    res = subprocess.run([sys.executable, "-c", code], env=dict(ros_env, ROS_DOMAIN_ID="240"),
-                         capture_output=True, text=True, timeout=60)
-    logged = [line for line in res.stdout.splitlines() if DDS_LOG_LINE.match(line)]
-    assert len(logged) >= 1 and "port number is too high" in logged[0], res.stdout
-    kept = without_dds_log(res.stdout).splitlines()
-    assert kept[0] == "before" and len(kept) == len(res.stdout.splitlines()) - len(logged), (kept, res.stdout)
-    assert not any(DDS_LOG_LINE.match(line) for line in kept), kept
-    # the line of the rerun that made this necessary (a shared-memory port another process held)
-    shm = ("\x1b[37;1m2026-12-22 12:10:29.514 \x1b[31;1m[\x1b[37;1mRTPS_TRANSPORT_SHM\x1b[31;1m Error] \x1b[37mFailed "
-           "init_port fastrtps_port7011: open_and_lock_file failed\x1b[34;1m -> Function \x1b[36mopen_port_internal"
-           "\x1b[m\nTransitioning successful\n")
-    assert without_dds_log(shm) == "Transitioning successful\n"
 
 
 def test_pub_times_into_echo_with_namespace(procs, ros_env):
@@ -56,7 +35,7 @@ def test_pub_times_into_echo_with_namespace(procs, ros_env):
     echo = procs.start(cli_cmd("echo", "/cell7/diag", "--count", "3", "--timeout", "60"), ros_env)
     rc, out, err = procs.stop(echo, signal.SIGCONT, timeout=90)
     assert rc == 0, err
-    assert without_dds_log(out) == DIAG_GOLDEN * 3, out
+    assert out == DIAG_GOLDEN * 3
     rc, out, err = procs.stop(pub, signal.SIGCONT, timeout=30)
     assert rc == 0, err
     lines = out.splitlines()
@@ -75,11 +54,11 @@ def test_echo_adapts_to_a_transient_local_publisher(procs, ros_env):
     procs.wait_for_line(pub, "publishing #1", timeout=30)
     res = run_cli(ros_env, "echo", "/latched", "--once", "--timeout", "30", timeout=60)
     assert res.returncode == 0, res.stderr
-    assert without_dds_log(res.stdout) == "data: kept\n---\n", res.stdout
+    assert res.stdout == "data: kept\n---\n"
     # an explicit --qos-durability volatile replaces the adaptation: nothing arrives
     res = run_cli(ros_env, "echo", "/latched", "--once", "--timeout", "3",
                   "--qos-durability", "volatile", timeout=60)
-    assert res.returncode == 1 and without_dds_log(res.stdout) == "", res.stdout
+    assert res.returncode == 1 and res.stdout == "", res.stdout
     rc, _, err = procs.stop(pub, signal.SIGINT, timeout=30)
     assert rc == 0, err
 

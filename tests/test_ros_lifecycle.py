@@ -8,7 +8,6 @@ import time
 from cell_probe import probe
 from cell_processes import REPO, node_cmd, procs  # noqa: F401
 from fault_helpers import CellRun, cell_args
-from msg_tools_helpers import without_dds_log
 
 
 def lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
@@ -23,7 +22,7 @@ def lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
 def lifecycle_says(env: dict, expected: str, *args: str) -> None:
     """``msg-tools lifecycle ARGS`` prints ``expected``; else the assertion shows what it did print and why."""
     done = lifecycle(env, *args)
-    assert without_dds_log(done.stdout).strip() == expected, f"lifecycle {' '.join(args)}: {done}"
+    assert done.stdout.strip() == expected, f"lifecycle {' '.join(args)}: {done}"
 
 
 def set_parameter(p, node: str, name: str, value):
