@@ -1,7 +1,9 @@
 """The DDS profile a process gets (msg_tools.dds): loopback by default, generated for a cell across hosts.
 
-Pure logic (no participant is created): the selection from the environment, the profile's content as
-Fast DDS's XML parser sees it (parsed with ElementTree), ROS_DISCOVERY_SERVER's syntax and bad values.
+Mostly pure logic: the selection from the environment, the profile's content as Fast DDS's XML parser
+sees it (parsed with ElementTree), ROS_DISCOVERY_SERVER's syntax and bad values; two tests start real
+processes (bad switches, and where Fast DDS's own log lines go: a participant on domain 240, which fails
+before it opens a socket).
 """
 from __future__ import annotations
 
