@@ -37,7 +37,9 @@ run: setup
 sim: setup
 	$(VENV)/bin/silc-sim --compare 1,2,3,4,5,6 --layers 25 --seed 0 --plot $(OUT)/compare.png --json $(OUT)/compare.json
 
-# TEST_WORKERS pytest workers, a test file per worker (its module fixtures stay together); every DDS graph
+# TEST_WORKERS pytest workers, a test file per worker (its module fixtures stay together), the files in the order
+# of tests/conftest.py (long DDS files first; --no-loadscope-reorder: else xdist hands out the files with the
+# most tests first, which left the long cell files, of a few tests each, for the end); every DDS graph
 # takes a ROS_DOMAIN_ID of its own (tests/conftest.py locks them), so workers never see each other.
 # Four on 2 cores: a DDS test spends much of its time waiting for its nodes, another worker fills the CPU.
 TEST_WORKERS ?= 4
@@ -46,7 +48,7 @@ TEST_WORKERS ?= 4
 # starts before the first one has written it (each compiling for several seconds of CPU).
 test: setup
 	$(PY) -c "$(WARM_UP)"
-	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --durations=15 -r fER --rerun-show-tracebacks tests
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15 -r fER --rerun-show-tracebacks tests
 
 ## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
 test-fast: setup

@@ -110,9 +110,10 @@ DDS_RERUNS = 2
 def pytest_collection_modifyitems(config, items):
     """Every test of a DDS graph is marked ``dds`` (by its fixtures); the suite starts with the long ones.
 
-    ``make test`` hands the files to the workers in this order (``--dist loadfile``): the DDS files
-    (tens of seconds each) first and the fast ones last, to fill the gaps, so no worker starts a long file
-    when the others are done. The sort is stable: files and tests keep their order within each class.
+    ``make test`` hands the files to the workers in this order (``--dist loadfile --no-loadscope-reorder``):
+    the DDS files (tens of seconds each) first and the fast ones last, to fill the gaps, so no worker starts
+    a long file when the others are done. The sort is stable: files and tests keep their order within each
+    class. (Without ``--no-loadscope-reorder`` xdist orders the files by their number of tests instead.)
     """
     for item in items:
         if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
