@@ -1,18 +1,20 @@
 """``msg-tools``: the ros2cli / rosbag2 stand-in (record, play, info, reindex, echo, pub, list, hz, export, foxglove),
 and ``afm-info`` for AFM instrument files.
 
-Each verb module registers itself with one ``add_parser(subparsers)`` line in
-:func:`build_parser`.
+Each verb module registers its verbs with ``add_parser(subparsers)``; :data:`VERBS` says which module
+registers which verb. A command imports only the module of its verb (as ros2cli loads only the
+extension of the verb it runs): ``msg-tools record`` never imports numpy, the AFM readers or the
+bag reader. ``msg-tools --help`` and an unknown verb import them all, to list every verb.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import signal
 import sys
 from typing import Sequence
 
-from . import afm_info, discovery, echo, export, foxglove, hz, info, lifecycle, play, pub, record, topics
 from .runtime import OneLineErrorParser, RosArgsError, split_ros_args
 
 DESCRIPTION = """\
@@ -25,32 +27,29 @@ The domain comes from ROS_DOMAIN_ID as usual. ROS arguments follow --ros-args
 See docs/msg_tools.md."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser (one sub-command per verb)."""
+#: Every verb and the module of this package that registers it, in the order ``msg-tools --help`` lists them.
+VERBS = {"record": "record", "info": "info", "reindex": "info", "play": "play", "echo": "echo", "pub": "pub",
+         "list": "topics", "hz": "hz", "export": "export", "lifecycle": "lifecycle", "foxglove": "foxglove",
+         "discovery-server": "discovery", "dds-profile": "discovery", "afm-info": "afm_info"}
+
+
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser: the sub-commands of ``verb``'s module only, or of every verb (``None`` or unknown)."""
     parser = OneLineErrorParser(
         prog="msg-tools", description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Run `msg-tools VERB --help` for the options of one verb.")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
-    record.add_parser(sub)
-    info.add_parsers(sub)
-    play.add_parser(sub)
-    echo.add_parser(sub)
-    pub.add_parser(sub)
-    topics.add_parser(sub)
-    hz.add_parser(sub)
-    export.add_parser(sub)
-    lifecycle.add_parser(sub)
-    foxglove.add_parser(sub)
-    discovery.add_parser(sub)
-    afm_info.add_parser(sub)
+    modules = [VERBS[verb]] if verb in VERBS else dict.fromkeys(VERBS.values())
+    for name in modules:
+        importlib.import_module(f"{__package__}.{name}").add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``msg-tools`` console script."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else list(argv))
-    args = build_parser().parse_args(own)
+    args = build_parser(own[0] if own else None).parse_args(own)
     args.ros_args = ros_args
     try:
         return int(args.func(args) or 0)

@@ -193,7 +193,7 @@ def run_reindex(bag: str, compression: str, force: bool) -> int:
     return 0
 
 
-def add_parsers(subparsers: Any) -> None:
+def add_parser(subparsers: Any) -> None:
     """Register ``info`` and ``reindex``."""
     p = subparsers.add_parser(
         "info", help="summarise a bag (the layout of `ros2 bag info`)",
