@@ -36,16 +36,34 @@ def lifecycle_nodes(node: Any, wait_s: float, flag: Any) -> list[str]:
     return sorted(names)
 
 
-def call_service(node: Any, flag: Any, srv_type: type, service: str, request: Any, timeout: float) -> Any:
-    """Call ``service`` once it is available; the response, or ``None`` after ``timeout`` s."""
+#: How long a request that may be served twice waits for its answer before it goes out again (s).
+RESEND_S = 1.0
+
+
+def call_service(node: Any, flag: Any, srv_type: type, service: str, request: Any, timeout: float,
+                 resend_s: float | None = None) -> Any:
+    """Call ``service`` once it is available; the first response, or ``None`` after ``timeout`` s.
+
+    ``resend_s``: send the request again every ``resend_s`` s until one copy is answered. Only for a
+    request that may be served twice (a query, or a command whose repetition changes nothing). A
+    server on Fast DDS drops its response when its response writer has not matched the client's
+    response reader within 100 ms (ros2/rmw_fastrtps#842; the client cannot see that match), which
+    a loaded machine does now and then: one request would then wait in vain for the whole timeout.
+    """
     client = node.create_client(srv_type, service)
     deadline = time.monotonic() + timeout
     spin_until(node, flag, done=lambda: client.service_is_ready() or time.monotonic() > deadline)
     if not client.service_is_ready():
         return None
-    future = client.call_async(request)
-    spin_until(node, flag, done=lambda: future.done() or time.monotonic() > deadline)
-    return future.result() if future.done() else None
+    futures: list[Any] = []
+    while not flag.stopped and time.monotonic() < deadline:
+        futures.append(client.call_async(request))
+        wait_s = deadline - time.monotonic() if resend_s is None else min(resend_s, deadline - time.monotonic())
+        spin_until(node, flag, done=lambda: any(f.done() for f in futures), timeout_s=max(0.0, wait_s))
+        answered = next((f for f in futures if f.done()), None)
+        if answered is not None:
+            return answered.result()
+    return None
 
 
 def run(args: Any) -> int:
@@ -60,14 +78,15 @@ def run(args: Any) -> int:
         missing = f"msg-tools lifecycle: node {target} offers no lifecycle services within {args.timeout:g} s " \
                   "(is it running, in this ROS_DOMAIN_ID, and a lifecycle node?)"
         if args.command == "get":
-            result = call_service(node, flag, GetState, f"{target}/get_state", GetState.Request(), args.timeout)
+            result = call_service(node, flag, GetState, f"{target}/get_state", GetState.Request(), args.timeout,
+                                  RESEND_S)
             if result is None:
                 print(missing)
                 return 2
             print(f"{result.current_state.label} [{result.current_state.id}]")
             return 0
         result = call_service(node, flag, GetAvailableTransitions, f"{target}/get_available_transitions",
-                       GetAvailableTransitions.Request(), args.timeout)
+                              GetAvailableTransitions.Request(), args.timeout, RESEND_S)
         if result is None:
             print(missing)
             return 2

@@ -25,15 +25,26 @@ def lifecycle_says(env: dict, expected: str, *args: str) -> None:
     assert done.stdout.strip() == expected, f"lifecycle {' '.join(args)}: {done}"
 
 
+def asked_until_answered(p, client, request, what: str):
+    """The answer to ``request``, sent again every ``RESEND_S`` until a copy is answered (only for requests
+    that may be served twice: a response Fast DDS drops is asked for again, as msg_tools.lifecycle does)."""
+    from msg_tools.lifecycle import RESEND_S
+    futures = []
+
+    def send() -> None:
+        futures.append(client.call_async(request))
+    p.retry_until(send, lambda: any(f.done() for f in futures), what, period=RESEND_S, attempts=int(30 / RESEND_S))
+    return next(f for f in futures if f.done()).result()
+
+
 def set_parameter(p, node: str, name: str, value):
     """Set one parameter through ``<node>/set_parameters``; ``(successful, reason)``."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     client = p.node.create_client(SetParameters, f"/{node}/set_parameters")
     p.spin_until(client.service_is_ready, 30, f"{node}/set_parameters")
-    future = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
-    p.spin_until(future.done, 30, "set_parameters answer")
-    result = future.result().results[0]
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    result = asked_until_answered(p, client, request, "set_parameters answer").results[0]
     return result.successful, result.reason
 
 
@@ -42,9 +53,8 @@ def get_parameters(p, node: str, names: list[str]) -> list:
     from rclpy.parameter import parameter_value_to_python
     client = p.node.create_client(GetParameters, f"/{node}/get_parameters")
     p.spin_until(client.service_is_ready, 30, f"{node}/get_parameters")
-    future = client.call_async(GetParameters.Request(names=names))
-    p.spin_until(future.done, 30, "get_parameters answer")
-    return [parameter_value_to_python(v) for v in future.result().values]
+    answer = asked_until_answered(p, client, GetParameters.Request(names=names), "get_parameters answer")
+    return [parameter_value_to_python(v) for v in answer.values]
 
 
 def test_lifecycle_verbs_and_live_parameters(procs, ros_domain, ros_env):  # noqa: F811
@@ -104,9 +114,7 @@ def get_state(p, node: str) -> str:
     from lifecycle_msgs.srv import GetState
     client = p.node.create_client(GetState, f"/{node}/get_state")
     p.spin_until(client.service_is_ready, 30, f"{node}/get_state")
-    future = client.call_async(GetState.Request())
-    p.spin_until(future.done, 30, f"an answer from {node}/get_state")
-    return future.result().current_state.label
+    return asked_until_answered(p, client, GetState.Request(), f"an answer from {node}/get_state").current_state.label
 
 
 def test_a_transition_invalid_in_the_state_is_answered_false_at_once(procs, ros_domain, ros_env):  # noqa: F811

@@ -34,6 +34,7 @@ def ctl_main(argv: Sequence[str]) -> int:
     if (args.verb == "pace") != (args.value is not None):
         print("silc-cell ctl: pace takes one value in seconds (and only pace takes a value)", file=sys.stderr)
         return ExitCode.BAD_INPUT
+    from msg_tools.lifecycle import RESEND_S
     from msg_tools.lifecycle import call_service as _call
     from msg_tools.runtime import ros_node
     service = ri.topic_path(args.namespace, f"supervisor_node/{'set_parameters' if args.verb == 'pace' else args.verb}")
@@ -43,13 +44,16 @@ def ctl_main(argv: Sequence[str]) -> int:
             from rcl_interfaces.srv import SetParameters
             request = SetParameters.Request(parameters=[Parameter(name="pace_s", value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=float(args.value)))])
-            result = _call(node, flag, SetParameters, service, request, args.timeout)
+            result = _call(node, flag, SetParameters, service, request, args.timeout, RESEND_S)   # idempotent
             answer = None if result is None else (result.results[0].successful,
                                                   f"pace_s = {args.value:g} s" if result.results[0].successful
                                                   else result.results[0].reason)
         else:
             from std_srvs.srv import Trigger
-            result = _call(node, flag, Trigger, service, Trigger.Request(), args.timeout)
+            # status and pause may be served twice (a second pause answers "already paused"), resume and
+            # abort not: their first answer would be lost, the second say "not paused" / "nothing to abort"
+            result = _call(node, flag, Trigger, service, Trigger.Request(), args.timeout,
+                           RESEND_S if args.verb in ("status", "pause") else None)
             answer = None if result is None else (result.success, result.message)
     if answer is None:
         print(f"silc-cell ctl: no supervisor answered on {service} within {args.timeout:g} s "
