@@ -20,25 +20,33 @@ SMALL = ("-p", "rows:=24", "-p", "cols:=24")
 
 
 def descendants(root: int) -> set[int]:
-    """``root`` and every process below it (from ``/proc``)."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            children.setdefault(int(stat.rsplit(")", 1)[1].split()[1]), []).append(int(entry))
+    """``root`` and every process below it, alive now.
+
+    Read from each thread's ``/proc/PID/task/TID/children`` down from ``root``: only the subtree, so the
+    cost does not grow with the processes of the other tests (reading every ``/proc/PID/stat`` of a loaded
+    box cost the suite about 25 s of CPU).
+    """
     out, todo = set(), [root]
     while todo:
         pid = todo.pop()
+        if pid in out:
+            continue
         out.add(pid)
-        todo.extend(children.get(pid, []))
+        try:
+            threads = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            continue
+        for tid in threads:
+            try:
+                todo.extend(int(child) for child in Path(f"/proc/{pid}/task/{tid}/children").read_text().split())
+            except OSError:
+                continue
     return out
 
 
-def inet_sockets(pid: int) -> dict[str, tuple[str, str]]:
-    """inode -> (protocol, local address hex) of every IPv4/IPv6 UDP/TCP socket of ``pid``'s network namespace."""
+def inet_sockets(pid: int) -> dict[str, tuple[str, str, int]]:
+    """inode -> (protocol, local address hex, local port) of every IPv4/IPv6 UDP/TCP socket of ``pid``'s
+    network namespace."""
     table = {}
     for proto in ("udp", "udp6", "tcp", "tcp6"):
         try:
@@ -47,7 +55,8 @@ def inet_sockets(pid: int) -> dict[str, tuple[str, str]]:
             continue
         for line in lines:
             fields = line.split()
-            table[fields[9]] = (proto, fields[1].rsplit(":", 1)[0])
+            address, port = fields[1].rsplit(":", 1)
+            table[fields[9]] = (proto, address, int(port, 16))
     return table
 
 
@@ -56,21 +65,40 @@ def ipv4_hex(address: str) -> str:
     return "".join(f"{int(part):02X}" for part in reversed(address.split(".")))
 
 
+#: How often :func:`sample_sockets` reads a namespace's socket tables again while one of its sockets is unsettled.
+RESCAN_S = 0.5
+
+
 def sample_sockets(pids: Callable[[], set[int]], seen: dict[int, set], stop: threading.Event) -> None:
     """Until ``stop``: add the (protocol, local address hex) of every inet socket of every process of ``pids()``
-    to ``seen[pid]`` (each process's sockets looked up in its own network namespace)."""
+    to ``seen[pid]`` (each process's sockets looked up in its own network namespace).
+
+    A namespace's socket tables are read again at once when a process holds a socket not seen before, at
+    most every :data:`RESCAN_S` while some socket is not in them (a unix socket, or an inet socket not bound
+    yet, which the tables do not list) or not bound (port 0), and not at all once every socket is listed and
+    bound: a bound socket keeps its local address. (Parsing the tables 20 times a second cost the suite
+    about 25 s of CPU.)
+    """
+    known: dict[str, dict[str, tuple[str, str, int]]] = {}      # netns -> inode -> inet socket, as last read
+    met: dict[str, set[str]] = {}                                # netns -> every socket inode seen in an fd
+    read_at: dict[str, float] = {}                               # netns -> when its tables were last read
     while not stop.is_set():
-        tables: dict[str, dict[str, tuple[str, str]]] = {}
         for pid in pids():
             try:
                 netns = os.readlink(f"/proc/{pid}/ns/net")
-                table = tables.get(netns)
-                if table is None:
-                    table = tables[netns] = inet_sockets(pid)
-                for fd in os.listdir(f"/proc/{pid}/fd"):
-                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                    if target.startswith("socket:[") and target[8:-1] in table:
-                        seen.setdefault(pid, set()).add(table[target[8:-1]])
+                table, inodes = known.setdefault(netns, {}), met.setdefault(netns, set())
+                sockets = [target[8:-1] for target in (os.readlink(f"/proc/{pid}/fd/{fd}")
+                                                       for fd in os.listdir(f"/proc/{pid}/fd"))
+                           if target.startswith("socket:[")]
+                unsettled = [i for i in sockets if i not in table or table[i][2] == 0]
+                if any(i not in inodes for i in unsettled) or \
+                        (unsettled and time.monotonic() - read_at.get(netns, 0.0) >= RESCAN_S):
+                    table.update(inet_sockets(pid))
+                    read_at[netns] = time.monotonic()
+                inodes.update(sockets)
+                for inode in sockets:
+                    if inode in table:
+                        seen.setdefault(pid, set()).add(table[inode][:2])
             except OSError:
                 continue
         time.sleep(0.05)
