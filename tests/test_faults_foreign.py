@@ -124,6 +124,11 @@ def test_foreign_publishers_never_change_the_job(ros_domain, ros_env, tmp_path):
                                           "--layer-timeout", "6"))
         try:
             p.spin_until(lambda: bool(run.layers_seen) or run.proc.poll() is not None, 90, "the first layer")
+            # one forgery of every layer on its own first: the nodes log at most 10 refusals a second (Throttle),
+            # and in the fuzz the other refusals may take every slot, so the unsigned ones would go unlogged
+            p.wait_matched(p.map_pub, 3)           # the printer, the supervisor and the recorder
+            p.wait_matched(p.scan_pub, 3)          # the controller, the supervisor and the recorder
+            forge_every_layer()
             fuzz()
             while run.proc.poll() is None:
                 forge_every_layer()
