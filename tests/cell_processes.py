@@ -24,7 +24,7 @@ def descendants(root: int) -> set[int]:
 
     Read from each thread's ``/proc/PID/task/TID/children`` down from ``root``: only the subtree, so the
     cost does not grow with the processes of the other tests (reading every ``/proc/PID/stat`` of a loaded
-    box cost the suite about 25 s of CPU).
+    box, once per line of a cell's output, took about 25 s of the workers' py-spy samples in one run).
     """
     out, todo = set(), [root]
     while todo:
@@ -76,8 +76,8 @@ def sample_sockets(pids: Callable[[], set[int]], seen: dict[int, set], stop: thr
     A namespace's socket tables are read again at once when a process holds a socket not seen before, at
     most every :data:`RESCAN_S` while some socket is not in them (a unix socket, or an inet socket not bound
     yet, which the tables do not list) or not bound (port 0), and not at all once every socket is listed and
-    bound: a bound socket keeps its local address. (Parsing the tables 20 times a second cost the suite
-    about 25 s of CPU.)
+    bound: a bound socket keeps its local address. (Parsing the tables 20 times a second took about 25 s
+    of the workers' py-spy samples in one run.)
     """
     known: dict[str, dict[str, tuple[str, str, int]]] = {}      # netns -> inode -> inet socket, as last read
     met: dict[str, set[str]] = {}                                # netns -> every socket inode seen in an fd
