@@ -95,7 +95,7 @@ def test_outbox_layer_is_complete_when_ready_and_its_map_checks(tmp_path):
 
 @pytest.mark.parametrize("fmt", ["gwy", "top", "spm", "npy"])
 def test_a_job_sends_each_map_once_and_takes_each_scan_once(tmp_path, fmt):
-    job, lab, layout = make(tmp_path, fmt=fmt, qa=fmt == "gwy")      # QA pictures take 2 s each: one format
+    job, lab, layout = make(tmp_path, fmt=fmt, qa=fmt == "gwy")      # QA pictures cost CPU: one format
     out = job.on_command(command("start", 0, 1), 0.0)
     assert (layout.outbox(JOB, 0) / READY).is_file() and not scans(out)    # the substrate is scanned first
     out = run(job, 0.0, 1.0)

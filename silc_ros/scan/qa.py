@@ -8,14 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .geometry import GridGeometry, Pose  # noqa: E402
-from .placement import ScanPlacement  # noqa: E402
+from .geometry import GridGeometry, Pose
+from .placement import ScanPlacement
 
 __all__ = ["render_scan_qa", "grid_outline_px"]
 
@@ -37,7 +34,7 @@ def _panel(fig, ax, image, title, extent, cmap="viridis", vmin=None, vmax=None):
     ax.set_xlabel("x (µm)", fontsize=8)
     ax.set_ylabel("y (µm)", fontsize=8)
     ax.tick_params(labelsize=7)
-    fig.colorbar(shown, ax=ax, shrink=0.8).ax.tick_params(labelsize=7)
+    fig.colorbar(shown, ax=ax, shrink=0.8, pad=0.03).ax.tick_params(labelsize=7)
     return shown
 
 
@@ -52,15 +49,17 @@ def render_scan_qa(placement: ScanPlacement, raw_nm: np.ndarray, expected_nm: np
     pitch_um = placement.grid.pitch_nm / 1e3
     grid_extent = (0.0, expected.shape[1] * pitch_um, expected.shape[0] * pitch_um, 0.0)
     outline = grid_outline_px(placement.grid, placement.pose, raw.shape, placement.pixel_nm)
-    fig, axes = plt.subplots(1, 5, figsize=(22, 4.6), constrained_layout=True)
+    fig = Figure(figsize=(22, 4.6))
+    axes = fig.subplots(1, 5, gridspec_kw=dict(left=0.025, right=0.985, bottom=0.11, top=0.86, wspace=0.3))
     _panel(fig, axes[0], raw, "raw scan (nm) and the grid where it was found", scan_extent, cmap="afmhot")
     axes[0].plot((outline[:, 1] + 0.5) * dx / 1e3, (outline[:, 0] + 0.5) * dy / 1e3, color="cyan", lw=1.2)
     levelled = placement.levelled.height_nm
     lo, hi = np.percentile(levelled, [1, 99.5])
-    _panel(fig, axes[1], levelled, "levelled (nm); hatched: substrate fitted", scan_extent, cmap="afmhot",
+    _panel(fig, axes[1], levelled, "levelled (nm); blue: substrate fitted", scan_extent, cmap="afmhot",
            vmin=lo, vmax=hi)
-    axes[1].contourf(placement.substrate_mask.astype(float), levels=[0.5, 1.5], colors="none", hatches=["////"],
-                     extent=(scan_extent[0], scan_extent[1], scan_extent[3], scan_extent[2]), origin="upper")
+    overlay = np.zeros((*placement.substrate_mask.shape, 4))
+    overlay[placement.substrate_mask] = (0.2, 0.5, 1.0, 0.45)
+    axes[1].imshow(overlay, extent=scan_extent, interpolation="nearest")
     both = (expected, placement.grid_nm)
     vmin, vmax = float(min(a.min() for a in both)), float(max(a.max() for a in both))
     _panel(fig, axes[2], placement.grid_nm, "registered scan on the grid (nm)", grid_extent, vmin=vmin, vmax=vmax)
@@ -73,6 +72,5 @@ def render_scan_qa(placement: ScanPlacement, raw_nm: np.ndarray, expected_nm: np
                  f"({d['shift_dy_um']}, {d['shift_dx_um']}) µm · correlation {d['correlation']} · "
                  f"{d['scale_px_per_cell']} px per cell · {d['scars_px']} scar px", fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
     return path
