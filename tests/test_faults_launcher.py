@@ -10,8 +10,6 @@ import signal
 import subprocess
 import time
 
-import pytest
-
 from cell_processes import REPO, cell_cmd, ctl_while_running, descendants
 from fault_helpers import LAYER_TIMEOUT_S, CellRun, assert_job_equals_simulation, cell_args, wait_until
 from msg_tools.bag_reader import find_mcap_file, has_footer
@@ -70,22 +68,29 @@ def test_sigkill_of_silc_cell_ends_its_children_and_the_job_resumes(ros_env, tmp
     assert summary["outcome"] == "done" and summary["completed_layers"] == LAYERS
 
 
-@pytest.mark.parametrize("target,code", [("printer", 1), ("supervisor", 70)])
-def test_node_exiting_with_an_error_is_restarted(target, code, ros_env, tmp_path):
-    bag, trigger = tmp_path / "bag", tmp_path / "exit-now"
+def test_nodes_exiting_with_an_error_are_restarted(ros_env, tmp_path):
+    """The printer exits with code 1 after layer 2, the supervisor with code 70 after layer 4 (a crash, not
+    a job outcome): each is restarted like a killed one, and the job equals ``simulate`` bit for bit."""
+    bag, triggers = tmp_path / "bag", tmp_path / "exit"
+    triggers.mkdir()
+    faults = {"silc_ros.ros.printer_node": (1, 2), "silc_ros.ros.supervisor_node": (70, 4)}   # code, after layer
     env = dict(ros_env, PYTHONPATH=f"{FAULT_INJECT}{os.pathsep}{ros_env['PYTHONPATH']}",
-               SILC_FAULT_EXIT_TARGET=f"silc_ros.ros.{target}_node", SILC_FAULT_EXIT_FILE=str(trigger),
-               SILC_FAULT_EXIT_CODE=str(code))
+               SILC_FAULT_EXIT_DIR=str(triggers),
+               SILC_FAULT_EXIT=",".join(f"{module}={code}" for module, (code, _layer) in faults.items()))
 
     def on_line(run: CellRun, line: str) -> None:
-        if not trigger.with_suffix(".claimed").exists() and run.layers_seen and run.layers_seen[-1] >= 3:
-            trigger.touch()
+        for module, (_code, layer) in faults.items():
+            trigger, claimed = triggers / module, triggers / f"{module}.claimed"
+            if run.layers_seen and run.layers_seen[-1] >= layer and not trigger.exists() and not claimed.exists():
+                trigger.touch()
 
-    run = CellRun(env, *cell_args(bag, 6, 6, "--pace", "0.15"), on_line=on_line)
+    run = CellRun(env, *cell_args(bag, 7, 6, "--pace", "0.15"), on_line=on_line)
     assert run.wait(timeout=150) == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
-    assert (tmp_path / "exit-now.claimed").exists(), "the fault was never injected"
-    assert f"{target}_node exited with code {code}; restarting it" in run.stderr, run.stderr
-    assert_job_equals_simulation(bag, 6, 6)
+    for module, (code, _layer) in faults.items():
+        assert (triggers / f"{module}.claimed").exists(), f"{module}: the fault was never injected"
+        node = module.rsplit(".", 1)[1]
+        assert f"{node} exited with code {code}; restarting it" in run.stderr, run.stderr
+    assert_job_equals_simulation(bag, 7, 6)
 
 
 def test_one_cell_per_job_directory(ros_env, tmp_path):

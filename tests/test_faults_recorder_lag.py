@@ -1,6 +1,7 @@
-"""A lagging recorder never costs the bag a message: the recorder is frozen (SIGSTOP) for 3 s around a SIGKILL
-of each node in turn, at a different layer each; the job ends done only with every layer's map, scan, image
-and printer diagnostic in the bag (read back with rosbags), maps and scans equal to ``simulate`` bit for bit.
+"""A lagging recorder never costs the bag a message: in one job, the recorder is frozen (SIGSTOP) for 3 s around
+a SIGKILL of each node in turn (printer, controller, supervisor, in a seeded order), at a different layer each;
+the job ends done only with every layer's map, scan, image and printer diagnostic in the bag (read back with
+rosbags), maps and scans equal to ``simulate`` bit for bit.
 
 Without the supervisor's check of what the recorder holds, a restarted printer publishes its re-offered
 scan while the frozen recorder is not (yet) matched, and writers with keep-last history overwrite what the
@@ -15,26 +16,25 @@ import signal
 import threading
 import time
 
-import pytest
-
 from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses
 
-LAYERS = 6
+LAYERS = 9
 FREEZE_S = 3.0
+TARGETS = ("printer", "controller", "supervisor")
 FAULT_SEED = int(os.environ.get("SILC_FAULT_SEED", "2026"))
 
 
-@pytest.mark.parametrize("target", ["printer", "controller", "supervisor"])
-def test_recorder_frozen_around_a_node_kill_loses_no_message(target, ros_env, tmp_path):
-    targets = ["printer", "controller", "supervisor"]
-    kill_at = random.Random(f"{FAULT_SEED}-lag").sample(range(1, LAYERS - 1), 3)[targets.index(target)]
-    seed = random.Random(f"{FAULT_SEED}-lag-{target}").randint(0, 99)     # a different layer for each node
-    print(f"fault seed {FAULT_SEED}: recorder frozen {FREEZE_S} s, SIGKILL {target}_node after layer {kill_at} "
-          f"(printer seed {seed})")
+def test_recorder_frozen_around_each_node_kill_loses_no_message(ros_env, tmp_path):
+    rng = random.Random(f"{FAULT_SEED}-lag")
+    plan = list(zip(sorted(rng.sample(range(1, LAYERS - 3), len(TARGETS))), rng.sample(TARGETS, len(TARGETS))))
+    seed = rng.randint(0, 99)
+    print(f"fault seed {FAULT_SEED}: recorder frozen {FREEZE_S} s around a SIGKILL of "
+          + ", ".join(f"{node}_node after layer {layer}" for layer, node in plan) + f" (printer seed {seed})")
     bag = tmp_path / "bag"
-    fired: list[int] = []
+    fired: list[tuple[int, str]] = []
+    episode: list[threading.Thread] = []
 
-    def fault(run: CellRun) -> None:
+    def fault(run: CellRun, target: str) -> None:
         recorder = run.recorder_pid()
         os.kill(recorder, signal.SIGSTOP)
         try:
@@ -45,17 +45,22 @@ def test_recorder_frozen_around_a_node_kill_loses_no_message(target, ros_env, tm
             os.kill(recorder, signal.SIGCONT)
 
     def on_line(run: CellRun, line: str) -> None:
-        if not fired and run.layers_seen and run.layers_seen[-1] >= kill_at:
-            fired.append(run.layers_seen[-1])
-            threading.Thread(target=fault, args=(run,), daemon=True).start()
+        # the next episode once its layer is reported, the last one is over and the job moved on since
+        if len(fired) == len(plan) or not run.layers_seen or (episode and episode[-1].is_alive()):
+            return
+        layer, node = plan[len(fired)]
+        if run.layers_seen[-1] >= layer and (not fired or run.layers_seen[-1] > fired[-1][0]):
+            fired.append((run.layers_seen[-1], node))
+            episode.append(threading.Thread(target=fault, args=(run, node), daemon=True))
+            episode[-1].start()
 
     run = CellRun(ros_env, *cell_args(bag, LAYERS, seed, "--pace", "0.1", "--max-retries", "5"), on_line=on_line)
-    code = run.wait(timeout=180)
-    assert fired, f"the job ended before the fault:\n{run.stdout}\n{run.stderr}"
+    code = run.wait(timeout=240)
+    assert len(fired) == len(plan), f"the job ended after the faults {fired} of {plan}:\n{run.stdout}\n{run.stderr}"
     assert code == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}"
-    assert f"{target}_node killed by SIGKILL; restarting it" in run.stderr
+    for node in TARGETS:
+        assert f"{node}_node killed by SIGKILL; restarting it" in run.stderr, (node, run.stderr)
     counts = assert_job_equals_simulation(bag, LAYERS, seed)     # every layer's messages are in the bag
     assert error_statuses(bag) == [], error_statuses(bag)          # recovery, not a fault
     retries = run.stderr.count("asking for re-publication")
-    print(f"{target}: killed after layer {fired[0]} with the recorder frozen; {retries} re-publication requests; "
-          f"{counts}")
+    print(f"killed {fired} with the recorder frozen; {retries} re-publication requests; {counts}")
