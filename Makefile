@@ -45,14 +45,21 @@ sim: setup
 TEST_WORKERS ?= 4
 # The tests run from the repo root, so they and the processes they start import the source tree, whose numba
 # cache a fresh clone lacks: it is filled once here (about 7 s, 1 s when filled), not by every process that
-# starts before the first one has written it (each compiling for several seconds of CPU).
-test: setup
+# starts before the first one has written it (each compiling for several seconds of CPU). So is its bytecode:
+# where the environment sets PYTHONDONTWRITEBYTECODE (this machine's does), no process writes a .pyc, and each
+# of the suite's ~500 processes compiled the package's sources again (about 0.1 s of CPU each).
+define TEST_PREPARE
+	$(PY) -m compileall -q silc_ros msg_tools
 	$(PY) -c "$(WARM_UP)"
+endef
+
+test: setup
+	$(TEST_PREPARE)
 	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15 -r fER --rerun-show-tracebacks tests
 
 ## the tests that start no process and no DDS graph (markers `dds` / `process`, pytest.ini), in under a minute
 test-fast: setup
-	$(PY) -c "$(WARM_UP)"
+	$(TEST_PREPARE)
 	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m "not dds and not process" tests
 
 ## speed and memory benchmarks (tables + ratios; not tests)

@@ -25,6 +25,7 @@ from silc_ros.cli.cell import merged_record
 LAYERS = 8
 EXAMPLES = 150            # hypothesis examples, each a few foreign messages published into the running cell
 JOB = "job-foreign"
+FORGE_S = 0.5             # after the fuzz: the longest time between two forgeries of every layer
 FAULT_SEED = int(os.environ.get("SILC_FAULT_SEED", "2026"))
 HEX = st.text("0123456789abcdef", min_size=0, max_size=40)
 
@@ -130,8 +131,14 @@ def test_foreign_publishers_never_change_the_job(ros_domain, ros_env, tmp_path):
             p.wait_matched(p.scan_pub, 3)          # the controller, the supervisor and the recorder
             forge_every_layer()
             fuzz()
+            # then, until the job ends, plausible forgeries of every layer again as soon as a layer is reported
+            # (the next layer's wait starts then) and every FORGE_S in between: the forgeries follow the job's
+            # progress, not the clock (every 50 ms, the flood grew with the time a loaded machine takes per layer)
+            forged_at, forged_layers = time.monotonic(), len(run.layers_seen)
             while run.proc.poll() is None:
-                forge_every_layer()
+                if len(run.layers_seen) > forged_layers or time.monotonic() - forged_at >= FORGE_S:
+                    forged_at, forged_layers = time.monotonic(), len(run.layers_seen)
+                    forge_every_layer()
                 p.spin_for(0.05)
             code = run.wait(timeout=180)
         finally:
