@@ -116,9 +116,9 @@ def ros_node(name: str, ros_args: Sequence[str] = ()) -> Iterator[tuple[Any, Sto
 
 
 #: ``period_s`` of the loops of long-lived processes (nodes, recorder, bridge) (s). Each wait builds rclpy's
-#: wait set anew, about 0.5 ms of CPU for a lifecycle node: waits of 0.05 s cost an idle node 1 % of a core
-#: more than waits of 0.5 s (measured: 2.0 % vs 1.3 % with a 10 Hz timer). Their loops end on a signal or
-#: on a callback, both of which wake the wait at once, so the period bounds no reaction time.
+#: wait set anew: an idle lifecycle node with a 10 Hz timer took 2.0 % of a core with waits of 0.05 s and
+#: 1.3 % with waits of 0.5 s (without the timer 1.8 % and 0.7 %). Their loops end on a signal or on a
+#: callback, both of which wake the wait at once, so the period bounds no reaction time.
 IDLE_PERIOD_S = 0.5
 
 
@@ -179,13 +179,10 @@ def spin_until(node: Any, flag: StopFlag, done: Callable[[], bool] | None = None
             while not flag.stopped:
                 if done is not None and done():
                     return True
-                wait_s = period_s
-                if deadline is not None:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        return False
-                    wait_s = min(wait_s, left)
-                executor.spin_once(timeout_sec=wait_s)
+                if deadline is not None and time.monotonic() >= deadline:
+                    return False
+                # the same timeout every time: rclpy keeps its ready callbacks between calls with the same one
+                executor.spin_once(timeout_sec=period_s)
             return bool(done is not None and done())
     finally:
         executor.remove_node(node)
