@@ -110,6 +110,17 @@ class CellRun:
 LAYER_TIMEOUT_S = 4
 
 
+def next_fault(plan: list[tuple[int, str]], fired: list[tuple[int, str]], layers_seen: list[int]) -> str | None:
+    """The node of ``plan`` (``(layer, node)`` by layer) to fault now, or ``None``: the next entry's layer is
+    reported, and the job has reported a layer since the last fault (``fired``: ``(layer seen, node)``), so
+    the node faulted last is back."""
+    if len(fired) == len(plan) or not layers_seen:
+        return None
+    layer, node = plan[len(fired)]
+    moved_on = not fired or layers_seen[-1] > fired[-1][0]
+    return node if moved_on and layers_seen[-1] >= layer else None
+
+
 def cell_args(bag: Path, layers: int, seed: int, *extra: str) -> list[str]:
     return ["--test", "4", "--layers", str(layers), "--seed", str(seed), "--bag", str(bag), "--grid",
             f"{GRID[0]}x{GRID[1]}", "--layer-timeout", str(LAYER_TIMEOUT_S), "--no-report", *extra]

@@ -14,7 +14,7 @@ import random
 import re
 import signal
 
-from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses
+from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses, next_fault
 
 LAYERS = 10
 TARGETS = ("printer", "controller", "supervisor")
@@ -32,13 +32,7 @@ def test_sigkill_of_each_node_mid_job_is_restarted_and_job_equals_uninterrupted(
     killed: list[tuple[int, str]] = []
 
     def on_line(run: CellRun, line: str) -> None:
-        # the next kill once its layer is reported and the layer before it was reported after the last kill
-        # (the node killed last is back: the job moved on without it only if it was up again)
-        if len(killed) == len(plan) or not run.layers_seen:
-            return
-        layer, node = plan[len(killed)]
-        moved_on = not killed or run.layers_seen[-1] > killed[-1][0]
-        if moved_on and run.layers_seen[-1] >= layer:
+        if (node := next_fault(plan, killed, run.layers_seen)) is not None:
             os.kill(run.pids[node], signal.SIGKILL)
             killed.append((run.layers_seen[-1], node))
 

@@ -16,7 +16,7 @@ import signal
 import threading
 import time
 
-from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses
+from fault_helpers import CellRun, assert_job_equals_simulation, cell_args, error_statuses, next_fault
 
 LAYERS = 9
 FREEZE_S = 3.0
@@ -45,11 +45,10 @@ def test_recorder_frozen_around_each_node_kill_loses_no_message(ros_env, tmp_pat
             os.kill(recorder, signal.SIGCONT)
 
     def on_line(run: CellRun, line: str) -> None:
-        # the next episode once its layer is reported, the last one is over and the job moved on since
-        if len(fired) == len(plan) or not run.layers_seen or (episode and episode[-1].is_alive()):
+        # the next episode once the last one is over (its freeze lifted) and the next is due
+        if episode and episode[-1].is_alive():
             return
-        layer, node = plan[len(fired)]
-        if run.layers_seen[-1] >= layer and (not fired or run.layers_seen[-1] > fired[-1][0]):
+        if (node := next_fault(plan, fired, run.layers_seen)) is not None:
             fired.append((run.layers_seen[-1], node))
             episode.append(threading.Thread(target=fault, args=(run, node), daemon=True))
             episode[-1].start()
