@@ -314,7 +314,7 @@ def run_bridge(options: BridgeOptions) -> int:
     """Serve until SIGINT/SIGTERM; returns the process exit code."""
     import foxglove
 
-    from .runtime import IDLE_PERIOD_S, ros_node, spin_until
+    from .runtime import ros_node, spin_until
 
     context = foxglove.Context()
     try:
@@ -335,7 +335,7 @@ def run_bridge(options: BridgeOptions) -> int:
             try:
                 bridge.scan()
                 node.create_timer(RESCAN_PERIOD_S, bridge.scan)
-                spin_until(node, flag, period_s=IDLE_PERIOD_S)
+                spin_until(node, flag)
             finally:
                 bridge.close()
             print(f"foxglove: forwarded {bridge.forwarded} messages on {sum(1 for t in bridge.topics.values() if t)} "

@@ -14,7 +14,7 @@ from typing import Any
 from .bag_writer import DEFAULT_CHUNK_SIZE, BagExistsError, BagWriter, hold_recording_lock
 from .graph import HIDDEN_TOPICS, offered_qos_profiles, topic_types
 from .qos import recording_qos
-from .runtime import IDLE_PERIOD_S, StopFlag, ros_node, spin_until
+from .runtime import StopFlag, ros_node, spin_until
 from .typesupport import get_message_class
 
 RESCAN_PERIOD_S = 0.5
@@ -237,7 +237,7 @@ def run_record(options: RecordOptions) -> int:
             recorder.scan()
             node.create_timer(RESCAN_PERIOD_S, recorder.scan)
             node.create_timer(0.1, writer.flush_if_due)
-            spin_until(node, flag, period_s=IDLE_PERIOD_S)
+            spin_until(node, flag)
             drain(node, recorder)
             recorder.finish()
     finally:

@@ -10,10 +10,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
@@ -115,54 +113,9 @@ def ros_node(name: str, ros_args: Sequence[str] = ()) -> Iterator[tuple[Any, Sto
             signal.signal(sig, old)
 
 
-#: ``period_s`` of the loops of long-lived processes (nodes, recorder, bridge) (s). Each wait builds rclpy's
-#: wait set anew: an idle lifecycle node with a 10 Hz timer took 2.0 % of a core with waits of 0.05 s and
-#: 1.3 % with waits of 0.5 s (without the timer 1.8 % and 0.7 %). Their loops end on a signal or on a
-#: callback, both of which wake the wait at once, so the period bounds no reaction time.
-IDLE_PERIOD_S = 0.5
-
-
-@contextlib.contextmanager
-def _woken_by_signals(node: Any) -> Iterator[None]:
-    """While the block runs, a signal wakes ``node``'s executor at once, not after its wait's timeout.
-
-    The handlers of :func:`ros_node` run in the main thread only once rclpy's wait returns; Python's own
-    C-level handler writes the signal's number to the wake-up fd (:func:`signal.set_wakeup_fd`) at once,
-    and a thread reading it triggers a guard condition of ``node``, which ends the wait. Outside the main
-    thread (where no wake-up fd can be set) the block runs without it.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    guard = node.create_guard_condition(lambda: None)
-    read_fd, write_fd = os.pipe()
-    os.set_blocking(write_fd, False)
-    previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
-
-    def relay() -> None:
-        while os.read(read_fd, 64):           # b"" once the write end is closed
-            guard.trigger()
-
-    thread = threading.Thread(target=relay, name="signal-wake", daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        signal.set_wakeup_fd(previous)
-        os.close(write_fd)
-        thread.join()
-        os.close(read_fd)
-        node.destroy_guard_condition(guard)
-
-
 def spin_until(node: Any, flag: StopFlag, done: Callable[[], bool] | None = None,
                timeout_s: float | None = None, period_s: float = 0.05) -> bool:
     """Spin ``node`` until ``flag`` is set, ``done()`` is true or ``timeout_s`` passes.
-
-    ``done()`` is checked after every callback and at least every ``period_s``; a signal (SIGINT,
-    SIGTERM: ``flag``) ends the current wait at once. A predicate that no callback changes (a
-    subscription matched, the clock) needs a short ``period_s``; :data:`IDLE_PERIOD_S` suits a loop that
-    ends only on a signal or a callback.
 
     Returns
     -------
@@ -175,15 +128,13 @@ def spin_until(node: Any, flag: StopFlag, done: Callable[[], bool] | None = None
     executor.add_node(node)
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     try:
-        with _woken_by_signals(node):
-            while not flag.stopped:
-                if done is not None and done():
-                    return True
-                if deadline is not None and time.monotonic() >= deadline:
-                    return False
-                # the same timeout every time: rclpy keeps its ready callbacks between calls with the same one
-                executor.spin_once(timeout_sec=period_s)
-            return bool(done is not None and done())
+        while not flag.stopped:
+            if done is not None and done():
+                return True
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            executor.spin_once(timeout_sec=period_s)
+        return bool(done is not None and done())
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)

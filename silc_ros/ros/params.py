@@ -464,7 +464,7 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
         return ExitCode.OK
 
     from msg_tools.dds import apply_loopback_profile
-    from msg_tools.runtime import IDLE_PERIOD_S, StopFlag, spin_until
+    from msg_tools.runtime import StopFlag, spin_until
 
     try:
         apply_loopback_profile()
@@ -496,7 +496,7 @@ def node_main(prog: str, description: str, specs: Sequence[ParamSpec], factory: 
         recent: list[float] = []
         while True:
             try:
-                spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)), period_s=IDLE_PERIOD_S)
+                spin_until(node, flag, done=lambda: bool(getattr(node, "done", False)))
                 break
             except Exception as exc:  # noqa: BLE001 - e.g. rclpy's lifecycle service refusing a request
                 now = time.monotonic()
